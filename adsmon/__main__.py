@@ -1,0 +1,6 @@
+"""``python -m adsmon`` is the ``adsmon`` command."""
+
+from .cli import main
+
+if __name__ == "__main__":
+    main()

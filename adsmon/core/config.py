@@ -1,0 +1,179 @@
+"""Engine configuration: frozen dataclasses with defaults that work on the paper's case.
+
+All values are SI: m/s for ``tas``, rad for ``alpha``/``beta`` and attitude, m/s^2 and rad/s for the
+IMU, seconds for times. :func:`config_from_mapping` builds a configuration from a parsed TOML table
+and names any unknown or invalid key; reading the file itself is :func:`adsmon.config.load_config`.
+
+Example TOML::
+
+    accel_sigma_m_s2 = 0.02
+    [alpha]
+    window = 40
+    threshold_multiple = 4.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+MONITORED = ("tas", "alpha", "beta")
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown or its value invalid (the message names the key)."""
+
+
+@dataclass(frozen=True)
+class VariableConfig:
+    """Monitoring of one variable's probes (equations 27-30).
+
+    Attributes
+    ----------
+    sigma : float
+        Measurement noise standard deviation of each probe (m/s or rad): the diagonal of R.
+    window : int
+        Number of that probe's samples in the sliding MSE window (eq. 29).
+    threshold_multiple : float
+        Isolation threshold T as a multiple of the theoretical innovation variance diag(V_e), eq. 26.
+    threshold_absolute : float or None
+        If set, T is this fixed value instead (m^2/s^2 or rad^2).
+    hysteresis : float
+        An isolated probe is re-admitted once its MSE stays below ``hysteresis * T`` ...
+    readmit_hold_s : float
+        ... for this many seconds.
+    """
+
+    sigma: float
+    window: int = 50
+    threshold_multiple: float = 3.0
+    threshold_absolute: float | None = None
+    hysteresis: float = 0.5
+    readmit_hold_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(self.sigma > 0 and math.isfinite(self.sigma), "sigma", self.sigma, "must be > 0")
+        _check(
+            int(self.window) == self.window and self.window >= 2,
+            "window",
+            self.window,
+            "must be an integer >= 2",
+        )
+        _check(self.threshold_multiple > 0, "threshold_multiple", self.threshold_multiple, "must be > 0")
+        _check(
+            self.threshold_absolute is None or self.threshold_absolute > 0,
+            "threshold_absolute",
+            self.threshold_absolute,
+            "must be > 0",
+        )
+        _check(0 < self.hysteresis <= 1, "hysteresis", self.hysteresis, "must be in (0, 1]")
+        _check(self.readmit_hold_s >= 0, "readmit_hold_s", self.readmit_hold_s, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """Everything the FDI engine needs besides the data.
+
+    Attributes
+    ----------
+    tas, alpha, beta : VariableConfig
+        Per monitored variable.
+    attitude_sigma_rad : float
+        Noise of the phi/theta measurements (ATTITUDE), rad.
+    accel_sigma_m_s2, gyro_sigma_rad_s : float
+        Per-sample IMU noise (the diagonal of Q), as Lu et al. use for this method at 100 Hz.
+    initial_sigma : tuple of 5 floats
+        Initial state standard deviations (m/s, rad x4): P0 = diag(initial_sigma**2).
+    v_min_m_s : float
+        Airspeed floor of the kinematics (no division by zero near V = 0).
+    gap_s : float
+        An IMU step longer than this (or a time going back) is a ``data_gap``: the filter restarts.
+    default_latitude_deg, default_altitude_m : float
+        Where the source gives no position, gravity is WGS-84 normal gravity here.
+    """
+
+    tas: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=0.1))
+    alpha: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
+    beta: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
+    attitude_sigma_rad: float = math.radians(0.1)
+    accel_sigma_m_s2: float = 0.01
+    gyro_sigma_rad_s: float = math.radians(0.01)
+    initial_sigma: tuple[float, float, float, float, float] = (
+        2.0,
+        math.radians(2.0),
+        math.radians(2.0),
+        math.radians(2.0),
+        math.radians(2.0),
+    )
+    v_min_m_s: float = 1.0
+    gap_s: float = 0.5
+    default_latitude_deg: float = 45.0
+    default_altitude_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("attitude_sigma_rad", "accel_sigma_m_s2", "gyro_sigma_rad_s", "v_min_m_s", "gap_s"):
+            value = getattr(self, name)
+            _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        _check(
+            len(self.initial_sigma) == 5 and all(s > 0 for s in self.initial_sigma),
+            "initial_sigma",
+            self.initial_sigma,
+            "must be 5 values > 0",
+        )
+        _check(
+            -90 <= self.default_latitude_deg <= 90,
+            "default_latitude_deg",
+            self.default_latitude_deg,
+            "is not a latitude",
+        )
+
+    def variable(self, name: str) -> VariableConfig:
+        """The :class:`VariableConfig` of ``tas``, ``alpha`` or ``beta``."""
+        return getattr(self, name)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict (for the JSON report)."""
+        return dataclasses.asdict(self)
+
+
+def _check(ok: bool, key: str, value: object, why: str) -> None:
+    if not ok:
+        raise ConfigError(f"invalid value for '{key}': {value!r} {why}")
+
+
+def config_from_mapping(table: Mapping[str, Any], base: EngineConfig | None = None) -> EngineConfig:
+    """Build an :class:`EngineConfig` from a parsed TOML table, on top of ``base`` (the defaults).
+
+    Raises
+    ------
+    ConfigError
+        On an unknown key or an invalid value, naming the key (``alpha.window``).
+    """
+    base = base or EngineConfig()
+    engine_fields = {f.name for f in dataclasses.fields(EngineConfig)}
+    var_fields = {f.name for f in dataclasses.fields(VariableConfig)}
+    changes: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in engine_fields:
+            raise ConfigError(f"unknown configuration key '{key}'")
+        if key in MONITORED:
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"invalid value for '{key}': expected a table")
+            for sub in value:
+                if sub not in var_fields:
+                    raise ConfigError(f"unknown configuration key '{key}.{sub}'")
+            try:
+                changes[key] = dataclasses.replace(getattr(base, key), **dict(value))
+            except ConfigError as exc:
+                raise ConfigError(str(exc).replace("'", f"'{key}.", 1)) from None
+            except TypeError as exc:
+                raise ConfigError(f"invalid value in '{key}': {exc}") from None
+        else:
+            changes[key] = tuple(value) if key == "initial_sigma" else value
+    try:
+        return dataclasses.replace(base, **changes)
+    except TypeError as exc:
+        raise ConfigError(f"invalid configuration: {exc}") from None

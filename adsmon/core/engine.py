@@ -1,0 +1,207 @@
+"""The FDI engine: batches of IMU steps in, estimates, MSEs, isolations and events out.
+
+:class:`FdiEngine` is the paper's adaptive EKF (MSE-weighted fusion, isolation, re-admission).
+:class:`PlainEkf` is the paper's Fig. 3a baseline: every probe a separate measurement with equal R.
+Both run the compiled kernel of :mod:`adsmon.core.kernel`; the state persists between calls, so a
+log can be fed in chunks and a live link one step at a time. No I/O happens here.
+
+Example
+-------
+>>> engine = FdiEngine(ProbeLayout((3, 3, 3)))            # doctest: +SKIP
+>>> out = engine.run(batch)                                # doctest: +SKIP
+>>> [e.kind for e in out.events]                           # doctest: +SKIP
+['isolated', 'isolated']
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from . import kernel
+from .config import MONITORED, EngineConfig
+from .types import EVENT_KINDS, Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
+
+COUNT_NAMES = (
+    "rejected_imu",
+    "rejected_air",
+    "rejected_attitude",
+    "gaps",
+    "filter_resets",
+    "steps_before_init",
+    "air_used",
+    "attitude_used",
+)
+_EVENT_BUFFER = 4096
+
+
+class Method(Protocol):
+    """What every FDI method offers (the adaptive EKF and the baselines)."""
+
+    name: str
+    layout: ProbeLayout
+
+    def run(self, batch: StepBatch) -> StepOutputs:
+        """Process consecutive steps; state carries over to the next call."""
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Samples used and rejected so far."""
+
+
+def decode_events(layout: ProbeLayout, t, kind, var, col) -> list[tuple[float, str, str, int]]:
+    """Kernel event codes to ``(t, kind, variable, probe number)``."""
+    out = []
+    numbers = layout.probe_number
+    for ti, ki, vi, ci in zip(t, kind, var, col):
+        variable = MONITORED[vi] if vi >= 0 else ""
+        probe = int(numbers[ci]) if ci >= 0 and ki in (kernel.EV_ISOLATED, kernel.EV_READMITTED) else 0
+        out.append((float(ti), EVENT_KINDS[ki], variable, probe))
+    return out
+
+
+class FdiEngine:
+    """Adaptive EKF of Van Eykeren & Chu (equations 12-30) for any number of probes per variable.
+
+    Parameters
+    ----------
+    layout : ProbeLayout
+        Probes per variable. At least one airspeed probe is needed; alpha and beta without probes
+        are not observed and coast on the kinematics.
+    config : EngineConfig
+    """
+
+    name = "adaptive-ekf"
+    _mode = kernel.MODE_ADAPTIVE
+
+    def __init__(self, layout: ProbeLayout, config: EngineConfig | None = None) -> None:
+        if layout.counts[0] < 1:
+            raise ValueError("the five-state model needs at least one airspeed probe")
+        self.layout = layout
+        self.config = config or EngineConfig()
+        cfg = self.config
+        var = layout.variable_index
+        per_probe = [cfg.variable(MONITORED[v]) for v in var]
+        self._var_of_probe = var
+        self._n_per_var = np.asarray(layout.counts, dtype=np.int64)
+        self._r_probe = np.array([c.sigma**2 for c in per_probe])
+        self._window = np.array([c.window for c in per_probe], dtype=np.int64)
+        self._thr_mult = np.array([c.threshold_multiple for c in per_probe])
+        self._thr_abs = np.array([c.threshold_absolute or 0.0 for c in per_probe])
+        self._hysteresis = np.array([c.hysteresis for c in per_probe])
+        self._hold = np.array([c.readmit_hold_s for c in per_probe])
+        self._r_att = np.full(2, cfg.attitude_sigma_rad**2)
+        self._q_diag = np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
+        self._p0_diag = np.asarray(cfg.initial_sigma, dtype=float) ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next step starts a new flight."""
+        n = self.layout.n_probes
+        self.x = np.zeros(5)
+        self.P = np.diag(self._p0_diag)
+        self._u_prev = np.full(6, np.nan)
+        self._scal = np.array([np.nan, 0.0, -np.inf])
+        self._ring = np.zeros((n, int(self._window.max(initial=2))))
+        self._ring_pos = np.zeros(n, dtype=np.int64)
+        self._ring_cnt = np.zeros(n, dtype=np.int64)
+        self._ring_sum = np.zeros(n)
+        self._ring_pushes = np.zeros(n, dtype=np.int64)
+        self.isolated = np.zeros(n, dtype=np.bool_)
+        self._below_since = np.full(n, np.nan)
+        self._lost = np.zeros(3, dtype=np.bool_)
+        self._last_z = np.full(n, np.nan)
+        self._last_att = np.full(2, np.nan)
+        self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
+        self._ev = (
+            np.empty(_EVENT_BUFFER),
+            np.empty(_EVENT_BUFFER, dtype=np.int64),
+            np.empty(_EVENT_BUFFER, dtype=np.int64),
+            np.empty(_EVENT_BUFFER, dtype=np.int64),
+            np.empty(_EVENT_BUFFER),
+            np.empty(_EVENT_BUFFER),
+            np.zeros(1, dtype=np.int64),
+        )
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
+        return {name: int(c) for name, c in zip(COUNT_NAMES, self._counts)}
+
+    def run(self, batch: StepBatch) -> StepOutputs:
+        """Process the steps of ``batch`` (shape checks, then the compiled kernel)."""
+        if batch.probes.shape[1] != self.layout.n_probes:
+            raise ValueError(
+                f"batch has {batch.probes.shape[1]} probe columns, the layout {self.layout.n_probes}"
+            )
+        out = empty_outputs(batch.t, self.layout.n_probes)
+        start = 0
+        while start < len(batch):
+            done = kernel.run_steps(
+                self._mode,
+                batch.t[start:],
+                batch.imu[start:],
+                batch.attitude[start:],
+                batch.attitude_fresh[start:],
+                batch.probes[start:],
+                batch.probes_fresh[start:],
+                batch.gravity[start:],
+                self._var_of_probe,
+                self._n_per_var,
+                self._r_probe,
+                self._window,
+                self._thr_mult,
+                self._thr_abs,
+                self._hysteresis,
+                self._hold,
+                self._r_att,
+                self._q_diag,
+                self._p0_diag,
+                self.config.v_min_m_s,
+                self.config.gap_s,
+                self.x,
+                self.P,
+                self._u_prev,
+                self._scal,
+                self._ring,
+                self._ring_pos,
+                self._ring_cnt,
+                self._ring_sum,
+                self._ring_pushes,
+                self.isolated,
+                self._below_since,
+                self._lost,
+                self._last_z,
+                self._last_att,
+                self._counts,
+                out.state[start:],
+                out.fused[start:],
+                out.innovation[start:],
+                out.mse[start:],
+                out.threshold[start:],
+                out.weight[start:],
+                out.isolated[start:],
+                *self._ev,
+            )
+            out.events.extend(self._drain_events())
+            start += done
+        return out
+
+    def _drain_events(self) -> list[Event]:
+        ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_n = self._ev
+        m = int(ev_n[0])
+        decoded = decode_events(self.layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
+        events = [
+            Event(t=t, kind=kind, variable=var, probe=probe, mse=float(ev_mse[i]), threshold=float(ev_thr[i]))
+            for i, (t, kind, var, probe) in enumerate(decoded)
+        ]
+        ev_n[0] = 0
+        return events
+
+
+class PlainEkf(FdiEngine):
+    """Baseline (b), the paper's Fig. 3a: each probe a separate measurement, equal R, no isolation."""
+
+    name = "plain-ekf"
+    _mode = kernel.MODE_PLAIN

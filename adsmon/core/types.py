@@ -1,0 +1,223 @@
+"""The data the engine consumes and produces, as columnar numpy arrays.
+
+One *step* is one IMU sample. Air data and attitude that arrived since the previous IMU sample are
+attached to the step as *fresh* values; a value is used once and never again (no stale updates).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import MONITORED
+
+EVENT_KINDS = (
+    "isolated",
+    "readmitted",
+    "variable_lost",
+    "variable_restored",
+    "data_gap",
+    "rejected_input",
+    "filter_reset",
+)
+#: Event kind -> integer code used by the compiled kernel.
+EVENT_CODE = {kind: code for code, kind in enumerate(EVENT_KINDS)}
+
+
+@dataclass(frozen=True)
+class ProbeLayout:
+    """How many probes each monitored variable has; probes are columns ordered tas.., alpha.., beta...
+
+    Attributes
+    ----------
+    counts : tuple of 3 ints
+        Probes of ``tas``, ``alpha``, ``beta`` (0 means the variable is not monitored).
+    """
+
+    counts: tuple[int, int, int] = (3, 3, 3)
+
+    def __post_init__(self) -> None:
+        if len(self.counts) != 3 or any(c < 0 for c in self.counts):
+            raise ValueError(f"probe counts must be 3 non-negative integers, got {self.counts!r}")
+
+    @property
+    def n_probes(self) -> int:
+        """Total number of probe columns."""
+        return int(sum(self.counts))
+
+    @property
+    def variable_index(self) -> np.ndarray:
+        """Variable (0 tas, 1 alpha, 2 beta) of each probe column, shape (n_probes,)."""
+        return np.repeat(np.arange(3), self.counts).astype(np.int64)
+
+    @property
+    def probe_number(self) -> np.ndarray:
+        """Probe number within its variable, from 1, shape (n_probes,)."""
+        return np.concatenate([np.arange(1, c + 1) for c in self.counts]).astype(np.int64)
+
+    def column(self, variable: str, probe: int) -> int:
+        """Column of probe ``probe`` (from 1) of ``variable``."""
+        v = MONITORED.index(variable)
+        if not 1 <= probe <= self.counts[v]:
+            raise KeyError(f"{variable} has no probe {probe}")
+        return int(sum(self.counts[:v]) + probe - 1)
+
+    def label(self, column: int) -> tuple[str, int]:
+        """``(variable, probe number)`` of a column."""
+        return MONITORED[int(self.variable_index[column])], int(self.probe_number[column])
+
+    @property
+    def monitored(self) -> tuple[str, ...]:
+        """Names of the variables that have at least one probe."""
+        return tuple(name for name, c in zip(MONITORED, self.counts) if c > 0)
+
+
+@dataclass
+class StepBatch:
+    """A run of consecutive IMU steps.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Source clock, s; increasing (a jump back or a gap becomes a ``data_gap`` event).
+    imu : ndarray, shape (n, 6)
+        ``[Ax, Ay, Az, p, q, r]``: specific force (m/s^2, FRD) and body rates (rad/s).
+    attitude : ndarray, shape (n, 2)
+        ``[phi, theta]``, rad; read only where ``attitude_fresh``.
+    attitude_fresh : ndarray of bool, shape (n,)
+    probes : ndarray, shape (n, n_probes)
+        Probe readings in SI (m/s, rad), columns as :class:`ProbeLayout`; read only where fresh.
+    probes_fresh : ndarray of bool, shape (n, n_probes)
+    gravity : ndarray, shape (n,)
+        Local gravity, m/s^2 (see :func:`adsmon.core.gravity.normal_gravity`).
+    """
+
+    t: np.ndarray
+    imu: np.ndarray
+    attitude: np.ndarray
+    attitude_fresh: np.ndarray
+    probes: np.ndarray
+    probes_fresh: np.ndarray
+    gravity: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        self.t = np.ascontiguousarray(self.t, dtype=np.float64)
+        self.imu = np.ascontiguousarray(self.imu, dtype=np.float64).reshape(n, 6)
+        self.attitude = np.ascontiguousarray(self.attitude, dtype=np.float64).reshape(n, 2)
+        self.attitude_fresh = np.ascontiguousarray(self.attitude_fresh, dtype=np.bool_).reshape(n)
+        self.probes = np.ascontiguousarray(self.probes, dtype=np.float64).reshape(n, -1)
+        self.probes_fresh = np.ascontiguousarray(self.probes_fresh, dtype=np.bool_).reshape(self.probes.shape)
+        self.gravity = np.ascontiguousarray(np.broadcast_to(self.gravity, (n,)), dtype=np.float64)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def slice(self, start: int, stop: int) -> StepBatch:
+        """Steps ``start:stop`` as a new batch (views)."""
+        s = np.s_[start:stop]
+        return StepBatch(
+            self.t[s],
+            self.imu[s],
+            self.attitude[s],
+            self.attitude_fresh[s],
+            self.probes[s],
+            self.probes_fresh[s],
+            self.gravity[s],
+        )
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the monitor decided or noticed (see DESIGN.md for the kinds).
+
+    ``probe`` is the probe number from 1 (0 where the event is about a variable or the filter);
+    ``variable`` is empty for filter-wide events. ``mse`` and ``threshold`` are SI squared.
+    """
+
+    t: float
+    kind: str
+    variable: str = ""
+    probe: int = 0
+    mse: float = float("nan")
+    threshold: float = float("nan")
+
+    def as_dict(self) -> dict:
+        """JSON-ready dict; NaN fields are left out."""
+        out: dict = {"t": round(self.t, 6), "kind": self.kind}
+        if self.variable:
+            out["variable"] = self.variable
+        if self.probe:
+            out["probe"] = self.probe
+        for key in ("mse", "threshold"):
+            value = getattr(self, key)
+            if np.isfinite(value):
+                out[key] = float(f"{value:.6g}")
+        return out
+
+
+@dataclass
+class StepOutputs:
+    """What the engine produced for a batch (NaN before the filter is initialised).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+    state : ndarray, shape (n, 5)
+        Posterior estimate ``[V_TAS, alpha, beta, phi, theta]``.
+    fused : ndarray, shape (n, 3)
+        Consolidated measurement of tas/alpha/beta (eq. 30) where one was formed this step, else NaN.
+    innovation : ndarray, shape (n, n_probes)
+        Probe minus predicted output where the probe was fresh, else NaN.
+    mse : ndarray, shape (n, n_probes)
+        Windowed innovation mean square (eq. 29).
+    threshold : ndarray, shape (n, n_probes)
+        Isolation threshold T.
+    weight : ndarray, shape (n, n_probes)
+        Fusion weight (0 for isolated or absent probes; the weights of a variable add to 1).
+    isolated : ndarray of bool, shape (n, n_probes)
+    events : list of Event
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    fused: np.ndarray
+    innovation: np.ndarray
+    mse: np.ndarray
+    threshold: np.ndarray
+    weight: np.ndarray
+    isolated: np.ndarray
+    events: list[Event]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def empty_outputs(t: np.ndarray, n_probes: int) -> StepOutputs:
+    """NaN-filled outputs for ``len(t)`` steps."""
+    n = len(t)
+
+    def nan(*shape: int) -> np.ndarray:
+        return np.full(shape, np.nan)
+
+    return StepOutputs(
+        t=np.asarray(t, dtype=float).copy(),
+        state=nan(n, 5),
+        fused=nan(n, 3),
+        innovation=nan(n, n_probes),
+        mse=nan(n, n_probes),
+        threshold=nan(n, n_probes),
+        weight=np.zeros((n, n_probes)),
+        isolated=np.zeros((n, n_probes), dtype=np.bool_),
+        events=[],
+    )
+
+
+def concat_outputs(parts: list[StepOutputs]) -> StepOutputs:
+    """Join the outputs of consecutive batches."""
+    if len(parts) == 1:
+        return parts[0]
+    names = ("t", "state", "fused", "innovation", "mse", "threshold", "weight", "isolated")
+    joined = {name: np.concatenate([getattr(p, name) for p in parts]) for name in names}
+    return StepOutputs(**joined, events=[e for p in parts for e in p.events])

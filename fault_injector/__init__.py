@@ -1,0 +1,1 @@
+"""fault_injector: triplex emulation and probe faults for adsmon (knows nothing of the filter)."""

@@ -1,0 +1,56 @@
+"""The compiled kernel and the readable numpy reference agree to 1e-9 (state, MSE, weights, events)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adsmon.core import kernel
+from adsmon.core.engine import FdiEngine, PlainEkf
+from adsmon.core.reference import ReferenceEngine, discretise
+from adsmon.core.types import ProbeLayout
+from adsmon.synthetic import SensorNoise, flight_batch, pitch_manoeuvre
+
+LAYOUT = ProbeLayout((3, 3, 3))
+
+
+def faulty_batch():
+    noise = SensorNoise(air_every=2, attitude_every=4)
+    batch, _ = flight_batch(pitch_manoeuvre(), 24.0, noise=noise, seed=4)
+    t = batch.t
+    a1, a2 = LAYOUT.column("alpha", 1), LAYOUT.column("alpha", 2)
+    ramp = np.clip((t - 8.0) * 0.05, 0, 0.1) * (t < 16.0)
+    batch.probes[:, a1] += ramp
+    batch.probes[:, a2] += ramp
+    batch.probes[(t > 5) & (t < 9), LAYOUT.column("tas", 3)] += 2.0
+    batch.probes[1200, 0] = np.nan
+    return batch
+
+
+@pytest.mark.parametrize("plain", [False, True], ids=["adaptive", "plain"])
+def test_kernel_equals_reference(plain):
+    batch = faulty_batch()
+    fast = (PlainEkf if plain else FdiEngine)(LAYOUT).run(batch)
+    slow = ReferenceEngine(LAYOUT, plain=plain).run(batch)
+    for name in ("state", "fused", "innovation", "mse", "threshold", "weight"):
+        np.testing.assert_allclose(
+            getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
+        )
+    np.testing.assert_array_equal(fast.isolated, slow.isolated)
+    assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
+        (e.t, e.kind, e.variable, e.probe) for e in slow.events
+    ]
+    if not plain:
+        assert {("alpha", 1), ("alpha", 2), ("tas", 3)} <= {(e.variable, e.probe) for e in fast.events}
+
+
+@pytest.mark.parametrize("dt", [1e-3, 0.01, 0.2, 3.0])
+def test_series_transition_matches_expm(dt):
+    rng = np.random.default_rng(1)
+    F = rng.normal(size=(5, 5))
+    G = rng.normal(size=(5, 6))
+    Phi, Psi = np.empty((5, 5)), np.empty((5, 5))
+    kernel.transition(F, dt, Phi, Psi, np.empty((5, 5)), np.empty((5, 5)))
+    Phi_ref, Gamma_ref = discretise(F, G, dt)
+    np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(Psi @ G, Gamma_ref, rtol=1e-11, atol=1e-12)
