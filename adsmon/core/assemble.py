@@ -1,0 +1,273 @@
+"""From a :class:`~adsmon.core.recording.Recording` to engine steps: choose, convert, align, count.
+
+- One step per sample of the chosen IMU (configurable by label; default the first IMU seen).
+- Probes per variable: the channels of the best priority present (see ``recording``); true
+  airspeed from ``tas`` channels, else from ``eas`` channels converted with, in this order, the
+  autopilot's own EAS2TAS, the logged static pressure and temperature, the ISA at the logged
+  altitude, or the ISA at sea level (the choice is reported).
+- Each channel is sorted by time (out-of-order storage, as in some ULog files); a repeated time
+  stamp is dropped and counted.
+- An air-data or attitude sample is attached to the first IMU step at or after it, if that step is
+  at most ``max_age_s`` later; the rest are counted as dropped, by reason.
+- Gravity per step: WGS-84 normal gravity at the logged position, else the configured default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import MONITORED, EngineConfig
+from .gravity import normal_gravity
+from .recording import Channel, Recording
+from .types import ProbeLayout, StepBatch
+
+#: ISA sea-level density (kg/m^3), gas constant of air (J/(kg K)), troposphere lapse rate (K/m).
+RHO0 = 1.225
+R_AIR = 287.05287
+LAPSE = 0.0065
+T0 = 288.15
+P0 = 101325.0
+SAME_INSTANT_S = 1e-6
+
+
+class NotMonitorable(ValueError):
+    """The recording lacks what the engine needs (the message says what is missing)."""
+
+
+@dataclass(frozen=True)
+class AssemblyOptions:
+    """Choices a user can make about which data to use.
+
+    Attributes
+    ----------
+    imu : str or None
+        Label of the IMU channel to use (``RAW_IMU[0]``, ``IMU[1]``, ``sensor_combined``); None: the first.
+    max_age_s : float
+        Longest wait from an air-data/attitude sample to the IMU step that uses it.
+    eas_to_tas : str
+        ``auto``, ``e2t``, ``pressure``, ``isa`` or ``none`` (take EAS as TAS).
+    """
+
+    imu: str | None = None
+    max_age_s: float = 0.5
+    eas_to_tas: str = "auto"
+
+
+@dataclass
+class Assembly:
+    """Engine-ready steps and what was chosen to make them."""
+
+    batch: StepBatch
+    layout: ProbeLayout
+    probe_labels: dict[str, list[str]]
+    imu_label: str
+    attitude_label: str
+    airspeed_conversion: str
+    counts: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    unused_channels: list[str] = field(default_factory=list)
+
+
+def isa_density(altitude_m: np.ndarray) -> np.ndarray:
+    """ISA density (kg/m^3) in the troposphere (and an isothermal layer above 11 km)."""
+    h = np.minimum(np.asarray(altitude_m, dtype=float), 11000.0)
+    temp = T0 - LAPSE * h
+    p = P0 * (temp / T0) ** 5.25588
+    rho = p / (R_AIR * temp)
+    above = np.asarray(altitude_m, dtype=float) - 11000.0
+    return np.where(above > 0, rho * np.exp(-np.maximum(above, 0) / 6341.6), rho)
+
+
+def hold(t_src: np.ndarray, v_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """Zero-order hold: the latest source value at or before each query time (the first before it)."""
+    idx = np.searchsorted(t_src, t_query, side="right") - 1
+    return v_src[np.clip(idx, 0, len(t_src) - 1)]
+
+
+def _clean(channel: Channel, counts: dict[str, int]) -> Channel:
+    """Sorted by time, repeated stamps dropped (counted)."""
+    t, v = channel.t, channel.values
+    kind = "air" if channel.kind in ("tas", "eas", "alpha", "beta") else channel.kind
+    finite_t = np.isfinite(t)
+    if not finite_t.all():
+        counts[f"dropped_{kind}_no_time"] = counts.get(f"dropped_{kind}_no_time", 0) + int((~finite_t).sum())
+        t, v = t[finite_t], v[finite_t]
+    if np.any(np.diff(t) < 0):
+        order = np.argsort(t, kind="stable")
+        counts[f"reordered_{kind}"] = counts.get(f"reordered_{kind}", 0) + int(np.sum(order != np.arange(len(t))))
+        t, v = t[order], v[order]
+    keep = np.ones(len(t), dtype=bool)
+    keep[1:] = np.diff(t) > 0
+    if not keep.all():
+        counts[f"dropped_{kind}_repeated_time"] = counts.get(f"dropped_{kind}_repeated_time", 0) + int((~keep).sum())
+        t, v = t[keep], v[keep]
+    return Channel(channel.kind, channel.label, t, v, channel.priority, channel.estimated)
+
+
+def _attach(
+    t_steps: np.ndarray, t_samples: np.ndarray, max_age_s: float, counts: dict[str, int], what: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step index for each sample (first step at or after it) and which samples are used."""
+    # A microsecond of slack: the same instant stamped in ms and in us differs by rounding.
+    idx = np.searchsorted(t_steps, t_samples - SAME_INSTANT_S, side="left")
+    inside = idx < len(t_steps)
+    ok = inside.copy()
+    ok[inside] = t_steps[idx[inside]] - t_samples[inside] <= max_age_s
+    n_after = int((~inside).sum())
+    n_stale = int((inside & ~ok).sum())
+    # Several samples before one step: the last one is used, the others are superseded.
+    used = ok.copy()
+    sel = np.flatnonzero(ok)
+    if len(sel) > 1:
+        later_same = idx[sel][:-1] == idx[sel][1:]
+        used[sel[:-1][later_same]] = False
+    n_superseded = int(ok.sum() - used.sum())
+    for reason, n in (("after_last_imu", n_after), ("no_imu_step", n_stale), ("superseded", n_superseded)):
+        if n:
+            key = f"dropped_{what}_{reason}"
+            counts[key] = counts.get(key, 0) + n
+    return idx[used], used
+
+
+def _conversion(rec: Recording, options: AssemblyOptions) -> tuple[str, Channel | None]:
+    order = {"auto": ("e2t", "pressure", "isa"), "e2t": ("e2t",), "pressure": ("pressure",), "isa": ("isa",)}
+    if options.eas_to_tas == "none":
+        return "none", None
+    if options.eas_to_tas not in order:
+        raise NotMonitorable(f"unknown EAS to TAS conversion '{options.eas_to_tas}'")
+    for method in order[options.eas_to_tas]:
+        kind = {"e2t": "eas2tas", "pressure": "pressure", "isa": "position"}[method]
+        found = rec.of_kind(kind)
+        if found:
+            return method, found[0]
+    return "isa-sea-level", None
+
+
+def _eas_to_tas_ratio(method: str, source: Channel | None, t: np.ndarray) -> np.ndarray:
+    if source is None:
+        return np.ones(len(t))
+    if method == "e2t":
+        return hold(source.t, source.values[:, 0], t)
+    if method == "pressure":
+        p = hold(source.t, source.values[:, 0], t)
+        temp = hold(source.t, source.values[:, 1], t)
+        return np.sqrt(RHO0 / (p / (R_AIR * temp)))
+    alt = hold(source.t, source.values[:, 1], t)
+    return np.sqrt(RHO0 / isa_density(alt))
+
+
+def assemble(
+    rec: Recording, config: EngineConfig | None = None, options: AssemblyOptions | None = None
+) -> Assembly:
+    """Build engine steps from a recording.
+
+    Raises
+    ------
+    NotMonitorable
+        No IMU, no attitude or no airspeed in the recording (one line saying what is missing).
+    """
+    config = config or EngineConfig()
+    options = options or AssemblyOptions()
+    counts: dict[str, int] = {}
+    notes: list[str] = []
+    imus = rec.of_kind("imu")
+    if not imus:
+        raise NotMonitorable(f"{rec.source}: no IMU data (RAW_IMU, SCALED_IMU*, HIGHRES_IMU, IMU, sensor_combined)")
+    imus_in_order = [c for c in rec.channels if c.kind == "imu" and len(c)]
+    if options.imu is not None:
+        chosen = [c for c in imus if c.label == options.imu]
+        if not chosen:
+            have = ", ".join(c.label for c in imus)
+            raise NotMonitorable(f"{rec.source}: no IMU '{options.imu}' (the log has: {have})")
+        imu = chosen[0]
+    else:
+        imu = imus_in_order[0]
+    imu = _clean(imu, counts)
+    attitudes = rec.of_kind("attitude")
+    if not attitudes:
+        raise NotMonitorable(f"{rec.source}: no attitude data (ATTITUDE, ATT, vehicle_attitude)")
+    counts["attitude"] = len(attitudes[0])
+    attitude = _clean(attitudes[0], counts)
+
+    t = imu.t
+    n = len(t)
+    columns: list[np.ndarray] = []
+    fresh_cols: list[np.ndarray] = []
+    labels: dict[str, list[str]] = {v: [] for v in MONITORED}
+    used_labels = {imu.label, attitude.label}
+    method, conv_source = _conversion(rec, options)
+    conversion = "not needed (true airspeed logged)"
+    for variable in MONITORED:
+        candidates = rec.of_kind(variable)
+        converted = False
+        if variable == "tas" and not candidates:
+            candidates = rec.of_kind("eas")
+            converted = True
+        if not candidates:
+            continue
+        best = candidates[0].priority
+        for channel in (c for c in candidates if c.priority == best):
+            counts["air"] = counts.get("air", 0) + len(channel)
+            channel = _clean(channel, counts)
+            value = channel.values[:, 0]
+            if converted:
+                value = value * _eas_to_tas_ratio(method, conv_source, channel.t)
+                conversion = method + (f" ({conv_source.label})" if conv_source is not None else "")
+            note = f"{variable} from {channel.label} is the autopilot's estimate, not a vane"
+            if channel.estimated and note not in notes:
+                notes.append(note)
+            idx, used = _attach(t, channel.t, options.max_age_s, counts, "air")
+            col = np.full(n, np.nan)
+            fresh = np.zeros(n, dtype=bool)
+            col[idx] = value[used]
+            fresh[idx] = True
+            columns.append(col)
+            fresh_cols.append(fresh)
+            labels[variable].append(channel.label)
+            used_labels.add(channel.label)
+    if not labels["tas"]:
+        raise NotMonitorable(f"{rec.source}: no airspeed data (VFR_HUD, AIRSPEED, NAMED_VALUE_FLOAT TASn, ARSP, airspeed)")
+    if conversion.startswith("isa-sea-level"):
+        notes.append("no EAS2TAS, pressure or altitude in the log: EAS taken as TAS at ISA sea level")
+
+    att_idx, att_used = _attach(t, attitude.t, options.max_age_s, counts, "attitude")
+    att = np.full((n, 2), np.nan)
+    att_fresh = np.zeros(n, dtype=bool)
+    att[att_idx] = attitude.values[att_used]
+    att_fresh[att_idx] = True
+
+    positions = rec.of_kind("position")
+    if positions:
+        pos = _clean(positions[0], counts)
+        gravity = normal_gravity(hold(pos.t, pos.values[:, 0], t), hold(pos.t, pos.values[:, 1], t))
+        used_labels.add(pos.label)
+    else:
+        gravity = np.full(
+            n, float(normal_gravity(np.radians(config.default_latitude_deg), config.default_altitude_m))
+        )
+        notes.append(
+            f"no position in the log: gravity at the default {config.default_latitude_deg} deg, "
+            f"{config.default_altitude_m} m"
+        )
+    if conv_source is not None and conversion != "none":
+        used_labels.add(conv_source.label)
+
+    counts["imu"] = n
+    layout = ProbeLayout(tuple(len(labels[v]) for v in MONITORED))
+    probes = np.stack(columns, axis=1)
+    fresh = np.stack(fresh_cols, axis=1)
+    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity)
+    unused = sorted({c.label for c in rec.channels} - used_labels)
+    return Assembly(
+        batch=batch,
+        layout=layout,
+        probe_labels=labels,
+        imu_label=imu.label,
+        attitude_label=attitude.label,
+        airspeed_conversion=conversion,
+        counts=counts,
+        notes=notes,
+        unused_channels=unused,
+    )

@@ -1,0 +1,155 @@
+"""MAVLink transport: telemetry logs (.tlog) and live links, through pymavlink.
+
+Connection strings are pymavlink's, as MAVProxy and mavlogdump accept them: ``udpin:0.0.0.0:14550``,
+``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device (``/dev/ttyUSB0``,
+with a baud rate). Message meaning is in :mod:`adsmon.sources.adapter`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from pymavlink import mavutil
+
+from ..core.recording import ChannelCollector, Recording
+from .adapter import MAVLINK_TYPES, MavlinkAdapter
+from .errors import SourceError
+
+#: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
+MAX_CONSECUTIVE_ERRORS = 1000
+READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
+
+
+def read_tlog(path: str | Path) -> Recording:
+    """Read a MAVLink telemetry log into channels (only the message types the adapter needs)."""
+    path = Path(path)
+    counts: dict[str, int] = {}
+    collector = ChannelCollector()
+    adapter = MavlinkAdapter(collector, counts)
+    try:
+        log = mavutil.mavlogfile(str(path), robust_parsing=True)
+    except OSError as exc:
+        raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    errors = 0
+    types = set(READ_TYPES)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            while True:
+                try:
+                    msg = log.recv_match(type=types)
+                except Exception:  # noqa: BLE001 - pymavlink raises many kinds on corrupt bytes
+                    errors += 1
+                    counts["parse_errors"] = counts.get("parse_errors", 0) + 1
+                    if errors >= MAX_CONSECUTIVE_ERRORS:
+                        break
+                    continue
+                if msg is None:
+                    break
+                errors = 0
+                adapter.feed(msg)
+    finally:
+        log.close()
+    notes = []
+    if counts.get("bad_data"):
+        notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
+    return Recording(str(path), "tlog", collector.channels(), counts, notes)
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something that happened to a live link (not a message).
+
+    ``kind`` is ``data_gap`` (nothing received for ``quiet_s``), ``reopened`` or ``open_failed``;
+    ``wall_s`` is the local wall clock (s), ``detail`` a one-line explanation.
+    """
+
+    kind: str
+    wall_s: float
+    detail: str = ""
+
+
+class LiveLink:
+    """A live MAVLink link that survives going quiet and dropping.
+
+    Parameters
+    ----------
+    connection : str
+        A pymavlink connection string.
+    baud : int
+        For serial devices.
+    quiet_s : float
+        Nothing received for this long is a ``data_gap``; stream links (TCP, serial) are then
+        closed and re-opened (UDP sockets stay open: a restarted sender simply sends again).
+    reopen_s : float
+        Wait between attempts to re-open.
+    """
+
+    def __init__(self, connection: str, baud: int = 57600, quiet_s: float = 2.0, reopen_s: float = 0.5) -> None:
+        self.connection = connection
+        self.baud = baud
+        self.quiet_s = quiet_s
+        self.reopen_s = reopen_s
+        self._conn = None
+        self._datagram = connection.startswith(("udp", "udpin", "udpout", "udpbcast"))
+
+    def open(self) -> None:
+        """Open (or re-open) the link; raises SourceError with one line on failure."""
+        self.close()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                kwargs = {"baud": self.baud, "source_system": 255, "robust_parsing": True}
+                if self.connection.startswith("tcp:"):
+                    kwargs.update(retries=0)
+                self._conn = mavutil.mavlink_connection(self.connection, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - sockets and serial ports fail in many ways
+            raise SourceError(f"{self.connection}: cannot open link: {exc}") from None
+
+    def close(self) -> None:
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.close()
+            self._conn = None
+
+    @property
+    def connection_object(self):
+        """The pymavlink connection (for sending alerts back on the link)."""
+        return self._conn
+
+    def messages(self, should_stop: Callable[[], bool] = lambda: False) -> Iterator:
+        """Yield pymavlink messages and :class:`LinkEvent` until ``should_stop()`` is true."""
+        last_rx = time.monotonic()
+        quiet_reported = False
+        while not should_stop():
+            if self._conn is None:
+                try:
+                    self.open()
+                    yield LinkEvent("reopened", time.time(), self.connection)
+                except SourceError as exc:
+                    yield LinkEvent("open_failed", time.time(), str(exc))
+                    time.sleep(self.reopen_s)
+                    continue
+            try:
+                with contextlib.redirect_stdout(io.StringIO()):
+                    msg = self._conn.recv_match(blocking=True, timeout=0.05)
+            except Exception as exc:  # noqa: BLE001 - a dropped stream link
+                yield LinkEvent("data_gap", time.time(), f"{self.connection}: link lost: {exc}")
+                quiet_reported = True
+                self.close()
+                time.sleep(self.reopen_s)
+                continue
+            now = time.monotonic()
+            if msg is None:
+                if not quiet_reported and now - last_rx > self.quiet_s:
+                    quiet_reported = True
+                    yield LinkEvent("data_gap", time.time(), f"{self.connection}: nothing for {self.quiet_s:g} s")
+                    if not self._datagram:
+                        self.close()
+                continue
+            last_rx = now
+            quiet_reported = False
+            yield msg

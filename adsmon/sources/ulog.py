@@ -1,0 +1,35 @@
+"""PX4 ULog files through pyulog; only the topics the adapter needs are decoded."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+from pyulog import ULog
+
+from ..core.recording import Recording
+from .adapter import ULOG_TOPICS, ulog_channels
+from .errors import SourceError
+
+
+def read_ulog(path: str | Path) -> Recording:
+    """Read a ULog file into channels."""
+    path = Path(path)
+    chatter = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            ulog = ULog(str(path), message_name_filter_list=list(ULOG_TOPICS), disable_str_exceptions=True)
+    except Exception as exc:  # noqa: BLE001 - pyulog fails in many ways on corrupt files
+        raise SourceError(f"{path}: not a readable ULog file ({type(exc).__name__}: {exc})") from None
+    topics = [(d.name, d.multi_id, d.data) for d in ulog.data_list]
+    counts = {"messages": int(sum(len(d.get("timestamp", ())) for _, _, d in topics))}
+    notes = []
+    if ulog.file_corruption:
+        counts["corrupt_stretches"] = 1
+        notes.append("pyulog reports corrupt data in the file (skipped)")
+    try:
+        channels = ulog_channels(topics)
+    except KeyError as exc:
+        raise SourceError(f"{path}: a ULog topic lacks the field {exc}") from None
+    return Recording(str(path), "ulog", channels, counts, notes)

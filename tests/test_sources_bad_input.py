@@ -1,0 +1,127 @@
+"""Bad input: one-line errors or counted rejections, never a traceback, never a hang (fuzzed)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from adsmon.core.assemble import NotMonitorable, assemble
+from adsmon.sources import SourceError, read_log
+from fault_injector.tlog import TlogWriter
+
+EXPECTED = (SourceError, NotMonitorable)
+
+
+def one_line_failure(path):
+    with pytest.raises(EXPECTED) as info:
+        assemble(read_log(path))
+    message = str(info.value)
+    assert "\n" not in message and str(path) in message
+    return message
+
+
+def test_missing_file(tmp_path):
+    assert "no such file" in one_line_failure(tmp_path / "nope.tlog")
+
+
+def test_empty_file(tmp_path):
+    path = tmp_path / "empty.bin"
+    path.write_bytes(b"")
+    assert "empty file" in one_line_failure(path)
+
+
+def test_folder(tmp_path):
+    assert "folder" in one_line_failure(tmp_path)
+
+
+def test_not_a_log(tmp_path):
+    path = tmp_path / "notes.txt"
+    path.write_text("hello, this is not telemetry\n" * 10)
+    assert "not a log adsmon can read" in one_line_failure(path)
+
+
+def test_garbage_with_a_log_name_is_read_as_nothing(tmp_path):
+    path = tmp_path / "garbage.tlog"
+    path.write_bytes(np.random.default_rng(0).integers(0, 256, 50_000, dtype=np.uint8).tobytes())
+    assert "no IMU data" in one_line_failure(path)
+
+
+def test_log_without_needed_messages(tmp_path):
+    path = tmp_path / "heartbeats.tlog"
+    with TlogWriter(path) as w:
+        for i in range(10):
+            w.send(i, w.mav.heartbeat_encode(1, 3, 0, 0, 4))
+    assert "no IMU data" in one_line_failure(path)
+
+
+def small_tlog(path, nan_at=-1):
+    with TlogWriter(path) as w:
+        for i in range(50):
+            w.send(i, w.mav.raw_imu_encode(i * 10_000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
+            w.send(i, w.mav.attitude_encode(i * 10, float("nan") if i == nan_at else 0.0, 0.0, 0, 0, 0, 0))
+            w.send(i, w.mav.vfr_hud_encode(20.0, 20.0, 0, 0, 0, 0))
+
+
+def test_crc_failures_are_counted(tmp_path):
+    path = tmp_path / "bad.tlog"
+    small_tlog(path)
+    data = bytearray(path.read_bytes())
+    for offset in range(200, len(data), 700):  # corrupt a few packets
+        data[offset] ^= 0xFF
+    path.write_bytes(bytes(data))
+    rec = read_log(path)
+    assert rec.counts.get("bad_data", 0) > 0
+    assert assemble(rec).counts["imu"] < 50  # corrupted packets are lost, and said so in counts
+
+
+def test_nan_fields_reach_the_engine_which_rejects_and_counts_them(tmp_path):
+    from adsmon.core.engine import FdiEngine
+
+    path = tmp_path / "nan.tlog"
+    small_tlog(path, nan_at=7)
+    a = assemble(read_log(path))
+    engine = FdiEngine(a.layout)
+    engine.run(a.batch)
+    assert engine.counts["rejected_attitude"] == 1
+
+
+def _mutants(source: bytes, rng: np.random.Generator, n: int):
+    for _ in range(n):
+        length = int(rng.integers(0, min(len(source), 160_000)))
+        data = bytearray(source[:length])
+        for _ in range(int(rng.integers(0, 40))):
+            if data:
+                data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+        yield bytes(data)
+
+
+@pytest.mark.parametrize(
+    ("name", "suffix", "count"),
+    [
+        ("alfa_2018-07-30-17-36-35.tlog", ".tlog", 80),
+        ("ardupilot_plane_sitl_flight_simtruth.bin", ".bin", 80),
+        ("px4_vtol_cubeorange_ground_airspeed.ulg", ".ulg", 50),
+    ],
+)
+def test_fuzzed_real_logs_never_escape_or_hang(shared_logs, tmp_path, name, suffix, count):
+    """Randomly truncated and bit-flipped copies of real logs (210 in all)."""
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    source = (shared_logs / name).read_bytes()
+    worst = 0.0
+    outcomes = {"read": 0, "refused": 0}
+    for i, data in enumerate(_mutants(source, rng, count)):
+        path = tmp_path / f"mutant{i}{suffix}"
+        path.write_bytes(data)
+        start = time.perf_counter()
+        try:
+            assemble(read_log(path))
+            outcomes["read"] += 1
+        except EXPECTED as exc:
+            assert "\n" not in str(exc)
+            outcomes["refused"] += 1
+        worst = max(worst, time.perf_counter() - start)
+        path.unlink()
+    assert worst < 10.0, f"slowest mutant took {worst:.1f} s"
+    assert outcomes["read"] > 0
