@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import time
+import zlib
 
 import numpy as np
 import pytest
 
-from adsmon.core.assemble import NotMonitorable, assemble
+from adsmon.core.assemble import NotMonitorableError, assemble
 from adsmon.sources import SourceError, read_log
 from fault_injector.tlog import TlogWriter
 
-EXPECTED = (SourceError, NotMonitorable)
+EXPECTED = (SourceError, NotMonitorableError)
 
 
 def one_line_failure(path):
@@ -107,7 +108,7 @@ def _mutants(source: bytes, rng: np.random.Generator, n: int):
 )
 def test_fuzzed_real_logs_never_escape_or_hang(shared_logs, tmp_path, name, suffix, count):
     """Randomly truncated and bit-flipped copies of real logs (210 in all)."""
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     source = (shared_logs / name).read_bytes()
     worst = 0.0
     outcomes = {"read": 0, "refused": 0}

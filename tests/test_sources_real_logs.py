@@ -7,7 +7,7 @@ import pytest
 from pymavlink import DFReader, mavutil
 from pyulog import ULog
 
-from adsmon.core.assemble import NotMonitorable, assemble
+from adsmon.core.assemble import NotMonitorableError, assemble
 from adsmon.sources import detect_format, read_log
 
 MONITORABLE = {
@@ -57,7 +57,7 @@ def test_format_detected_by_content(shared_logs, name, tmp_path):
 def test_logs_without_airspeed_say_so_in_one_line(shared_logs, name):
     rec = read_log(shared_logs / name)
     assert rec.of_kind("imu") and rec.of_kind("attitude")
-    with pytest.raises(NotMonitorable, match="no airspeed data") as info:
+    with pytest.raises(NotMonitorableError, match="no airspeed data") as info:
         assemble(rec)
     assert "\n" not in str(info.value)
 
@@ -143,7 +143,9 @@ def test_dataflash_units(shared_logs):
 )
 def test_ulogs_match_pyulog(shared_logs, name):
     path = shared_logs / name
-    ulog = ULog(str(path), message_name_filter_list=["sensor_combined", "airspeed"], disable_str_exceptions=True)
+    ulog = ULog(
+        str(path), message_name_filter_list=["sensor_combined", "airspeed"], disable_str_exceptions=True
+    )
     sensor = next(d for d in ulog.data_list if d.name == "sensor_combined")
     airspeed = [d for d in ulog.data_list if d.name == "airspeed"]
     a = assemble(read_log(path))

@@ -23,7 +23,9 @@ def rec(tmp_path_factory):
         w.send(1.0, m.vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.0))  # no boot time yet: dropped
         w.send(1.0, m.raw_imu_encode(2_000_000, 100, -50, -1000, 1000, -500, 250, 0, 0, 0, 0, 0))
         w.send(1.1, m.scaled_imu2_encode(2001, 0, 0, -2000, 0, 0, 1000, 0, 0, 0, 0))
-        w.send(1.1, m.highres_imu_encode(2_002_000, 0.5, 0.25, -9.7, 0.01, 0.02, 0.03, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        w.send(
+            1.1, m.highres_imu_encode(2_002_000, 0.5, 0.25, -9.7, 0.01, 0.02, 0.03, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        )
         w.send(1.2, m.attitude_encode(2010, 0.1, -0.2, 1.0, 0.0, 0.0, 0.0))
         w.send(1.2, m.vfr_hud_encode(25.0, 24.0, 90, 50, 100.0, 0.0))
         w.send(1.2, m.airspeed_encode(1, 26.0, 1500, 3.5, 0))
@@ -33,7 +35,9 @@ def rec(tmp_path_factory):
         w.send(1.3, m.named_value_float_encode(2030, b"SSA1", -1.5))
         w.send(1.3, m.named_value_float_encode(2030, b"RPM", 1.5))  # not a probe
         w.send(1.4, m.scaled_pressure_encode(2040, 1013.25, 1.0, 1500, 0))
-        w.send(1.4, m.global_position_int_encode(2040, 450000000, 70000000, 1234567, 100000, 150, -250, 50, 9000))
+        w.send(
+            1.4, m.global_position_int_encode(2040, 450000000, 70000000, 1234567, 100000, 150, -250, 50, 9000)
+        )
         w.send(1.5, m.airspeed_autocal_encode(0, 0, 0, 0, 1.05, 2.0, 0, 0, 0, 0, 0, 0))
         w.send(1.6, m.raw_imu_encode(2_100_000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
         other = TlogWriter.__new__(TlogWriter)  # a second vehicle on the same link: ignored, counted

@@ -32,7 +32,7 @@ P0 = 101325.0
 SAME_INSTANT_S = 1e-6
 
 
-class NotMonitorable(ValueError):
+class NotMonitorableError(ValueError):
     """The recording lacks what the engine needs (the message says what is missing)."""
 
 
@@ -96,12 +96,16 @@ def _clean(channel: Channel, counts: dict[str, int]) -> Channel:
         t, v = t[finite_t], v[finite_t]
     if np.any(np.diff(t) < 0):
         order = np.argsort(t, kind="stable")
-        counts[f"reordered_{kind}"] = counts.get(f"reordered_{kind}", 0) + int(np.sum(order != np.arange(len(t))))
+        counts[f"reordered_{kind}"] = counts.get(f"reordered_{kind}", 0) + int(
+            np.sum(order != np.arange(len(t)))
+        )
         t, v = t[order], v[order]
     keep = np.ones(len(t), dtype=bool)
     keep[1:] = np.diff(t) > 0
     if not keep.all():
-        counts[f"dropped_{kind}_repeated_time"] = counts.get(f"dropped_{kind}_repeated_time", 0) + int((~keep).sum())
+        counts[f"dropped_{kind}_repeated_time"] = counts.get(f"dropped_{kind}_repeated_time", 0) + int(
+            (~keep).sum()
+        )
         t, v = t[keep], v[keep]
     return Channel(channel.kind, channel.label, t, v, channel.priority, channel.estimated)
 
@@ -136,7 +140,7 @@ def _conversion(rec: Recording, options: AssemblyOptions) -> tuple[str, Channel 
     if options.eas_to_tas == "none":
         return "none", None
     if options.eas_to_tas not in order:
-        raise NotMonitorable(f"unknown EAS to TAS conversion '{options.eas_to_tas}'")
+        raise NotMonitorableError(f"unknown EAS to TAS conversion '{options.eas_to_tas}'")
     for method in order[options.eas_to_tas]:
         kind = {"e2t": "eas2tas", "pressure": "pressure", "isa": "position"}[method]
         found = rec.of_kind(kind)
@@ -165,7 +169,7 @@ def assemble(
 
     Raises
     ------
-    NotMonitorable
+    NotMonitorableError
         No IMU, no attitude or no airspeed in the recording (one line saying what is missing).
     """
     config = config or EngineConfig()
@@ -174,20 +178,22 @@ def assemble(
     notes: list[str] = []
     imus = rec.of_kind("imu")
     if not imus:
-        raise NotMonitorable(f"{rec.source}: no IMU data (RAW_IMU, SCALED_IMU*, HIGHRES_IMU, IMU, sensor_combined)")
+        raise NotMonitorableError(
+            f"{rec.source}: no IMU data (RAW_IMU, SCALED_IMU*, HIGHRES_IMU, IMU, sensor_combined)"
+        )
     imus_in_order = [c for c in rec.channels if c.kind == "imu" and len(c)]
     if options.imu is not None:
         chosen = [c for c in imus if c.label == options.imu]
         if not chosen:
             have = ", ".join(c.label for c in imus)
-            raise NotMonitorable(f"{rec.source}: no IMU '{options.imu}' (the log has: {have})")
+            raise NotMonitorableError(f"{rec.source}: no IMU '{options.imu}' (the log has: {have})")
         imu = chosen[0]
     else:
         imu = imus_in_order[0]
     imu = _clean(imu, counts)
     attitudes = rec.of_kind("attitude")
     if not attitudes:
-        raise NotMonitorable(f"{rec.source}: no attitude data (ATTITUDE, ATT, vehicle_attitude)")
+        raise NotMonitorableError(f"{rec.source}: no attitude data (ATTITUDE, ATT, vehicle_attitude)")
     counts["attitude"] = len(attitudes[0])
     attitude = _clean(attitudes[0], counts)
 
@@ -228,7 +234,9 @@ def assemble(
             labels[variable].append(channel.label)
             used_labels.add(channel.label)
     if not labels["tas"]:
-        raise NotMonitorable(f"{rec.source}: no airspeed data (VFR_HUD, AIRSPEED, NAMED_VALUE_FLOAT TASn, ARSP, airspeed)")
+        raise NotMonitorableError(
+            f"{rec.source}: no airspeed data (VFR_HUD, AIRSPEED, NAMED_VALUE_FLOAT TASn, ARSP, airspeed)"
+        )
     if conversion.startswith("isa-sea-level"):
         notes.append("no EAS2TAS, pressure or altitude in the log: EAS taken as TAS at ISA sea level")
 

@@ -93,7 +93,9 @@ def read_log(path: str | Path) -> Recording:
         with _deadline(budget):
             return _read(path, fmt)
     except _Timeout:
-        raise SourceError(f"{path}: the {fmt} parser did not finish in {budget:.0f} s (corrupt file?)") from None
+        raise SourceError(
+            f"{path}: the {fmt} parser did not finish in {budget:.0f} s (corrupt file?)"
+        ) from None
 
 
 def _read(path: str | Path, fmt: str) -> Recording:

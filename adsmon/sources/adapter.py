@@ -27,9 +27,21 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 TRIPLEX_NAMES = {"TAS": "tas", "AOA": "alpha", "SSA": "beta"}
 
 MAVLINK_TYPES = (
-    "HEARTBEAT", "HIGHRES_IMU", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "ATTITUDE",
-    "VFR_HUD", "AIRSPEED", "AOA_SSA", "NAMED_VALUE_FLOAT", "SCALED_PRESSURE", "GLOBAL_POSITION_INT",
-    "GPS_RAW_INT", "AIRSPEED_AUTOCAL",
+    "HEARTBEAT",
+    "HIGHRES_IMU",
+    "RAW_IMU",
+    "SCALED_IMU",
+    "SCALED_IMU2",
+    "SCALED_IMU3",
+    "ATTITUDE",
+    "VFR_HUD",
+    "AIRSPEED",
+    "AOA_SSA",
+    "NAMED_VALUE_FLOAT",
+    "SCALED_PRESSURE",
+    "GLOBAL_POSITION_INT",
+    "GPS_RAW_INT",
+    "AIRSPEED_AUTOCAL",
 )
 VEHICLE_TYPES = frozenset(("HIGHRES_IMU", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "ATTITUDE"))
 
@@ -109,7 +121,9 @@ class MavlinkAdapter:
 
     def _highres_imu(self, m) -> None:
         label = f"HIGHRES_IMU[{getattr(m, 'id', 0)}]"
-        self.out.add("imu", label, self._boot_us(m.time_usec), (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro))
+        self.out.add(
+            "imu", label, self._boot_us(m.time_usec), (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro)
+        )
 
     def _raw_imu(self, m) -> None:
         label = f"RAW_IMU[{getattr(m, 'id', 0)}]"
@@ -161,8 +175,12 @@ class MavlinkAdapter:
 
 def _milli_imu(m) -> tuple[float, ...]:
     return (
-        m.xacc * MG_TO_M_S2, m.yacc * MG_TO_M_S2, m.zacc * MG_TO_M_S2,
-        m.xgyro * 1e-3, m.ygyro * 1e-3, m.zgyro * 1e-3,
+        m.xacc * MG_TO_M_S2,
+        m.yacc * MG_TO_M_S2,
+        m.zacc * MG_TO_M_S2,
+        m.xgyro * 1e-3,
+        m.ygyro * 1e-3,
+        m.zgyro * 1e-3,
     )
 
 
@@ -174,68 +192,126 @@ DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "ATT", "ARSP", "ASP2", "AOA", "CTUN", 
 _SECOND_INSTANCE = {"IMU2": 1, "IMU3": 2, "ASP2": 1}
 
 
+def _dataflash_reader(fmt, names: tuple[str, ...]):
+    """A fast reader of named numeric fields of one dataflash FMT, with DFReader's own scaling.
+
+    ``DFMessage.__getattr__`` costs several microseconds a field; this reads ``_elements`` with
+    the same multipliers (the format character's and FMTU's), which the tests compare against it.
+    """
+    plan = []
+    # First value: the time in seconds (TimeUS, or TimeMS in old logs).
+    if "TimeUS" in fmt.colhash:
+        plan.append((fmt.colhash["TimeUS"], 1e6, None))
+    else:
+        plan.append((fmt.colhash["TimeMS"], 1e3, None))
+    for name in names:
+        i = fmt.colhash[name]
+        mult = fmt.msg_mults[i]
+        if mult is None:
+            plan.append((i, None, None))
+        elif 0.0 < mult < 1.0:
+            plan.append((i, 1.0 / mult, None))  # DFReader divides here, for accuracy
+        else:
+            plan.append((i, None, mult))
+
+    def read(elements):
+        out = []
+        for i, divisor, mult in plan:
+            v = elements[i]
+            if divisor is not None:
+                v = v / divisor
+            elif mult is not None:
+                v = v * mult
+            out.append(v)
+        return out
+
+    return read
+
+
 class DataflashAdapter:
     """Feeds pymavlink DFReader messages into a :class:`ChannelCollector`."""
 
     def __init__(self, collector: ChannelCollector, counts: dict[str, int]) -> None:
         self.out = collector
         self.counts = counts
+        self._readers: dict = {}
         self._handlers = {
-            "IMU": self._imu, "IMU2": self._imu, "IMU3": self._imu, "ATT": self._att,
-            "ARSP": self._arsp, "ASP2": self._arsp, "AOA": self._aoa, "CTUN": self._ctun,
-            "BARO": self._baro, "POS": self._pos, "GPS": self._gps,
+            "IMU": self._imu,
+            "IMU2": self._imu,
+            "IMU3": self._imu,
+            "ATT": self._att,
+            "ARSP": self._arsp,
+            "ASP2": self._arsp,
+            "AOA": self._aoa,
+            "CTUN": self._ctun,
+            "BARO": self._baro,
+            "POS": self._pos,
+            "GPS": self._gps,
         }
 
     def feed(self, m) -> None:
         """Read one DFReader message."""
-        handler = self._handlers.get(m.get_type())
+        handler = self._handlers.get(m.fmt.name)
         if handler is not None:
-            self.counts["messages"] = self.counts.get("messages", 0) + 1
             handler(m)
 
     @staticmethod
-    def _time(m) -> float:
-        us = getattr(m, "TimeUS", None)
-        return us * 1e-6 if us is not None else m.TimeMS * 1e-3
-
-    @staticmethod
     def _instance(m) -> int:
-        return _SECOND_INSTANCE.get(m.get_type(), getattr(m, "I", 0))
+        colhash = m.fmt.colhash
+        if "I" in colhash:
+            return int(m._elements[colhash["I"]])
+        return _SECOND_INSTANCE.get(m.fmt.name, 0)
+
+    def _fields(self, m, names: tuple[str, ...]) -> list:
+        """``[t_s, *values]`` of the named fields."""
+        key = (id(m.fmt), names)
+        reader = self._readers.get(key)
+        if reader is None:
+            reader = self._readers[key] = _dataflash_reader(m.fmt, names)
+        return reader(m._elements)
+
+    _IMU_FIELDS = ("AccX", "AccY", "AccZ", "GyrX", "GyrY", "GyrZ")
 
     def _imu(self, m) -> None:
-        self.out.add(
-            "imu", f"IMU[{self._instance(m)}]", self._time(m), (m.AccX, m.AccY, m.AccZ, m.GyrX, m.GyrY, m.GyrZ)
-        )
+        t, *values = self._fields(m, self._IMU_FIELDS)
+        self.out.add("imu", f"IMU[{self._instance(m)}]", t, tuple(values))
 
     def _att(self, m) -> None:
-        self.out.add("attitude", "ATT", self._time(m), (m.Roll * DEG, m.Pitch * DEG))
+        t, roll, pitch = self._fields(m, ("Roll", "Pitch"))
+        self.out.add("attitude", "ATT", t, (roll * DEG, pitch * DEG))
 
     def _arsp(self, m) -> None:
-        healthy = getattr(m, "H", getattr(m, "Health", 1))
-        if not healthy:
+        colhash = m.fmt.colhash
+        health = "H" if "H" in colhash else "Health" if "Health" in colhash else None
+        if health is not None and not m._elements[colhash[health]]:
             self.counts["airspeed_reported_unhealthy"] = self.counts.get("airspeed_reported_unhealthy", 0) + 1
-        self.out.add("eas", f"ARSP[{self._instance(m)}]", self._time(m), m.Airspeed, priority=1)
+        t, airspeed = self._fields(m, ("Airspeed",))
+        self.out.add("eas", f"ARSP[{self._instance(m)}]", t, airspeed, priority=1)
 
     def _aoa(self, m) -> None:
-        t = self._time(m)
-        self.out.add("alpha", "AOA", t, m.AOA * DEG, priority=2, estimated=True)
-        self.out.add("beta", "AOA", t, m.SSA * DEG, priority=2, estimated=True)
+        t, aoa, ssa = self._fields(m, ("AOA", "SSA"))
+        self.out.add("alpha", "AOA", t, aoa * DEG, priority=2, estimated=True)
+        self.out.add("beta", "AOA", t, ssa * DEG, priority=2, estimated=True)
 
     def _ctun(self, m) -> None:
-        e2t = getattr(m, "E2T", None)
-        if e2t:
-            self.out.add("eas2tas", "CTUN", self._time(m), e2t)
+        if "E2T" in m.fmt.colhash:
+            t, e2t = self._fields(m, ("E2T",))
+            if e2t:
+                self.out.add("eas2tas", "CTUN", t, e2t)
 
     def _baro(self, m) -> None:
-        if getattr(m, "I", 0) == 0:
-            self.out.add("pressure", "BARO[0]", self._time(m), (m.Press, m.Temp + 273.15))
+        if self._instance(m) == 0:
+            t, press, temp = self._fields(m, ("Press", "Temp"))
+            self.out.add("pressure", "BARO[0]", t, (press, temp + 273.15))
 
     def _pos(self, m) -> None:
-        self.out.add("position", "POS", self._time(m), (m.Lat * DEG, m.Alt), priority=1)
+        t, lat, alt = self._fields(m, ("Lat", "Alt"))
+        self.out.add("position", "POS", t, (lat * DEG, alt), priority=1)
 
     def _gps(self, m) -> None:
-        if m.Status >= 3 and getattr(m, "I", 0) == 0:
-            self.out.add("position", "GPS", self._time(m), (m.Lat * DEG, m.Alt), priority=2)
+        t, status, lat, alt = self._fields(m, ("Status", "Lat", "Alt"))
+        if status >= 3 and self._instance(m) == 0:
+            self.out.add("position", "GPS", t, (lat * DEG, alt), priority=2)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -243,8 +319,14 @@ class DataflashAdapter:
 # ------------------------------------------------------------------------------------------------
 
 ULOG_TOPICS = (
-    "sensor_combined", "vehicle_attitude", "airspeed", "airspeed_validated", "vehicle_air_data",
-    "vehicle_global_position", "vehicle_gps_position", "vehicle_local_position",
+    "sensor_combined",
+    "vehicle_attitude",
+    "airspeed",
+    "airspeed_validated",
+    "vehicle_air_data",
+    "vehicle_global_position",
+    "vehicle_gps_position",
+    "vehicle_local_position",
 )
 
 
@@ -258,7 +340,11 @@ def ulog_channels(topics: list[tuple[str, int, dict]]) -> list:
 
     def add(kind, label, t_us, values, priority=1):
         values = np.asarray(values, dtype=float)
-        out.append(Channel(kind, label, np.asarray(t_us, dtype=float) * 1e-6, values.reshape(len(t_us), -1), priority))
+        out.append(
+            Channel(
+                kind, label, np.asarray(t_us, dtype=float) * 1e-6, values.reshape(len(t_us), -1), priority
+            )
+        )
 
     for name, multi_id, d in topics:
         t = d.get("timestamp")
@@ -267,7 +353,12 @@ def ulog_channels(topics: list[tuple[str, int, dict]]) -> list:
         if name == "sensor_combined":
             acc = [d[f"accelerometer_m_s2[{i}]"] for i in range(3)]
             gyro = [d[f"gyro_rad[{i}]"] for i in range(3)]
-            add("imu", "sensor_combined" + (f"[{multi_id}]" if multi_id else ""), t, np.stack(acc + gyro, axis=1))
+            add(
+                "imu",
+                "sensor_combined" + (f"[{multi_id}]" if multi_id else ""),
+                t,
+                np.stack(acc + gyro, axis=1),
+            )
         elif name == "vehicle_attitude" and multi_id == 0:
             w, x, y, z = (d[f"q[{i}]"] for i in range(4))
             roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -283,7 +374,12 @@ def ulog_channels(topics: list[tuple[str, int, dict]]) -> list:
         elif name == "vehicle_air_data" and multi_id == 0:
             temp_c = d.get("baro_temp_celcius", d.get("ambient_temperature"))
             if "baro_pressure_pa" in d and temp_c is not None:
-                add("pressure", "vehicle_air_data", t, np.stack([d["baro_pressure_pa"], temp_c + 273.15], axis=1))
+                add(
+                    "pressure",
+                    "vehicle_air_data",
+                    t,
+                    np.stack([d["baro_pressure_pa"], temp_c + 273.15], axis=1),
+                )
         elif name == "vehicle_global_position" and multi_id == 0:
             add("position", "vehicle_global_position", t, np.stack([np.radians(d["lat"]), d["alt"]], axis=1))
         elif name == "vehicle_gps_position" and multi_id == 0:

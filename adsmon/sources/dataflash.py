@@ -31,6 +31,7 @@ def read_dataflash(path: str | Path, text: bool = False) -> Recording:
             raise SourceError(f"{path}: not a readable dataflash log ({type(exc).__name__}: {exc})") from None
         types = set(DATAFLASH_TYPES)
         errors = 0
+        n_messages = 0
         while True:
             try:
                 msg = reader.recv_match(type=types, strict=True)
@@ -43,12 +44,14 @@ def read_dataflash(path: str | Path, text: bool = False) -> Recording:
             if msg is None:
                 break
             errors = 0
+            n_messages += 1
             try:
                 adapter.feed(msg)
-            except (AttributeError, TypeError, ValueError):
+            except (AttributeError, TypeError, ValueError, KeyError, IndexError):  # a corrupt FMT
                 counts["malformed_messages"] = counts.get("malformed_messages", 0) + 1
         with contextlib.suppress(Exception):
             reader.close()
+    counts["messages"] = n_messages
     notes = []
     skipped = sum(1 for line in chatter.getvalue().splitlines() if "Skipped" in line or "Failed" in line)
     if skipped:

@@ -89,7 +89,9 @@ class LiveLink:
         Wait between attempts to re-open.
     """
 
-    def __init__(self, connection: str, baud: int = 57600, quiet_s: float = 2.0, reopen_s: float = 0.5) -> None:
+    def __init__(
+        self, connection: str, baud: int = 57600, quiet_s: float = 2.0, reopen_s: float = 0.5
+    ) -> None:
         self.connection = connection
         self.baud = baud
         self.quiet_s = quiet_s
@@ -146,7 +148,9 @@ class LiveLink:
             if msg is None:
                 if not quiet_reported and now - last_rx > self.quiet_s:
                     quiet_reported = True
-                    yield LinkEvent("data_gap", time.time(), f"{self.connection}: nothing for {self.quiet_s:g} s")
+                    yield LinkEvent(
+                        "data_gap", time.time(), f"{self.connection}: nothing for {self.quiet_s:g} s"
+                    )
                     if not self._datagram:
                         self.close()
                 continue
