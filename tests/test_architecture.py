@@ -9,12 +9,28 @@ from .conftest import ROOT
 OWNERS = {
     "click": ("adsmon/cli.py", "fault_injector/cli.py"),
     "rerun": ("adsmon/sinks/rerun.py",),
-    "pymavlink": ("adsmon/sources/", "adsmon/sinks/mavlink.py", "fault_injector/tlog.py", "fault_injector/proxy.py"),
+    "pymavlink": (
+        "adsmon/sources/",
+        "adsmon/sinks/mavlink.py",
+        "fault_injector/tlog.py",
+        "fault_injector/proxy.py",
+    ),
     "pyulog": ("adsmon/sources/",),
     "jsbsim": ("fault_injector/simulate.py",),
 }
 # I/O of any kind the pure core must not do.
-CORE_FORBIDDEN = {"socket", "subprocess", "threading", "time", "signal", "os", "io", "sys", "pathlib", "logging"}
+CORE_FORBIDDEN = {
+    "socket",
+    "subprocess",
+    "threading",
+    "time",
+    "signal",
+    "os",
+    "io",
+    "sys",
+    "pathlib",
+    "logging",
+}
 
 
 def imports(path):
