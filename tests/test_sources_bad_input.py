@@ -126,3 +126,17 @@ def test_fuzzed_real_logs_never_escape_or_hang(shared_logs, tmp_path, name, suff
         path.unlink()
     assert worst < 10.0, f"slowest mutant took {worst:.1f} s"
     assert outcomes["read"] > 0
+
+
+def test_stream_messages_slightly_out_of_order_are_reordered_late_ones_dropped(tmp_path):
+    path = tmp_path / "order.tlog"
+    stamps_ms = [0, 10, 30, 20, 40, 50, 60, 70, 80, 90, 100, 2000, 2010, 500, 2020]  # 500: 1.5 s late
+    with TlogWriter(path) as w:
+        for i, ms in enumerate(stamps_ms):
+            w.send(i, w.mav.raw_imu_encode(ms * 1000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
+            w.send(i, w.mav.attitude_encode(ms, 0.0, 0.0, 0, 0, 0, 0))
+            w.send(i, w.mav.vfr_hud_encode(20.0, 20.0, 0, 0, 0, 0))
+    a = assemble(read_log(path))
+    assert a.counts["reordered_imu"] == 2  # 30 and 20 swapped back
+    assert a.counts["dropped_imu_late"] == 1 and a.counts["dropped_attitude_late"] == 1
+    assert np.all(np.diff(a.batch.t) > 0) and 0.5 not in a.batch.t

@@ -71,7 +71,8 @@ def test_tlogs_match_an_independent_pymavlink_loop(shared_logs, name):
     ref = count_mavlink(path, ("RAW_IMU", "ATTITUDE", "VFR_HUD"))
     a = assemble(read_log(path))
     assert a.imu_label == "RAW_IMU[0]"
-    assert a.counts["imu"] == ref["RAW_IMU"] - a.counts.get("dropped_imu_repeated_time", 0)
+    dropped = a.counts.get("dropped_imu_repeated_time", 0) + a.counts.get("dropped_imu_late", 0)
+    assert a.counts["imu"] == ref["RAW_IMU"] - dropped  # every IMU sample used or counted
     assert a.counts["attitude"] <= ref["ATTITUDE"]
     assert a.counts["air"] == ref["VFR_HUD"]
     used = a.batch.probes_fresh.sum() + sum(v for k, v in a.counts.items() if k.startswith("dropped_air"))

@@ -5,7 +5,8 @@
   airspeed from ``tas`` channels, else from ``eas`` channels converted with, in this order, the
   autopilot's own EAS2TAS, the logged static pressure and temperature, the ISA at the logged
   altitude, or the ISA at sea level (the choice is reported).
-- Each channel is sorted by time (out-of-order storage, as in some ULog files); a repeated time
+- Each channel is sorted by time (out-of-order storage, as in some ULog files); in MAVLink streams
+  only within ``reorder_tolerance_s``, later messages being counted and dropped; a repeated time
   stamp is dropped and counted.
 - An air-data or attitude sample is attached to the first IMU step at or after it, if that step is
   at most ``max_age_s`` later; the rest are counted as dropped, by reason.
@@ -48,11 +49,16 @@ class AssemblyOptions:
         Longest wait from an air-data/attitude sample to the IMU step that uses it.
     eas_to_tas : str
         ``auto``, ``e2t``, ``pressure``, ``isa`` or ``none`` (take EAS as TAS).
+    reorder_tolerance_s : float
+        Streams (tlog, live): a message at most this far behind the newest one is put back in
+        order; one further behind (a vehicle reboot, a replayed burst) is counted and dropped.
+        Files whose topics are stored in independent chunks (ULog, dataflash) are sorted whole.
     """
 
     imu: str | None = None
     max_age_s: float = 0.5
     eas_to_tas: str = "auto"
+    reorder_tolerance_s: float = 1.0
 
 
 @dataclass
@@ -86,14 +92,20 @@ def hold(t_src: np.ndarray, v_src: np.ndarray, t_query: np.ndarray) -> np.ndarra
     return v_src[np.clip(idx, 0, len(t_src) - 1)]
 
 
-def _clean(channel: Channel, counts: dict[str, int]) -> Channel:
-    """Sorted by time, repeated stamps dropped (counted)."""
+def _clean(channel: Channel, counts: dict[str, int], tolerance_s: float | None) -> Channel:
+    """Sorted by time, late (beyond ``tolerance_s``, None: none) and repeated stamps dropped, counted."""
     t, v = channel.t, channel.values
     kind = "air" if channel.kind in ("tas", "eas", "alpha", "beta") else channel.kind
     finite_t = np.isfinite(t)
     if not finite_t.all():
         counts[f"dropped_{kind}_no_time"] = counts.get(f"dropped_{kind}_no_time", 0) + int((~finite_t).sum())
         t, v = t[finite_t], v[finite_t]
+    if tolerance_s is not None and len(t):
+        late = t < np.maximum.accumulate(t) - tolerance_s
+        if late.any():
+            key = f"dropped_{kind}_late"
+            counts[key] = counts.get(key, 0) + int(late.sum())
+            t, v = t[~late], v[~late]
     if np.any(np.diff(t) < 0):
         order = np.argsort(t, kind="stable")
         counts[f"reordered_{kind}"] = counts.get(f"reordered_{kind}", 0) + int(
@@ -174,6 +186,7 @@ def assemble(
     """
     config = config or EngineConfig()
     options = options or AssemblyOptions()
+    tolerance = options.reorder_tolerance_s if rec.format in ("tlog", "live") else None
     counts: dict[str, int] = {}
     notes: list[str] = []
     imus = rec.of_kind("imu")
@@ -190,12 +203,12 @@ def assemble(
         imu = chosen[0]
     else:
         imu = imus_in_order[0]
-    imu = _clean(imu, counts)
+    imu = _clean(imu, counts, tolerance)
     attitudes = rec.of_kind("attitude")
     if not attitudes:
         raise NotMonitorableError(f"{rec.source}: no attitude data (ATTITUDE, ATT, vehicle_attitude)")
     counts["attitude"] = len(attitudes[0])
-    attitude = _clean(attitudes[0], counts)
+    attitude = _clean(attitudes[0], counts, tolerance)
 
     t = imu.t
     n = len(t)
@@ -216,7 +229,7 @@ def assemble(
         best = candidates[0].priority
         for channel in (c for c in candidates if c.priority == best):
             counts["air"] = counts.get("air", 0) + len(channel)
-            channel = _clean(channel, counts)
+            channel = _clean(channel, counts, tolerance)
             value = channel.values[:, 0]
             if converted:
                 value = value * _eas_to_tas_ratio(method, conv_source, channel.t)
@@ -248,7 +261,7 @@ def assemble(
 
     positions = rec.of_kind("position")
     if positions:
-        pos = _clean(positions[0], counts)
+        pos = _clean(positions[0], counts, tolerance)
         gravity = normal_gravity(hold(pos.t, pos.values[:, 0], t), hold(pos.t, pos.values[:, 1], t))
         used_labels.add(pos.label)
     else:
