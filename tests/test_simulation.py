@@ -1,0 +1,210 @@
+"""Real JSBSim flights: the truth satisfies eqs. 12-16; the CLI writes triplex logs adsmon reads."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from pymavlink import mavutil
+
+from adsmon.core.assemble import assemble
+from adsmon.core.kinematics import state_derivative
+from adsmon.sources import read_log
+from fault_injector.cli import main as cli
+from fault_injector.scenarios import builtin
+from fault_injector.simulate import FlightSpec, SimulationError, simulate
+
+
+def integrate(flight):
+    """RK4 on eqs. 12-16 with the exact simulated inputs; the worst error against the truth."""
+    x = flight.state[0].copy()
+    u, g, worst = flight.imu, flight.gravity, np.zeros(5)
+    for k in range(1, len(flight.t)):
+        dt = flight.t[k] - flight.t[k - 1]
+        um = 0.5 * (u[k - 1] + u[k])
+        k1 = state_derivative(x, u[k - 1], g)
+        k2 = state_derivative(x + 0.5 * dt * k1, um, g)
+        k3 = state_derivative(x + 0.5 * dt * k2, um, g)
+        k4 = state_derivative(x + dt * k3, u[k], g)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        worst = np.maximum(worst, np.abs(x - flight.state[k]))
+    return worst
+
+
+@pytest.mark.parametrize(
+    ("aircraft", "manoeuvre"),
+    [("B747", "pitch"), ("B747", "turn"), ("c172p", "roll-doublet"), ("c172p", "climb")],
+)
+def test_simulated_truth_satisfies_the_kinematics_over_60_s(aircraft, manoeuvre):
+    """Stated tolerance over 60 s open loop: 0.05 m/s and 0.2 deg (a unit, sign or frame error in
+    the specific force or the rates gives metres per second and degrees within a second)."""
+    flight = simulate(FlightSpec(aircraft=aircraft, seconds=60.0, manoeuvre=manoeuvre))
+    assert np.ptp(flight.state[:, 1:], axis=0).max() > np.radians(1.0)  # it did manoeuvre
+    worst = integrate(flight)
+    assert worst[0] < 0.05
+    assert np.all(np.degrees(worst[1:]) < 0.2), np.degrees(worst[1:])
+    # Level flight at trim reads about -g on z (specific force, FRD).
+    assert flight.imu[0, 2] == pytest.approx(-flight.gravity * np.cos(flight.state[0, 4]), rel=0.02)
+
+
+def test_turbulence_and_wind_change_the_flight():
+    calm = simulate(FlightSpec(aircraft="c172p", seconds=20.0))
+    rough = simulate(FlightSpec(aircraft="c172p", seconds=20.0, turbulence="severe", wind_north_m_s=10.0))
+    assert np.std(rough.state[:, 1]) > 5 * np.std(calm.state[:, 1])
+    groundspeed = np.linalg.norm(rough.ground_velocity[:, :2], axis=1)
+    assert not np.allclose(groundspeed, rough.state[:, 0], atol=1.0)
+
+
+def test_unflyable_requests_are_one_line_errors():
+    with pytest.raises(SimulationError, match="unknown aircraft"):
+        simulate(FlightSpec(aircraft="Zeppelin"))
+    with pytest.raises(SimulationError, match="cannot trim"):
+        simulate(FlightSpec(aircraft="c172p", altitude_m=12000.0, seconds=5.0))
+
+
+def test_simulate_command_writes_a_triplex_log_its_manifest_and_truth(tmp_path):
+    out = tmp_path / "b747_s2.tlog"
+    args = [
+        "simulate",
+        "--aircraft",
+        "B747",
+        "--scenario",
+        "table1-2",
+        "--seconds",
+        "30",
+        "--imu-rate",
+        "50",
+        "--air-rate",
+        "25",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "b747_s2.faults.json").read_text())
+    assert doc["seed"] == 1 and doc["range"]["beta"] == [-0.35, 0.35]
+    assert [(f["variable"], f["probe"], f["type"]) for f in doc["faults"]] == [
+        ("beta", 1, "runaway"),
+        ("beta", 2, "runaway"),
+    ]
+    t_fault = doc["faults"][0]["t_start"]
+    truth = np.load(tmp_path / "b747_s2.truth.npz")
+    a = assemble(read_log(out))
+    assert a.layout.counts == (3, 3, 3)
+    assert a.probe_labels["beta"] == [f"NAMED_VALUE_FLOAT SSA{i}" for i in (1, 2, 3)]
+    assert a.imu_label == "HIGHRES_IMU[0]"
+    assert a.batch.t[0] == pytest.approx(truth["t"][0]) and t_fault == pytest.approx(
+        truth["t"][0] + 10.0, abs=0.05
+    )
+    beta_true = np.interp(a.batch.t, truth["t"], truth["beta"])
+    late = a.batch.t > t_fault + 2.0
+    for probe, faulty in ((1, True), (2, True), (3, False)):
+        col = a.layout.column("beta", probe)
+        fresh = a.batch.probes_fresh[:, col] & late
+        err = np.abs(a.batch.probes[fresh, col] - beta_true[fresh])
+        assert (np.median(err) > 0.2) == faulty  # 33 % of 0.7 rad
+    tas_true = np.interp(a.batch.t, truth["t"], truth["tas"])
+    fresh = a.batch.probes_fresh[:, 0]
+    assert np.std(a.batch.probes[fresh, 0] - tas_true[fresh]) == pytest.approx(0.1, rel=0.25)
+
+
+def test_raw_imu_option_quantises_to_mg(tmp_path):
+    out = tmp_path / "raw.tlog"
+    result = CliRunner().invoke(
+        cli,
+        ["simulate", "--aircraft", "c172p", "--seconds", "5", "--imu-message", "RAW_IMU", "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    a = assemble(read_log(out))
+    assert a.imu_label == "RAW_IMU[0]"
+    mg = 9.80665 / 1000
+    np.testing.assert_allclose(a.batch.imu[:, :3] / mg, np.round(a.batch.imu[:, :3] / mg), atol=1e-6)
+
+
+def test_corrupt_a_real_log(shared_logs, tmp_path):
+    source = shared_logs / "alfa_2018-07-30-17-36-35.tlog"
+    out = tmp_path / "alfa_s3.tlog"
+    result = CliRunner().invoke(
+        cli, ["corrupt", str(source), str(out), "--scenario", "table1-3", "--fault-at", "60"]
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "alfa_s3.faults.json").read_text())
+    original = assemble(read_log(source))
+    a = assemble(read_log(out))
+    assert a.layout.counts == (3, 0, 0)
+    assert doc["faults"][0]["t_start"] == pytest.approx(original.batch.t[0] + 60.0)
+    assert len(a.batch) == len(original.batch)  # the IMU passes through
+    np.testing.assert_allclose(a.batch.imu, original.batch.imu, atol=1e-5)
+    late = a.batch.t > doc["faults"][0]["t_start"]
+    spread = [np.std(np.diff(a.batch.probes[a.batch.probes_fresh[:, c] & late, c])) for c in range(3)]
+    assert spread[0] > 3 and spread[1] > 3 and spread[2] < 3  # 3 % of 300 m/s noise on probes 1 and 2
+
+
+def test_corrupt_refuses_bad_input_in_one_line(tmp_path):
+    result = CliRunner().invoke(cli, ["corrupt", str(tmp_path / "nope.bin"), str(tmp_path / "o.tlog")])
+    assert result.exit_code == 2 and "no such file" in result.output and result.output.count("\n") == 1
+
+
+def test_proxy_adds_corrupted_probes_to_a_live_udp_link(shared_logs):
+    ports = []
+    for _ in range(2):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    p_in, p_out = ports
+    receiver = mavutil.mavlink_connection(f"udpin:127.0.0.1:{p_out}")
+    stats = {}
+    faults = builtin("table1-3", 0.0)  # extra noise on TAS probes 1 and 2 from the first message
+    from fault_injector.proxy import run_proxy
+    from fault_injector.triplex import TriplexConfig
+
+    proxy = threading.Thread(
+        target=lambda: stats.update(
+            run_proxy(
+                f"udpin:127.0.0.1:{p_in}",
+                f"udpout:127.0.0.1:{p_out}",
+                faults,
+                1,
+                TriplexConfig(),
+                seconds=4.0,
+            )
+        ),
+        daemon=True,
+    )
+    proxy.start()
+    time.sleep(0.3)
+    log = mavutil.mavlink_connection(str(shared_logs / "alfa_2018-07-30-17-36-35.tlog"))
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        kinds = ["RAW_IMU", "ATTITUDE", "VFR_HUD", "AIRSPEED_AUTOCAL", "GLOBAL_POSITION_INT"]
+        while sent < 600 and (m := log.recv_match(type=kinds)) is not None:
+            s.sendto(m.get_msgbuf(), ("127.0.0.1", p_in))
+            sent += 1
+            if sent % 20 == 0:
+                time.sleep(0.003)
+    got = []
+    end = time.monotonic() + 5
+    while time.monotonic() < end:
+        m = receiver.recv_match(blocking=True, timeout=0.2)
+        if m is None and not proxy.is_alive():
+            break
+        if m is not None:
+            got.append(m)
+    proxy.join(5)
+    names = [m.name for m in got if m.get_type() == "NAMED_VALUE_FLOAT"]
+    vfr = [m for m in got if m.get_type() == "VFR_HUD"]
+    assert stats["forwarded"] == sent
+    assert len(vfr) > 5 and names.count("TAS1") == names.count("TAS3") == len(vfr)
+    tas = {
+        n: [m.value for m in got if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == n]
+        for n in ("TAS1", "TAS3")
+    }
+    assert np.std(np.diff(tas["TAS1"])) > 3 * np.std(np.diff(tas["TAS3"]))  # probe 1 noisy, probe 3 not
+    assert all(m.get_srcSystem() == 1 for m in got if m.get_type() == "NAMED_VALUE_FLOAT")
