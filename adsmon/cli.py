@@ -1,16 +1,351 @@
-"""The ``adsmon`` command line (click only: parse options, call the library, set exit codes)."""
+"""The ``adsmon`` command line (click only: parse options, call the library, set exit codes).
+
+Exit codes: 0 the run went through (faults or not), 1 a fault was detected and
+``--fail-on-fault`` was given, 2 bad input (one line on stderr, naming the file and the problem).
+Shell completion: ``eval "$(_ADSMON_COMPLETE=bash_source adsmon)"`` (zsh_source, fish_source).
+"""
 
 from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
 
 import click
 
 from . import __version__
 
 
+def fail(message: str) -> None:
+    """One line on stderr, exit code 2."""
+    click.echo(f"adsmon: {message}", err=True)
+    sys.exit(2)
+
+
+def user_errors():
+    from fault_injector.scenarios import ScenarioError
+
+    from .core.assemble import NotMonitorableError
+    from .core.config import ConfigError
+    from .sources import SourceError
+
+    return (SourceError, NotMonitorableError, ConfigError, ScenarioError)
+
+
+# -- shared options ------------------------------------------------------------------------------
+def inject_options(f):
+    f = click.option(
+        "--inject",
+        metavar="SCENARIO",
+        default=None,
+        help="Emulate 3 probes per variable and add a built-in scenario's faults "
+        "(table1-1..4, perpignan, triple-pitot, none).",
+    )(f)
+    f = click.option(
+        "--faults",
+        "faults_file",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="Emulate 3 probes per variable and add the faults of this scenario .toml.",
+    )(f)
+    f = click.option(
+        "--fault-at",
+        type=float,
+        default=None,
+        help="Onset of --inject's faults, s after the first IMU sample.",
+    )(f)
+    f = click.option(
+        "--seed", type=int, default=1, show_default=True, help="Seed of the injected noise and faults."
+    )(f)
+    return f
+
+
+def config_options(f):
+    f = click.option(
+        "--config",
+        "config_file",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="Engine tuning (TOML): windows, thresholds, noise levels.",
+    )(f)
+    f = click.option(
+        "--imu", default=None, help="IMU to use by label (RAW_IMU[0], IMU[1], ...); default the first."
+    )(f)
+    return f
+
+
+def output_options(f):
+    f = click.option(
+        "--save", type=click.Path(dir_okay=False), default=None, help="Write a Rerun recording (.rrd)."
+    )(f)
+    f = click.option(
+        "--report",
+        type=click.Path(),
+        default=None,
+        help="Write the JSON report (with several logs: a folder, one report per log).",
+    )(f)
+    f = click.option("--spawn", is_flag=True, help="Open Rerun's native viewer.")(f)
+    return f
+
+
+def _setup(config_file, imu, inject, faults_file, fault_at, seed):
+    from .config import load_config
+    from .core.assemble import AssemblyOptions
+    from .service import Injection
+
+    config = load_config(config_file)
+    options = AssemblyOptions(imu=imu)
+    if inject and faults_file:
+        raise click.UsageError("give --inject or --faults, not both")
+    scenario = inject or faults_file
+    injection = Injection(scenario, fault_at, seed) if scenario else None
+    if faults_file and not Path(faults_file).exists():
+        fail(f"{faults_file}: no such scenario file")
+    return config, options, injection
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="adsmon")
 def main() -> None:
     """adsmon: air-data sensor monitor (fault detection and isolation of airspeed, AoA, sideslip)."""
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path())
+@inject_options
+@config_options
+@output_options
+@click.option(
+    "--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write every step as CSV."
+)
+@click.option("--fail-on-fault", is_flag=True, help="Exit 1 when a probe was isolated (for fleet scripts).")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON instead of the summary.")
+def analyze(
+    logs,
+    inject,
+    faults_file,
+    fault_at,
+    seed,
+    config_file,
+    imu,
+    save,
+    report,
+    spawn,
+    csv_path,
+    fail_on_fault,
+    as_json,
+):
+    """Post-flight analysis of a log (.tlog, dataflash .bin/.log, .ulg), or of many in parallel.
+
+    Prints which probes were isolated, when and for how long; --report writes the JSON report,
+    --save a Rerun recording, --csv every step.
+
+    Example: adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
+    """
+    from .service import analyze_log, analyze_many, find_logs
+
+    try:
+        config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
+    except user_errors() as exc:
+        fail(str(exc))
+    paths = find_logs(logs)
+    if len(paths) != 1 or Path(logs[0]).is_dir():
+        if save or csv_path or spawn:
+            raise click.UsageError("--save, --csv and --spawn take one log")
+        results = analyze_many(paths, config, options, injection, report_dir=report)
+        _fleet_summary(results)
+        bad = any(err for _, _, err in results)
+        faulty = any(rep and rep["isolations"] for _, rep, _ in results)
+        sys.exit(2 if bad and not any(rep for _, rep, _ in results) else 1 if fail_on_fault and faulty else 0)
+    sinks = []
+    if save or spawn:
+        from .sinks.rerun import RerunSink
+
+        sinks.append(RerunSink(save=save, spawn=spawn))
+    if csv_path:
+        from .sinks.report import CsvSink
+
+        sinks.append(CsvSink(csv_path))
+    progress = _progress() if sys.stderr.isatty() else None
+    try:
+        result = analyze_log(
+            paths[0], config, options, injection, sinks, report_path=report, progress=progress
+        )
+    except user_errors() as exc:
+        fail(str(exc))
+    finally:
+        if progress is not None:
+            click.echo("", err=True)
+    if as_json:
+        click.echo(json.dumps(result, indent=1, default=str))
+    else:
+        for line in summary_lines(result):
+            click.echo(line)
+    if fail_on_fault and result["isolations"]:
+        sys.exit(1)
+
+
+def _progress():
+    def show(done: int, total: int) -> None:
+        width = 30
+        filled = int(width * done / max(total, 1))
+        click.echo(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} steps", err=True, nl=False)
+
+    return show
+
+
+def summary_lines(report: dict) -> list[str]:
+    """A short human summary of a report."""
+    c = report["counts"]
+    t = report["time"]
+    span = (t["last"] - t["first"]) if t["first"] is not None and t["last"] is not None else 0.0
+    probes = ", ".join(f"{v} x{len(ls)}" for v, ls in report["probes"].items() if ls)
+    lines = [
+        f"{report['source']}: {span:.1f} s, {c['imu']} IMU steps ({report['imu']}), probes: {probes}",
+        f"  airspeed: {report['airspeed_conversion']}; rejected {c['rejected']}, gaps {c['gaps']}",
+    ]
+    lines += [f"  note: {n}" for n in report["notes"]]
+    if not report["isolations"]:
+        lines.append("  no probe isolated")
+    for iso in report["isolations"]:
+        until = f"until {iso['to']:.2f} s" if iso["to"] is not None else "to the end"
+        lines.append(
+            f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s, {until} "
+            f"({iso['seconds']:.1f} s)"
+        )
+    for e in report["events"]:
+        if e["kind"] in ("variable_lost", "variable_restored", "filter_reset", "data_gap"):
+            lines.append(f"  {e['kind']} {e.get('variable', '')} at {e['t']:.2f} s".replace("  at", " at"))
+    return lines
+
+
+def _fleet_summary(results) -> None:
+    click.echo(f"{'log':<48} {'seconds':>8} {'isolated':>9}  result")
+    for path, report, error in results:
+        name = Path(path).name[:48]
+        if error:
+            click.echo(f"{name:<48} {'-':>8} {'-':>9}  error: {error}")
+            continue
+        t = report["time"]
+        span = t["last"] - t["first"] if t["last"] is not None else 0.0
+        isolated = sorted({f"{i['variable']}{i['probe']}" for i in report["isolations"]})
+        click.echo(f"{name:<48} {span:>8.1f} {len(isolated):>9}  {' '.join(isolated) or 'ok'}")
+
+
+@main.command()
+@click.argument("connection")
+@inject_options
+@config_options
+@output_options
+@click.option("--connect", "connect_url", default=None, help="Stream to a running Rerun viewer (gRPC URL).")
+@click.option("--serve-web", is_flag=True, help="Serve Rerun's web viewer on 127.0.0.1 (--bind to change).")
+@click.option("--bind", default="127.0.0.1", show_default=True, help="Address of --serve-web's servers.")
+@click.option("--alert", is_flag=True, help="Send a STATUSTEXT (WARNING) on the link at each isolation.")
+@click.option("--baud", default=57600, show_default=True, help="Serial baud rate.")
+@click.option(
+    "--quiet-after", default=2.0, show_default=True, help="Seconds of silence that make a data_gap."
+)
+@click.option(
+    "--seconds", type=float, default=None, help="Stop after this long (default: Ctrl-C or SIGTERM)."
+)
+def run(
+    connection,
+    inject,
+    faults_file,
+    fault_at,
+    seed,
+    config_file,
+    imu,
+    save,
+    report,
+    spawn,
+    connect_url,
+    serve_web,
+    bind,
+    alert,
+    baud,
+    quiet_after,
+    seconds,
+):
+    """Tail a live MAVLink link and run the FDI at the IMU rate.
+
+    CONNECTION is a pymavlink connection string: udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT,
+    tcpin:HOST:PORT or a serial device. The link may go quiet or drop: adsmon reports a data_gap
+    and re-opens it. Ctrl-C or SIGTERM writes the .rrd and the report and exits 0.
+
+    Example: adsmon run udpin:127.0.0.1:14550 --save live.rrd --report live.json --alert
+    """
+    import time
+
+    from .service import run_live
+
+    try:
+        config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
+    except user_errors() as exc:
+        fail(str(exc))
+    stop = threading.Event()
+    deadline = None if seconds is None else time.monotonic() + seconds
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    sinks = []
+    if save or spawn or connect_url or serve_web:
+        from .sinks.rerun import RerunSink
+
+        sinks.append(
+            RerunSink(save=save, spawn=spawn, connect=connect_url, serve_web=serve_web, bind=bind, live=True)
+        )
+    try:
+        result = run_live(
+            connection,
+            config,
+            options,
+            injection,
+            sinks,
+            report_path=report,
+            should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
+            alert=alert,
+            quiet_s=quiet_after,
+            baud=baud,
+            on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
+        )
+    except user_errors() as exc:
+        fail(str(exc))
+    for line in summary_lines(result):
+        click.echo(line)
+
+
+@main.command()
+@click.argument("log", type=click.Path())
+@click.option("--json", "as_json", is_flag=True, help="Print as JSON.")
+def inspect(log, as_json):
+    """Which messages and rates a log holds, and whether adsmon can monitor it (what is missing if not).
+
+    Example: adsmon inspect flight.bin
+    """
+    from .service import inspect_log
+
+    try:
+        info = inspect_log(log)
+    except user_errors() as exc:
+        fail(str(exc))
+    if as_json:
+        click.echo(json.dumps(info, indent=1))
+        return
+    click.echo(f"{info['source']} ({info['format']})")
+    for c in info["channels"]:
+        rate = f"{c['rate_hz']:.1f} Hz" if c["rate_hz"] else "-"
+        click.echo(f"  {c['kind']:<9} {c['label']:<26} {c['samples']:>8} samples  {rate}")
+    for key, value in sorted(info["counts"].items()):
+        click.echo(f"  {key}: {value}")
+    if info["monitorable"]:
+        probes = ", ".join(f"{v}: {', '.join(ls)}" for v, ls in info["probes"].items() if ls)
+        click.echo(f"monitorable: yes ({info['imu']}; {probes}; airspeed {info['airspeed_conversion']})")
+    else:
+        click.echo(f"monitorable: no ({info['missing']})")
+    for n in info["notes"]:
+        click.echo(f"  note: {n}")
 
 
 @main.command()

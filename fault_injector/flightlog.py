@@ -126,16 +126,20 @@ def write_triplex_tlog(path: str | Path, flight: TriplexFlight, imu_message: str
         events.append((tj, 2, ("air", j)))
     for j, tj in enumerate(flight.t_slow):
         events.append((tj, 3, ("slow", j)))
+    if len(flight.t_imu):  # a heartbeat a second, as an autopilot sends
+        for tj in np.arange(flight.t_imu[0], flight.t_imu[-1], 1.0):
+            events.append((tj, -1, ("heartbeat", 0)))
     events.sort(key=lambda e: (e[0], e[1]))
     count = 0
     with TlogWriter(path) as w:
         m = w.mav
-        w.send(RECEIVE_EPOCH_S, m.heartbeat_encode(1, 8, 0, 0, 4))  # fixed wing, generic autopilot
         for tk, _, (kind, i) in events:
             ms = int(round(tk * 1000))
             us = int(round(tk * 1e6))
             stamp = RECEIVE_EPOCH_S + tk
-            if kind == "imu":
+            if kind == "heartbeat":
+                w.send(stamp, m.heartbeat_encode(1, 8, 0, 0, 4))  # fixed wing, generic autopilot
+            elif kind == "imu":
                 ax, ay, az, p, q, r = flight.imu[i]
                 if imu_message == "HIGHRES_IMU":
                     w.send(

@@ -61,6 +61,26 @@ class AssemblyOptions:
     reorder_tolerance_s: float = 1.0
 
 
+@dataclass(frozen=True)
+class AssemblyPlan:
+    """The choices of an assembly, to apply the same ones to a live stream (see :mod:`.stream`).
+
+    ``probes`` lists ``(kind, label)`` per probe column; ``conversion`` is the EAS-to-TAS method
+    and ``conversion_label`` its source channel; ``start`` holds the first value of each held
+    channel (``eas2tas``, ``pressure``, ``position``), used before the stream brings its own.
+    """
+
+    imu: str
+    attitude: str
+    probes: tuple[tuple[str, str], ...]
+    conversion: str
+    conversion_label: str | None
+    position_label: str | None
+    start: dict
+    max_age_s: float
+    gravity_default: float
+
+
 @dataclass
 class Assembly:
     """Engine-ready steps and what was chosen to make them."""
@@ -74,6 +94,7 @@ class Assembly:
     counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     unused_channels: list[str] = field(default_factory=list)
+    plan: AssemblyPlan | None = None
 
 
 def isa_density(altitude_m: np.ndarray) -> np.ndarray:
@@ -215,6 +236,7 @@ def assemble(
     columns: list[np.ndarray] = []
     fresh_cols: list[np.ndarray] = []
     labels: dict[str, list[str]] = {v: [] for v in MONITORED}
+    plan_probes: list[tuple[str, str]] = []
     used_labels = {imu.label, attitude.label}
     method, conv_source = _conversion(rec, options)
     conversion = "not needed (true airspeed logged)"
@@ -245,6 +267,7 @@ def assemble(
             columns.append(col)
             fresh_cols.append(fresh)
             labels[variable].append(channel.label)
+            plan_probes.append((channel.kind, channel.label))
             used_labels.add(channel.label)
     if not labels["tas"]:
         raise NotMonitorableError(
@@ -281,6 +304,25 @@ def assemble(
     fresh = np.stack(fresh_cols, axis=1)
     batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity)
     unused = sorted({c.label for c in rec.channels} - used_labels)
+    start = {}
+    for kind in ("eas2tas", "pressure", "position"):
+        found = rec.of_kind(kind)
+        if found:
+            first = _clean(found[0], {}, tolerance)
+            start[kind] = tuple(first.values[0])
+    plan = AssemblyPlan(
+        imu=imu.label,
+        attitude=attitude.label,
+        probes=tuple(plan_probes),
+        conversion=method,
+        conversion_label=conv_source.label if conv_source is not None else None,
+        position_label=positions[0].label if positions else None,
+        start=start,
+        max_age_s=options.max_age_s,
+        gravity_default=float(
+            normal_gravity(np.radians(config.default_latitude_deg), config.default_altitude_m)
+        ),
+    )
     return Assembly(
         batch=batch,
         layout=layout,
@@ -291,4 +333,5 @@ def assemble(
         counts=counts,
         notes=notes,
         unused_channels=unused,
+        plan=plan,
     )

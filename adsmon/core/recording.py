@@ -115,6 +115,11 @@ class ChannelCollector:
         entry[0].append(t)
         entry[1].append(values)
 
+    def first_and_last(self, kind: str) -> tuple[float, float] | None:
+        """Earliest and latest finite time of any channel of ``kind`` (None if there is none)."""
+        times = [t for (k, _), (ts, _) in self._data.items() if k == kind for t in (ts[0], ts[-1]) if t == t]
+        return (min(times), max(times)) if times else None
+
     def channels(self) -> list[Channel]:
         """The collected channels, in the order their first sample arrived."""
         out = []

@@ -133,7 +133,8 @@ class Event:
     """Something the monitor decided or noticed (see DESIGN.md for the kinds).
 
     ``probe`` is the probe number from 1 (0 where the event is about a variable or the filter);
-    ``variable`` is empty for filter-wide events. ``mse`` and ``threshold`` are SI squared.
+    ``variable`` is empty for filter-wide events. ``mse`` and ``threshold`` are SI squared;
+    ``detail`` a short explanation where there is one (a link gone quiet).
     """
 
     t: float
@@ -142,6 +143,7 @@ class Event:
     probe: int = 0
     mse: float = float("nan")
     threshold: float = float("nan")
+    detail: str = ""
 
     def as_dict(self) -> dict:
         """JSON-ready dict; NaN fields are left out."""
@@ -154,6 +156,8 @@ class Event:
             value = getattr(self, key)
             if np.isfinite(value):
                 out[key] = float(f"{value:.6g}")
+        if self.detail:
+            out["detail"] = self.detail
         return out
 
 

@@ -5,7 +5,7 @@ message fields by name, convert units and choose the clock:
 
 - MAVLink: the vehicle's boot time (``time_boot_ms``, or ``time_usec`` when it is a boot time, i.e.
   under ~31 years); messages without one (VFR_HUD, AIRSPEED, AIRSPEED_AUTOCAL) take the latest
-  boot time seen on the link (before the first one they are counted and dropped).
+  boot time seen on the link (the newest; before the first one they are counted and dropped).
   RAW_IMU and SCALED_IMU* are in mG and mrad/s (ArduPilot), HIGHRES_IMU in m/s^2 and rad/s.
   Only the vehicle is read: the first system that sends an IMU or ATTITUDE message.
 - Dataflash: ``TimeUS`` (or ``TimeMS``); fields selected by name from the log's own FMT, so the
@@ -25,6 +25,8 @@ DEG = math.pi / 180.0
 EPOCH_USEC = 1e15
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 TRIPLEX_NAMES = {"TAS": "tas", "AOA": "alpha", "SSA": "beta"}
+#: A boot time this far behind the newest one is a vehicle reboot, s.
+REBOOT_JUMP_S = 10.0
 
 MAVLINK_TYPES = (
     "HEARTBEAT",
@@ -100,14 +102,24 @@ class MavlinkAdapter:
 
     # -- clocks ---------------------------------------------------------------------------------
     def _boot_ms(self, ms: int) -> float:
-        self.boot_s = ms * 1e-3
-        return self.boot_s
+        t = ms * 1e-3
+        self._seen(t)
+        return t
 
     def _boot_us(self, us: int) -> float:
         if us < EPOCH_USEC:
-            self.boot_s = us * 1e-6
-            return self.boot_s
+            t = us * 1e-6
+            self._seen(t)
+            return t
         return self._untimed()
+
+    def _seen(self, t: float) -> None:
+        # The newest boot time so far (streams interleave slightly older stamps); a big jump back
+        # is a reboot and restarts the clock.
+        if not t < self.boot_s - REBOOT_JUMP_S:
+            self.boot_s = max(self.boot_s, t) if self.boot_s == self.boot_s else t
+        else:
+            self.boot_s = t
 
     def _untimed(self) -> float:
         # Before any boot time was seen the sample has no place on the clock: NaN, which the

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from .errors import SourceError
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
 READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
+RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
 def read_tlog(path: str | Path) -> Recording:
@@ -108,6 +110,11 @@ class LiveLink:
                 if self.connection.startswith("tcp:"):
                     kwargs.update(retries=0)
                 self._conn = mavutil.mavlink_connection(self.connection, **kwargs)
+            sock = getattr(self._conn, "port", None)
+            if self._datagram and isinstance(sock, socket.socket):
+                # Room for a few seconds of a fast link while the monitor starts up.
+                with contextlib.suppress(OSError):
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         except Exception as exc:  # noqa: BLE001 - sockets and serial ports fail in many ways
             raise SourceError(f"{self.connection}: cannot open link: {exc}") from None
 
@@ -122,8 +129,19 @@ class LiveLink:
         """The pymavlink connection (for sending alerts back on the link)."""
         return self._conn
 
-    def messages(self, should_stop: Callable[[], bool] = lambda: False) -> Iterator:
-        """Yield pymavlink messages and :class:`LinkEvent` until ``should_stop()`` is true."""
+    def _receive(self, blocking: bool):
+        # pymavlink prints about EOFs and reconnects; keep that off the user's terminal.
+        with contextlib.redirect_stdout(io.StringIO()):
+            if blocking:
+                return self._conn.recv_match(blocking=True, timeout=0.05)
+            return self._conn.recv_match(blocking=False)
+
+    def messages(self, should_stop: Callable[[], bool] = lambda: False, idle: bool = False) -> Iterator:
+        """Yield pymavlink messages and :class:`LinkEvent` until ``should_stop()`` is true.
+
+        With ``idle=True``, also yield None each time no message is waiting (the caller may then
+        finish what it has: nothing more of the same instant is about to arrive).
+        """
         last_rx = time.monotonic()
         quiet_reported = False
         while not should_stop():
@@ -136,8 +154,11 @@ class LiveLink:
                     time.sleep(self.reopen_s)
                     continue
             try:
-                with contextlib.redirect_stdout(io.StringIO()):
-                    msg = self._conn.recv_match(blocking=True, timeout=0.05)
+                msg = self._receive(blocking=False) if idle else None
+                if msg is None and idle:
+                    yield None  # never inside the stdout redirection: the caller may print
+                if msg is None:
+                    msg = self._receive(blocking=True)
             except Exception as exc:  # noqa: BLE001 - a dropped stream link
                 yield LinkEvent("data_gap", time.time(), f"{self.connection}: link lost: {exc}")
                 quiet_reported = True

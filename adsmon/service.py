@@ -1,0 +1,372 @@
+"""Wires source -> (fault_injector) -> engine -> sinks: post-flight analysis, fleets, live tails.
+
+Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :func:`run_live`,
+:func:`inspect_log`. Errors that a user caused come out as one-line exceptions
+(:class:`~adsmon.sources.SourceError`, :class:`~adsmon.core.assemble.NotMonitorableError`,
+:class:`~adsmon.core.config.ConfigError`, :class:`fault_injector.scenarios.ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble
+from .core.config import EngineConfig
+from .core.engine import FdiEngine
+from .core.recording import ChannelCollector, Recording
+from .core.stream import StreamingAssembler
+from .core.types import Event, StepBatch
+from .sinks import RunInfo, Sink
+from .sinks.report import ReportSink
+from .sources import SourceError, read_log
+
+#: Steps per engine call offline (bounded memory for long logs).
+CHUNK_STEPS = 65536
+LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg")
+
+
+@dataclass(frozen=True)
+class Injection:
+    """``--inject``: emulate N probes from each variable's first probe and add a scenario's faults.
+
+    ``fault_at_s`` is the onset of a built-in scenario, in seconds after the first IMU sample
+    (None: a third of the log offline, 60 s live); TOML scenarios carry their own times.
+    """
+
+    scenario: str
+    fault_at_s: float | None = None
+    seed: int = 1
+    probes: int = 3
+
+
+def _injector(injection: Injection, assembly: Assembly, t0: float, duration: float):
+    from fault_injector.flightlog import manifest
+    from fault_injector.inject import BatchInjector
+    from fault_injector.scenarios import load_scenario
+    from fault_injector.triplex import TriplexConfig
+
+    onset = t0 + (injection.fault_at_s if injection.fault_at_s is not None else duration)
+    name, faults = load_scenario(injection.scenario, onset)
+    injector = BatchInjector(
+        assembly.layout, faults, injection.seed, TriplexConfig(n_probes=injection.probes)
+    )
+    return injector, manifest(injection.seed, faults, scenario=name)
+
+
+def _counts(
+    assembly_counts: dict, source_counts: dict, engine_counts: dict, extra: dict | None = None
+) -> dict:
+    """The report's counts: DESIGN's headline numbers, then every reason a sample was dropped."""
+    rejected = (
+        engine_counts["rejected_imu"] + engine_counts["rejected_air"] + engine_counts["rejected_attitude"]
+    )
+    out = {
+        "imu": assembly_counts.get("imu", 0),
+        "air": assembly_counts.get("air", 0),
+        "attitude": assembly_counts.get("attitude", 0),
+        "rejected": rejected,
+        "gaps": engine_counts["gaps"],
+    }
+    out.update({k: v for k, v in sorted(assembly_counts.items()) if k not in out})
+    out.update({f"engine_{k}": v for k, v in engine_counts.items()})
+    out.update({f"source_{k}": v for k, v in sorted(source_counts.items())})
+    out.update(extra or {})
+    return out
+
+
+def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, injected, live=False) -> RunInfo:
+    labels = assembly.probe_labels
+    if injected is not None:
+        labels = {
+            v: [f"{ls[0]} (emulated probe {p})" for p in range(1, layout.counts[i] + 1)] if ls else []
+            for i, (v, ls) in enumerate(labels.items())
+        }
+    return RunInfo(
+        source=source,
+        layout=layout,
+        probe_labels=labels,
+        config=config,
+        imu=assembly.imu_label,
+        attitude=assembly.attitude_label,
+        airspeed_conversion=assembly.airspeed_conversion,
+        notes=list(assembly.notes),
+        injected=injected,
+        live=live,
+    )
+
+
+def analyze_log(
+    path: str | Path,
+    config: EngineConfig | None = None,
+    options: AssemblyOptions | None = None,
+    injection: Injection | None = None,
+    sinks: Iterable[Sink] = (),
+    report_path: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Analyse one log; returns the report (also written to ``report_path`` if given)."""
+    config = config or EngineConfig()
+    rec = read_log(path)
+    assembly = assemble(rec, config, options)
+    batch, layout = assembly.batch, assembly.layout
+    injector, injected = None, None
+    if injection is not None:
+        duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
+        injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
+        layout = injector.layout
+    engine = FdiEngine(layout, config)
+    report = ReportSink(report_path)
+    all_sinks = [report, *sinks]
+    info = _run_info(str(path), assembly, layout, config, injected)
+    for s in all_sinks:
+        s.start(info)
+    for start in range(0, len(batch), CHUNK_STEPS):
+        chunk = batch.slice(start, min(start + CHUNK_STEPS, len(batch)))
+        if injector is not None:
+            chunk = injector(chunk)
+        out = engine.run(chunk)
+        for s in all_sinks:
+            s.write(chunk, out)
+        if progress is not None:
+            progress(min(start + CHUNK_STEPS, len(batch)), len(batch))
+    counts = _counts(assembly.counts, rec.counts, engine.counts)
+    for s in all_sinks:
+        s.close(counts)
+    return report.report
+
+
+def find_logs(paths: Iterable[str | Path]) -> list[Path]:
+    """Files as given, folders expanded to the logs they hold (by suffix), sorted."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+        else:
+            out.append(p)
+    return out
+
+
+def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
+    path, config, options, injection, report_dir = args
+    report_path = Path(report_dir) / f"{Path(path).stem}.report.json" if report_dir else None
+    try:
+        return str(path), analyze_log(path, config, options, injection, report_path=report_path), None
+    except (SourceError, NotMonitorableError, ValueError) as exc:
+        return str(path), None, str(exc)
+
+
+def analyze_many(
+    paths: Iterable[str | Path],
+    config: EngineConfig | None = None,
+    options: AssemblyOptions | None = None,
+    injection: Injection | None = None,
+    report_dir: str | Path | None = None,
+    workers: int | None = None,
+) -> list[tuple[str, dict | None, str | None]]:
+    """Analyse logs in parallel over the cores; ``(path, report or None, error or None)`` per log.
+
+    One bad log is reported and the rest go on.
+    """
+    logs = find_logs(paths)
+    jobs = [(p, config, options, injection, report_dir) for p in logs]
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    if workers <= 1 or len(jobs) <= 1:
+        return [_fleet_worker(j) for j in jobs]
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_fleet_worker, jobs))
+
+
+def run_live(
+    connection: str,
+    config: EngineConfig | None = None,
+    options: AssemblyOptions | None = None,
+    injection: Injection | None = None,
+    sinks: Iterable[Sink] = (),
+    report_path: str | Path | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+    alert: bool = False,
+    quiet_s: float = 2.0,
+    discovery_s: float = 2.0,
+    baud: int = 57600,
+    on_status: Callable[[str], None] | None = None,
+) -> dict:
+    """Tail a live link until ``should_stop()``: the FDI at the IMU rate, results to the sinks.
+
+    The first ``discovery_s`` seconds of messages decide the layout (which IMU, which probes);
+    they are then replayed so that nothing is lost. A quiet or dropped link gives a ``data_gap``
+    event and is re-opened.
+    """
+    from .sources.adapter import MavlinkAdapter
+    from .sources.mavlink import LinkEvent, LiveLink
+
+    config = config or EngineConfig()
+    warm_up()  # load the compiled kernel now, not while the link's buffer fills
+    link = LiveLink(connection, baud=baud, quiet_s=quiet_s)
+    sinks = list(sinks)
+    if alert:
+        from .sinks.mavlink import MavlinkAlertSink
+
+        sinks.append(MavlinkAlertSink(lambda: link.connection_object))
+    report = ReportSink(report_path)
+    all_sinks = [report, *sinks]
+    source_counts: dict[str, int] = {}
+    collector = ChannelCollector()
+    discovery_adapter = MavlinkAdapter(collector, source_counts)
+    buffered: list = []
+    stream: StreamingAssembler | None = None
+    adapter = None
+    engine = injector = None
+    assembly = None
+    last_t = math.nan
+    extra = {"link_gaps": 0, "link_reopened": 0}
+
+    def step() -> None:
+        nonlocal last_t
+        batch = stream.take()
+        if batch is None:
+            return
+        if injector is not None:
+            batch = injector(batch)
+        out = engine.run(batch)
+        for s in all_sinks:
+            s.write(batch, out)
+        last_t = float(batch.t[-1])
+
+    for item in link.messages(should_stop, idle=True):
+        if item is None:
+            if stream is not None:
+                stream.flush()
+                step()
+            continue
+        if isinstance(item, LinkEvent):
+            if item.kind == "data_gap":
+                extra["link_gaps"] += 1
+                if stream is not None:
+                    stream.flush()
+                    step()
+                    gap = Event(last_t, "data_gap", detail=item.detail)
+                    for s in all_sinks:
+                        s.event(gap)
+            elif item.kind == "reopened":
+                extra["link_reopened"] += 1
+            if on_status is not None:
+                on_status(f"{item.kind}: {item.detail}")
+            continue
+        if stream is not None:
+            adapter.feed(item)
+            continue
+        discovery_adapter.feed(item)
+        buffered.append(item)
+        # Discovery lasts discovery_s of the source's own clock after the first IMU sample, so
+        # that every periodic message has shown up whatever the replay speed.
+        imu_t = collector.first_and_last("imu")
+        if imu_t is None or imu_t[1] - imu_t[0] < discovery_s:
+            continue
+        try:
+            assembly = assemble(
+                Recording(connection, "live", collector.channels(), dict(source_counts)), config, options
+            )
+        except NotMonitorableError as exc:
+            if on_status is not None and len(buffered) % 500 == 0:
+                on_status(f"waiting: {exc}")
+            buffered = buffered[-20000:]
+            continue
+        layout = assembly.layout
+        injected = None
+        if injection is not None:
+            t0 = float(assembly.batch.t[0])
+            onset = injection.fault_at_s if injection.fault_at_s is not None else 60.0
+            injector, injected = _injector(injection, assembly, t0, onset)
+            layout = injector.layout
+            injection = None
+        engine = FdiEngine(layout, config)
+        info = _run_info(connection, assembly, layout, config, injected, live=True)
+        for s in all_sinks:
+            s.start(info)
+        stream = StreamingAssembler(assembly.plan)
+        live_counts: dict[str, int] = {}
+        adapter = MavlinkAdapter(stream, live_counts)
+        for m in buffered:
+            adapter.feed(m)
+        buffered = []
+        source_counts = live_counts
+        step()
+        if on_status is not None:
+            on_status(f"monitoring {', '.join(layout.monitored)} from {connection}")
+    link.close()
+    if stream is None:
+        raise NotMonitorableError(f"{connection}: nothing monitorable received before the end")
+    stream.flush()
+    step()
+    counts = _counts(stream.counts, source_counts, engine.counts, extra)
+    for s in all_sinks:
+        s.close(counts)
+    return report.report
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the engine's kernel with a one-step run."""
+    import numpy as np
+
+    from .core.types import ProbeLayout
+
+    batch = StepBatch(
+        np.zeros(1),
+        np.zeros((1, 6)),
+        np.zeros((1, 2)),
+        np.zeros(1, bool),
+        np.zeros((1, 3)),
+        np.zeros((1, 3), bool),
+        np.full(1, 9.8),
+    )
+    FdiEngine(ProbeLayout((1, 1, 1))).run(batch)
+
+
+def inspect_log(path: str | Path) -> dict:
+    """Which messages and rates a log holds, and whether adsmon can monitor it (what is missing)."""
+    from .sources import detect_format
+
+    fmt = detect_format(path)
+    rec = read_log(path)
+    channels = []
+    for c in rec.channels:
+        span = (
+            float(c.t[-1] - c.t[0])
+            if len(c) > 1 and math.isfinite(c.t[0]) and math.isfinite(c.t[-1])
+            else 0.0
+        )
+        channels.append(
+            {
+                "kind": c.kind,
+                "label": c.label,
+                "samples": len(c),
+                "rate_hz": (len(c) - 1) / span if span > 0 else None,
+            }
+        )
+    out = {"source": str(path), "format": fmt, "channels": channels, "counts": rec.counts, "notes": rec.notes}
+    try:
+        a = assemble(rec)
+        out["monitorable"] = True
+        out["model"] = "five-state (V_TAS, alpha, beta, phi, theta)"
+        out["probes"] = a.probe_labels
+        out["imu"] = a.imu_label
+        out["airspeed_conversion"] = a.airspeed_conversion
+        out["notes"] = rec.notes + a.notes
+        if not a.layout.counts[1] or not a.layout.counts[2]:
+            out["notes"].append(
+                "no angle-of-attack/sideslip probes: alpha and beta are not observed and coast"
+            )
+    except NotMonitorableError as exc:
+        out["monitorable"] = False
+        out["missing"] = str(exc).split(": ", 1)[-1]
+    return out
+
+
+def batch_duration(batch: StepBatch) -> float:
+    """Seconds covered by a batch."""
+    return float(batch.t[-1] - batch.t[0]) if len(batch) > 1 else 0.0

@@ -1,0 +1,243 @@
+"""The product end to end: adsmon analyze / inspect / run, reports, .rrd read back with Rerun's CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from pymavlink import mavutil
+
+from adsmon.cli import main as cli
+from adsmon.service import analyze_log
+
+from .conftest import ROOT
+from .replay import free_udp_port, send_udp, tlog_packets
+
+LOGS = ROOT / "logs"
+ADSMON = [sys.executable, "-m", "adsmon"]
+RERUN = str(Path(sys.executable).with_name("rerun"))
+
+
+def manifest_probes(log: Path) -> set[tuple[str, int]]:
+    doc = json.loads(log.with_suffix("").with_suffix(".faults.json").read_text())
+    return {(f["variable"], f["probe"]) for f in doc["faults"]}
+
+
+@pytest.mark.parametrize("log", sorted(LOGS.glob("*.tlog")), ids=lambda p: p.stem)
+def test_analyze_isolates_exactly_what_the_manifest_says(log):
+    report = analyze_log(log)
+    isolated = {(e["variable"], e["probe"]) for e in report["events"] if e["kind"] == "isolated"}
+    assert isolated == manifest_probes(log)
+    first = json.loads(log.with_suffix("").with_suffix(".faults.json").read_text())["faults"]
+    for e in report["events"]:
+        if e["kind"] == "isolated":  # no isolation before its fault began
+            assert e["t"] >= min(
+                f["t_start"] for f in first if (f["variable"], f["probe"]) == (e["variable"], e["probe"])
+            )
+
+
+def test_analyze_command_writes_report_csv_and_rrd(tmp_path):
+    log = LOGS / "b747_table1-2.tlog"
+    rrd, rep, csv = tmp_path / "r.rrd", tmp_path / "r.json", tmp_path / "r.csv"
+    result = CliRunner().invoke(
+        cli, ["analyze", str(log), "--save", str(rrd), "--report", str(rep), "--csv", str(csv)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "beta probe 1: isolated at 120.1" in result.output
+    report = json.loads(rep.read_text())
+    assert set(report) >= {"source", "config", "counts", "events"}
+    assert report["config"]["window"] == {"tas": 50, "alpha": 50, "beta": 50}
+    assert {"imu", "air", "attitude", "rejected", "gaps"} <= set(report["counts"])
+    assert report["counts"]["imu"] == 3000 and report["counts"]["air"] == 9 * 1500
+    rows = csv.read_text().splitlines()
+    assert len(rows) == 3001 and rows[0].startswith("t_s,tas_est_m_s,alpha_est_deg")
+    assert "beta1_isolated" in rows[0]
+    entities = rrd_rows(rrd)
+    for var in ("tas", "alpha", "beta"):
+        assert entities[f"/{var}/estimate"] == 3000
+        assert 2990 <= entities[f"/mse/{var}/probe1"] <= 3000  # from the first innovation on
+        for p in (1, 2, 3):
+            assert entities[f"/{var}/probe{p}"] == 1500  # air data at 25 Hz
+        assert entities[f"/bars/{var}"] > 100
+    assert 0 < entities["/beta/isolated/probe1"] < 1500 and "/beta/isolated/probe3" not in entities
+    assert entities["/events"] == 2
+
+
+def rrd_rows(path: Path) -> Counter:
+    """Data rows per entity path, from Rerun's own `rerun rrd print` (static style rows left out)."""
+    out = subprocess.run(
+        [RERUN, "rrd", "print", str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "RERUN_ANALYTICS": "false"},
+    ).stdout
+    rows: Counter = Counter()
+    for m in re.finditer(r"with (\d+) rows .*? - (\S+) - data columns: \[(.*?)\]", out):
+        n, entity, cols = int(m.group(1)), m.group(2), m.group(3)
+        if any(c.startswith(("Scalars", "BarChart", "TextLog")) for c in cols.split()):
+            rows[entity] += n
+    return rows
+
+
+def test_rrd_verifies_with_rerun(tmp_path):
+    rrd = tmp_path / "v.rrd"
+    assert (
+        CliRunner()
+        .invoke(cli, ["analyze", str(LOGS / "b747_pitch_nofault.tlog"), "--save", str(rrd)])
+        .exit_code
+        == 0
+    )
+    done = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_bad_input_exits_2_with_one_line(tmp_path):
+    for args in (["analyze", str(tmp_path / "missing.tlog")], ["inspect", str(tmp_path)]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 2
+        assert result.output.count("\n") == 1 and result.output.startswith("adsmon: ")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[alpha]\nwindw = 3\n")
+    result = CliRunner().invoke(cli, ["analyze", str(LOGS / "b747_table1-1.tlog"), "--config", str(bad)])
+    assert result.exit_code == 2 and "alpha.windw" in result.output
+
+
+def test_fail_on_fault_exit_codes():
+    faulty = CliRunner().invoke(cli, ["analyze", str(LOGS / "b747_table1-1.tlog"), "--fail-on-fault"])
+    clean = CliRunner().invoke(cli, ["analyze", str(LOGS / "b747_pitch_nofault.tlog"), "--fail-on-fault"])
+    assert (faulty.exit_code, clean.exit_code) == (1, 0)
+
+
+def test_fleet_analysis_in_parallel_one_bad_log_reported(shared_logs, tmp_path):
+    reports = tmp_path / "reports"
+    result = subprocess.run(
+        [
+            *ADSMON,
+            "analyze",
+            str(LOGS),
+            str(shared_logs / "px4_quad_fmuv6c_flight.ulg"),
+            "--report",
+            str(reports),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "b747_table1-2.tlog" in result.stdout and "beta1 beta2" in result.stdout
+    assert any("px4_quad_fmuv6c_flight.ulg" in line and "no airspeed data" in line for line in lines)
+    assert len(list(reports.glob("*.report.json"))) == 6
+
+
+def test_inject_on_a_real_log(shared_logs):
+    """Real noise: a real ALFA flight's pitot, triplex-emulated, with extra noise on probes 1 and 2."""
+    log = shared_logs / "alfa_2018-07-30-16-39-00_3_nofailure.tlog"
+    result = CliRunner().invoke(cli, ["analyze", str(log), "--inject", "table1-3", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["injected"]["faults"][0]["type"] == "noise"
+    assert report["probes"]["tas"][0].startswith("VFR_HUD (emulated probe 1)")
+    isolated = {(e["variable"], e["probe"]) for e in report["events"] if e["kind"] == "isolated"}
+    assert {("tas", 1), ("tas", 2)} <= isolated
+
+
+def test_inspect_says_what_is_missing(shared_logs):
+    ok = CliRunner().invoke(cli, ["inspect", str(shared_logs / "ardupilot_plane_sitl_flight_simtruth.bin")])
+    assert ok.exit_code == 0 and "monitorable: yes" in ok.output and "ARSP[0]" in ok.output
+    assert "IMU[0]" in ok.output and "50.0 Hz" in ok.output
+    no = CliRunner().invoke(cli, ["inspect", str(shared_logs / "px4_quad_auavx21_sample.ulg")])
+    assert no.exit_code == 0 and "monitorable: no (no airspeed data" in no.output
+
+
+def start_run(port, tmp_path, *extra):
+    report = tmp_path / "live.json"
+    proc = subprocess.Popen(
+        [*ADSMON, "run", f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(3.0)  # imports and the compiled kernel
+    return proc, report
+
+
+def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
+    log = LOGS / "b747_table1-2.tlog"
+    packets = tlog_packets(log)
+    port = free_udp_port()
+    proc, report_path = start_run(port, tmp_path, "--save", str(tmp_path / "live.rrd"))
+    half = len(packets) // 2
+    send_udp(packets, port, speed=10.0, stop=half)
+    time.sleep(2.0)  # the sender is gone: a data_gap
+    send_udp(packets, port, speed=10.0, start=half)  # and back
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    live = json.loads(report_path.read_text())
+    offline = analyze_log(log)
+
+    def isolations(r):
+        return [
+            (e["variable"], e["probe"], e["t"])
+            for e in r["events"]
+            if e["kind"] in ("isolated", "readmitted")
+        ]
+
+    assert isolations(live) == isolations(offline)
+    gaps = [e for e in live["events"] if e["kind"] == "data_gap"]
+    assert gaps and gaps[0]["t"] < 131.0 < live["time"]["last"]  # reported mid-flight, then recovered
+    assert live["counts"]["imu"] == 3000  # nothing lost
+    assert rrd_rows(tmp_path / "live.rrd")["/beta/estimate"] == 3000
+
+
+def test_alert_sends_statustext_back_on_the_link(tmp_path):
+    """adsmon run tcp:... --alert: a pymavlink ground station on the link gets the STATUSTEXT."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    gcs = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=1)
+    texts: list[str] = []
+    stop = threading.Event()
+    packets = tlog_packets(LOGS / "b747_table1-2.tlog")
+
+    def ground_station():
+        while gcs.port is None and not stop.is_set():
+            gcs.recv()
+            time.sleep(0.01)
+        t0, sent = time.monotonic(), 0
+        while not stop.is_set():
+            due = sent < len(packets) and time.monotonic() - t0 >= (packets[sent][0] - packets[0][0]) / 10.0
+            if due:
+                gcs.write(packets[sent][1])
+                sent += 1
+            m = gcs.recv_match(type="STATUSTEXT", blocking=not due, timeout=0.001)
+            if m is not None:
+                texts.append(m.text)
+
+    proc = subprocess.Popen(
+        [*ADSMON, "run", f"tcp:127.0.0.1:{port}", "--alert", "--seconds", "14"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    gs = threading.Thread(target=ground_station, daemon=True)
+    gs.start()
+    proc.communicate(timeout=60)
+    stop.set()
+    gs.join(5)
+    assert "adsmon: beta probe 1 isolated" in texts and "adsmon: beta probe 2 isolated" in texts
