@@ -215,7 +215,7 @@ def assemble(
         raise NotMonitorableError(
             f"{rec.source}: no IMU data (RAW_IMU, SCALED_IMU*, HIGHRES_IMU, IMU, sensor_combined)"
         )
-    imus_in_order = [c for c in rec.channels if c.kind == "imu" and len(c)]
+    imus_in_order = [c for c in rec.channels if c.kind == "imu" and np.isfinite(c.t).any()]
     if options.imu is not None:
         chosen = [c for c in imus if c.label == options.imu]
         if not chosen:

@@ -92,7 +92,7 @@ class Recording:
 
     def of_kind(self, kind: str) -> list[Channel]:
         """Channels of one kind, best priority first, then in the order they were first seen."""
-        found = [c for c in self.channels if c.kind == kind and len(c)]
+        found = [c for c in self.channels if c.kind == kind and np.isfinite(c.t).any()]
         return sorted(found, key=lambda c: c.priority)
 
 
