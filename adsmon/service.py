@@ -9,8 +9,10 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 from __future__ import annotations
 
 import concurrent.futures
+import gc
 import math
 import os
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,6 +227,15 @@ def run_live(
     last_t = math.nan
     extra = {"link_gaps": 0, "link_reopened": 0}
 
+    gc_threshold = gc.get_threshold()
+    last_full_gc = time.monotonic()
+
+    def collect_when_idle() -> None:
+        nonlocal last_full_gc
+        if time.monotonic() - last_full_gc > 60.0:
+            gc.collect()
+            last_full_gc = time.monotonic()
+
     def step() -> None:
         nonlocal last_t
         batch = stream.take()
@@ -242,6 +253,7 @@ def run_live(
             if stream is not None:
                 stream.flush()
                 step()
+                collect_when_idle()
             continue
         if isinstance(item, LinkEvent):
             if item.kind == "data_gap":
@@ -296,9 +308,17 @@ def run_live(
         buffered = []
         source_counts = live_counts
         step()
+        # The collector's automatic full sweeps stall the loop for tens of milliseconds (the p99
+        # latency of a 400 Hz link): freeze what lives for the whole run, leave the cheap young
+        # collections automatic, and sweep the old generation ourselves once a minute when idle.
+        gc.collect()
+        gc.freeze()
+        gc.set_threshold(700, 10, 1_000_000_000)
         if on_status is not None:
             on_status(f"monitoring {', '.join(layout.monitored)} from {connection}")
     link.close()
+    gc.set_threshold(*gc_threshold)
+    gc.unfreeze()
     if stream is None:
         raise NotMonitorableError(f"{connection}: nothing monitorable received before the end")
     stream.flush()

@@ -1,8 +1,11 @@
-"""The README's commands stay true: the test command is what CI runs; every command is documented."""
+"""The README stays true: two quick-start commands, the test one is what CI runs, every command is
+documented there and has --help with an example."""
 
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 
 from click.testing import CliRunner
 
@@ -11,10 +14,11 @@ from fault_injector.cli import main as injector_main
 
 from .conftest import ROOT
 
+README = (ROOT / "README.md").read_text()
+
 
 def readme_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    quick = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
     return re.findall(r"```\n(python3 -m venv .*?)\n```", quick)
 
 
@@ -23,12 +27,30 @@ def test_quick_start_has_two_commands_and_ci_runs_the_test_one():
     assert len(commands) == 2
     assert commands[1] in (ROOT / ".ci" / "run").read_text()
     assert "pytest" in commands[1]
+    assert "logs/" in commands[0]  # the main job on a shipped sample
 
 
-def test_every_command_has_help_with_an_example():
+def test_the_quick_start_job_prints_what_the_readme_shows(tmp_path):
+    job = readme_commands()[0].split("&& .venv/bin/", 2)[-1].split()
+    assert job[:2] == ["adsmon", "analyze"]
+    args = [a if not a.endswith((".rrd", ".json")) else str(tmp_path / a) for a in job[1:]]
+    result = CliRunner().invoke(adsmon_main, args)
+    assert result.exit_code == 0, result.output
+    shown = README.split("What the first command prints:", 1)[1].split("```")[1].strip()
+    assert result.output.strip() == shown
+
+
+def test_every_command_is_documented_with_help_and_an_example():
     runner = CliRunner()
-    for group in (adsmon_main, injector_main):
+    for prog, group in (("adsmon", adsmon_main), ("fault-injector", injector_main)):
         for name in group.commands:
+            assert f"`{prog} {name}" in README, f"{prog} {name} is not in the README"
             result = runner.invoke(group, [name, "--help"])
             assert result.exit_code == 0, name
             assert "Example" in result.output, f"{name} --help has no example"
+
+
+def test_python_dash_m_works():
+    for module in ("adsmon", "fault_injector"):
+        done = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True)
+        assert done.returncode == 0 and "Usage" in done.stdout

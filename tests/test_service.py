@@ -200,7 +200,8 @@ def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
     gaps = [e for e in live["events"] if e["kind"] == "data_gap"]
     assert gaps and gaps[0]["t"] < 131.0 < live["time"]["last"]  # reported mid-flight, then recovered
     assert live["counts"]["imu"] == 3000  # nothing lost
-    assert rrd_rows(tmp_path / "live.rrd")["/beta/estimate"] == 3000
+    rows = rrd_rows(tmp_path / "live.rrd")
+    assert 30 < rows["/beta/estimate"] < 3000 and rows["/events"] >= 3  # viewer-rate traces, every event
 
 
 def test_alert_sends_statustext_back_on_the_link(tmp_path):

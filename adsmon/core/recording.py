@@ -115,6 +115,15 @@ class ChannelCollector:
         entry[0].append(t)
         entry[1].append(values)
 
+    def appenders(self, kind: str, label: str, priority: int = 1, estimated: bool = False):
+        """``(append_t, append_values)`` of one channel, for adapters that feed it in a hot loop."""
+        key = (kind, label)
+        entry = self._data.get(key)
+        if entry is None:
+            entry = self._data[key] = ([], [])
+            self._meta[key] = (priority, estimated)
+        return entry[0].append, entry[1].append
+
     def first_and_last(self, kind: str) -> tuple[float, float] | None:
         """Earliest and latest finite time of any channel of ``kind`` (None if there is none)."""
         times = [t for (k, _), (ts, _) in self._data.items() if k == kind for t in (ts[0], ts[-1]) if t == t]

@@ -10,14 +10,20 @@ Entities (timeline ``t``, the source clock in seconds; angles in degrees):
 - ``bars/{var}``: a bar per probe, MSE over threshold, now;
 - ``events``: the text log of isolations, re-admissions, gaps, resets.
 
-Offline, whole chunks go in with ``send_columns``; live, rows are buffered and sent at most
-``live_hz`` times a second, so the viewer never slows the engine. The layout (:func:`blueprint`)
-is kept apart from the logging.
+Offline, whole chunks go in with ``send_columns`` (every step). Live, the viewer is updated at most
+``live_hz`` times a second with the newest step, through ``rr.log`` so that Rerun batches the rows:
+the engine is never slowed, and memory stays flat (thousands of tiny ``send_columns`` chunks an
+hour grow Rerun's memory and the .rrd; measured in ``benches/soak.py``). A live .rrd therefore
+holds the traces at the viewer rate and every event. The layout (:func:`blueprint`) is kept apart
+from the logging.
 """
 
 from __future__ import annotations
 
+import datetime
 import math
+import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -97,14 +103,21 @@ class RerunSink:
         self.save, self.spawn, self.connect, self.serve_web = save, spawn, connect, serve_web
         self.bind, self.web_port, self.grpc_port = bind, web_port, grpc_port
         self.live, self.live_period, self.bars_period = live, 1.0 / live_hz, 1.0 / bars_hz
-        self._pending: list[tuple[StepBatch, StepOutputs]] = []
+        self._latest: tuple[StepBatch, StepOutputs] | None = None
         self._last_send = -math.inf
+        self._last_slow = -math.inf
         self._last_bar_t = -math.inf
         self._server: subprocess.Popen | None = None
 
     def start(self, info: RunInfo) -> None:
         self.info = info
-        self.rec = rr.RecordingStream("adsmon", recording_id=f"adsmon-{Path(info.source).name}")
+        # Live into a file only: fewer, larger chunks (Rerun keeps an index entry per chunk, which
+        # grows memory over a long session); a viewer keeps Rerun's default 200 ms tick.
+        file_only = self.live and not (self.spawn or self.connect or self.serve_web)
+        batcher = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=2)) if file_only else None
+        self.rec = rr.RecordingStream(
+            "adsmon", recording_id=f"adsmon-{Path(info.source).name}", batcher_config=batcher
+        )
         sinks = []
         if self.save:
             Path(self.save).parent.mkdir(parents=True, exist_ok=True)
@@ -190,22 +203,49 @@ class RerunSink:
         if not self.live:
             self._send(batch, out)
             return
-        self._pending.append((batch, out))
+        self._latest = (batch, out)
         now = time.monotonic()
         if now - self._last_send >= self.live_period:
             self._flush()
             self._last_send = now
 
     def _flush(self) -> None:
-        if not self._pending:
+        """Live: the newest step of every entity, as one row each."""
+        if self._latest is None:
             return
-        if len(self._pending) == 1:
-            batch, out = self._pending[0]
-        else:
-            batch = _concat_batches([b for b, _ in self._pending])
-            out = _concat_outputs([o for _, o in self._pending])
-        self._pending = []
-        self._send(batch, out)
+        batch, out = self._latest
+        self._latest = None
+        rec, lay, k = self.rec, self.info.layout, len(batch) - 1
+        slow_due = time.monotonic() - self._last_slow >= self.bars_period
+        rr.set_time("t", duration=float(batch.t[k]), recording=rec)
+        deg = math.degrees(1.0)
+        for v, var in enumerate(MONITORED):
+            if not lay.counts[v]:
+                continue
+            scale = 1.0 if var == "tas" else deg
+            rr.log(f"{var}/estimate", rr.Scalars(out.state[k, v] * scale), recording=rec)
+            # The newest reading of each probe within this chunk (air data is slower than the IMU).
+            ratios = []
+            for p in range(1, lay.counts[v] + 1):
+                j = lay.column(var, p)
+                fresh = np.flatnonzero(batch.probes_fresh[:, j])
+                if len(fresh):
+                    value = batch.probes[fresh[-1], j] * scale
+                    rr.log(f"{var}/probe{p}", rr.Scalars(value), recording=rec)
+                    if out.isolated[fresh[-1], j]:
+                        rr.log(f"{var}/isolated/probe{p}", rr.Scalars(value), recording=rec)
+                ratio = out.mse[k, j] / out.threshold[k, j]
+                if math.isfinite(ratio):
+                    rr.log(f"mse/{var}/probe{p}", rr.Scalars(ratio), recording=rec)
+                ratios.append(ratio)
+            fused = np.flatnonzero(np.isfinite(out.fused[:, v]))
+            if len(fused):
+                rr.log(f"{var}/fused", rr.Scalars(out.fused[fused[-1], v] * scale), recording=rec)
+            if slow_due:  # the constant threshold line and the bars need no more than a few Hz
+                rr.log(f"mse/{var}/threshold", rr.Scalars(1.0), recording=rec)
+                rr.log(f"bars/{var}", rr.BarChart(np.nan_to_num(np.array(ratios), nan=0.0)), recording=rec)
+        if slow_due:
+            self._last_slow = time.monotonic()
 
     def _send(self, batch: StepBatch, out: StepOutputs) -> None:
         lay = self.info.layout
@@ -250,8 +290,6 @@ class RerunSink:
             if t[i] >= next_t:
                 marks.append(i)
                 next_t = t[i] + self.bars_period
-        if self.live and (not marks or marks[-1] != len(t) - 1):
-            marks.append(len(t) - 1)
         for i in marks:
             rr.set_time("t", duration=float(t[i]), recording=self.rec)
             rr.log(f"bars/{var}", rr.BarChart(np.nan_to_num(ratios[i], nan=0.0)), recording=self.rec)
@@ -273,19 +311,4 @@ class RerunSink:
         self.rec.flush()
         self.rec.disconnect()
         if self._server is not None:
-            self._server.terminate()
-
-
-def _concat_batches(batches: list[StepBatch]) -> StepBatch:
-    return StepBatch(
-        *(
-            np.concatenate([getattr(b, f) for b in batches])
-            for f in ("t", "imu", "attitude", "attitude_fresh", "probes", "probes_fresh", "gravity")
-        )
-    )
-
-
-def _concat_outputs(outs: list[StepOutputs]) -> StepOutputs:
-    from ..core.types import concat_outputs
-
-    return concat_outputs(outs)
+            os.killpg(self._server.pid, signal.SIGTERM)  # the wrapper and the viewer binary it started

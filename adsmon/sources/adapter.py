@@ -15,6 +15,7 @@ message fields by name, convert units and choose the clock:
 from __future__ import annotations
 
 import math
+import operator
 
 from ..core.gravity import STANDARD_GRAVITY
 from ..core.recording import ChannelCollector
@@ -226,6 +227,14 @@ def _dataflash_reader(fmt, names: tuple[str, ...]):
         else:
             plan.append((i, None, mult))
 
+    time_index, time_divisor, _ = plan[0]
+    if all(divisor is None and mult is None for _, divisor, mult in plan[1:]):
+        # Plain float fields (IMU, ARSP, ...): one C-level itemgetter call.
+        getter = operator.itemgetter(*(i for i, _, _ in plan[1:]))
+        if len(plan) == 2:
+            return lambda elements: [elements[time_index] / time_divisor, getter(elements)]
+        return lambda elements: [elements[time_index] / time_divisor, *getter(elements)]
+
     def read(elements):
         out = []
         for i, divisor, mult in plan:
@@ -247,6 +256,7 @@ class DataflashAdapter:
         self.out = collector
         self.counts = counts
         self._readers: dict = {}
+        self._imu_plans: dict = {}
         self._handlers = {
             "IMU": self._imu,
             "IMU2": self._imu,
@@ -285,8 +295,26 @@ class DataflashAdapter:
     _IMU_FIELDS = ("AccX", "AccY", "AccZ", "GyrX", "GyrY", "GyrZ")
 
     def _imu(self, m) -> None:
-        t, *values = self._fields(m, self._IMU_FIELDS)
-        self.out.add("imu", f"IMU[{self._instance(m)}]", t, tuple(values))
+        # The most frequent message: its reader, instance column and channel appenders are worked
+        # out once per FMT (and instance), so a sample costs two list appends.
+        fmt = m.fmt
+        plan = self._imu_plans.get(id(fmt))
+        if plan is None:
+            plan = self._imu_plans[id(fmt)] = (
+                _dataflash_reader(fmt, self._IMU_FIELDS),
+                fmt.colhash.get("I"),
+                _SECOND_INSTANCE.get(fmt.name, 0),
+                {},
+            )
+        read, i_col, default, channels = plan
+        elements = m._elements
+        instance = int(elements[i_col]) if i_col is not None else default
+        append = channels.get(instance)
+        if append is None:
+            append = channels[instance] = self.out.appenders("imu", f"IMU[{instance}]")
+        t, *values = read(elements)
+        append[0](t)
+        append[1](tuple(values))
 
     def _att(self, m) -> None:
         t, roll, pitch = self._fields(m, ("Roll", "Pitch"))
