@@ -385,8 +385,3 @@ def inspect_log(path: str | Path) -> dict:
         out["monitorable"] = False
         out["missing"] = str(exc).split(": ", 1)[-1]
     return out
-
-
-def batch_duration(batch: StepBatch) -> float:
-    """Seconds covered by a batch."""
-    return float(batch.t[-1] - batch.t[0]) if len(batch) > 1 else 0.0

@@ -216,12 +216,3 @@ def empty_outputs(t: np.ndarray, n_probes: int) -> StepOutputs:
         isolated=np.zeros((n, n_probes), dtype=np.bool_),
         events=[],
     )
-
-
-def concat_outputs(parts: list[StepOutputs]) -> StepOutputs:
-    """Join the outputs of consecutive batches."""
-    if len(parts) == 1:
-        return parts[0]
-    names = ("t", "state", "fused", "innovation", "mse", "threshold", "weight", "isolated")
-    joined = {name: np.concatenate([getattr(p, name) for p in parts]) for name in names}
-    return StepOutputs(**joined, events=[e for p in parts for e in p.events])
