@@ -33,6 +33,7 @@ def main(rrd: str, out: str, wait_s: float = 40.0) -> None:
         [rerun, "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", "9193", "--port", "9879", rrd],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # close() stops the wrapper and the viewer binary it starts
     )
     try:
         time.sleep(3)

@@ -242,3 +242,34 @@ def test_alert_sends_statustext_back_on_the_link(tmp_path):
     stop.set()
     gs.join(5)
     assert "adsmon: beta probe 1 isolated" in texts and "adsmon: beta probe 2 isolated" in texts
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses listening on a TCP port, from /proc/net/tcp (IPv4)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hex_port = local.split(":")
+        if state == "0A" and int(hex_port, 16) == port:  # LISTEN
+            found.add(".".join(str(int(address[i : i + 2], 16)) for i in (6, 4, 2, 0)))
+    return found
+
+
+def test_serve_web_binds_to_loopback_only(tmp_path):
+    port = free_udp_port()
+    proc = subprocess.Popen(
+        [*ADSMON, "run", f"udpin:127.0.0.1:{port}", "--serve-web", "--seconds", "12"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(3.0)
+    send_udp(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:3000], port, speed=10.0)
+    seen = set()
+    for _ in range(40):
+        seen = listening_addresses(9090) | listening_addresses(9876)
+        if seen:
+            break
+        time.sleep(0.2)
+    proc.communicate(timeout=60)
+    assert seen == {"127.0.0.1"}

@@ -25,6 +25,7 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -123,19 +124,21 @@ class RerunSink:
             Path(self.save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(self.save)))
         if self.serve_web:
+            # The rerun CLI of this environment (beside the interpreter), else the one on PATH; in a
+            # session of its own so that close() stops it and the viewer binary it starts.
+            beside = Path(sys.executable).with_name("rerun")
+            command = [
+                str(beside) if beside.exists() else "rerun",
+                "--serve-web",
+                "--bind",
+                self.bind,
+                "--port",
+                str(self.grpc_port),
+                "--web-viewer-port",
+                str(self.web_port),
+            ]
             self._server = subprocess.Popen(
-                [
-                    "rerun",
-                    "--serve-web",
-                    "--bind",
-                    self.bind,
-                    "--port",
-                    str(self.grpc_port),
-                    "--web-viewer-port",
-                    str(self.web_port),
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
+                command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
             )
             time.sleep(1.0)
             self.connect = self.connect or f"rerun+http://{self.bind}:{self.grpc_port}/proxy"
