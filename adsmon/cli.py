@@ -349,6 +349,31 @@ def inspect(log, as_json):
 
 
 @main.command()
+@click.option("--quick", is_flag=True, help="Two seeds per scenario (under a minute).")
+@click.option("--seeds", default=10, show_default=True, help="Seeds per scenario (without --quick).")
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON.")
+def evaluate(quick, seeds, as_json):
+    """Detection quality of every method on simulated flights: the paper's Table 1, Perpignan, fault-free.
+
+    A first version of the campaign (issue 6): Boeing 747 flights, the adaptive EKF against the plain
+    EKF and the median voter, scored with DESIGN.md's rules (detections, MDR, delays, false alarms,
+    correct isolation).
+
+    Example: adsmon evaluate --quick
+    """
+    import dataclasses
+
+    from .evaluate import Campaign, markdown_table, run_campaign
+
+    campaign = Campaign(seeds=(1, 2) if quick else tuple(range(1, seeds + 1)))
+    rows = run_campaign(campaign)
+    if as_json:
+        click.echo(json.dumps([dataclasses.asdict(r) for r in rows], indent=1))
+    else:
+        click.echo(markdown_table(rows))
+
+
+@main.command()
 @click.option("--seconds", default=60.0, show_default=True, help="Length of the synthetic flight, s.")
 @click.option("--seed", default=7, show_default=True, help="Noise seed.")
 def demo(seconds: float, seed: int) -> None:

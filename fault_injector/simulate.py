@@ -12,6 +12,7 @@ mass, at the centre of gravity, body FRD.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import os
 import tempfile
@@ -152,12 +153,13 @@ def _planet_file(gravity: float, altitude_m: float) -> str:
 
 @contextlib.contextmanager
 def _quiet_fd():
-    """JSBSim prints its banner from C++ on file descriptor 1: send it to /dev/null."""
+    """JSBSim prints its banner, from C++ on file descriptor 1 or through Python's stdout: silence both."""
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, 1)
-        yield
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
     finally:
         os.dup2(saved, 1)
         os.close(saved)
@@ -172,7 +174,8 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     SimulationError
         Unknown aircraft, or JSBSim cannot trim it at the requested condition.
     """
-    import jsbsim
+    with _quiet_fd():
+        import jsbsim
 
     if spec.aircraft not in AIRCRAFT:
         raise SimulationError(f"unknown aircraft '{spec.aircraft}' ({', '.join(AIRCRAFT)})")
