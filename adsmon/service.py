@@ -220,6 +220,7 @@ def run_live(
     collector = ChannelCollector()
     discovery_adapter = MavlinkAdapter(collector, source_counts)
     buffered: list = []
+    next_attempt_t = -math.inf
     stream: StreamingAssembler | None = None
     adapter = None
     engine = injector = None
@@ -277,16 +278,25 @@ def run_live(
         # Discovery lasts discovery_s of the source's own clock after the first IMU sample, so
         # that every periodic message has shown up whatever the replay speed.
         imu_t = collector.first_and_last("imu")
-        if imu_t is None or imu_t[1] - imu_t[0] < discovery_s:
+        if imu_t is None or imu_t[1] - imu_t[0] < discovery_s or imu_t[1] < next_attempt_t:
             continue
         try:
             assembly = assemble(
                 Recording(connection, "live", collector.channels(), dict(source_counts)), config, options
             )
         except NotMonitorableError as exc:
-            if on_status is not None and len(buffered) % 500 == 0:
+            # Not yet (no airspeed, say): try again after another second of the source's clock,
+            # not on every message (each attempt assembles everything buffered so far).
+            next_attempt_t = imu_t[1] + 1.0
+            if on_status is not None:
                 on_status(f"waiting: {exc}")
-            buffered = buffered[-20000:]
+            if len(buffered) > 20000:  # waiting long: keep the newest messages only, memory bounded
+                buffered = buffered[-10000:]
+                source_counts = {}
+                collector = ChannelCollector()
+                discovery_adapter = MavlinkAdapter(collector, source_counts)
+                for m in buffered:
+                    discovery_adapter.feed(m)
             continue
         layout = assembly.layout
         injected = None

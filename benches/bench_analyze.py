@@ -7,16 +7,17 @@ Usage: ``python benches/bench_analyze.py [--minutes 30]`` (simulates the log int
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from adsmon.core.assemble import assemble
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from adsmon.core.assemble import assemble  # noqa: E402
 from adsmon.service import analyze_log, warm_up
 from adsmon.sinks.rerun import RerunSink
 from adsmon.sources import read_log
+from tests.replay import simulated_tlog  # noqa: E402
 
 
 def main() -> None:
@@ -26,28 +27,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "long.tlog"
         start = time.perf_counter()
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "fault_injector",
-                "simulate",
-                "--aircraft",
-                "B747",
-                "--scenario",
-                "table1-2",
-                "--seconds",
-                str(args.minutes * 60),
-                "--imu-rate",
-                "100",
-                "--air-rate",
-                "50",
-                "--out",
-                str(log),
-            ],
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
+        simulated_tlog(log, args.minutes * 60, 100, 50, scenario="table1-2")
         print(
             f"simulated {args.minutes:g} min: {log.stat().st_size / 1e6:.0f} MB "
             f"in {time.perf_counter() - start:.0f} s"

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import subprocess
 import sys
 import tempfile
 import threading
@@ -96,26 +95,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "fast.tlog"
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "fault_injector",
-                "simulate",
-                "--aircraft",
-                "B747",
-                "--seconds",
-                str(args.seconds + 3),
-                "--imu-rate",
-                "400",
-                "--air-rate",
-                "50",
-                "--out",
-                str(log),
-            ],
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
+        _replay.simulated_tlog(log, args.seconds + 3, 400, 50)
         packets = _replay.tlog_packets(log)
     parser_ = mavlink.MAVLink(None)
     imu_times = []

@@ -39,3 +39,34 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def simulated_tlog(
+    path, seconds: float, imu_rate_hz: float, air_rate_hz: float, scenario: str = "none"
+) -> None:
+    """A B747 flight written by ``fault-injector simulate`` (in a subprocess, as a user runs it)."""
+    import subprocess
+    import sys
+
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fault_injector",
+            "simulate",
+            "--aircraft",
+            "B747",
+            "--scenario",
+            scenario,
+            "--seconds",
+            str(seconds),
+            "--imu-rate",
+            str(imu_rate_hz),
+            "--air-rate",
+            str(air_rate_hz),
+            "--out",
+            str(path),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )

@@ -182,17 +182,31 @@ def _conversion(rec: Recording, options: AssemblyOptions) -> tuple[str, Channel 
     return "isa-sea-level", None
 
 
+def eas_to_tas_factor(method: str, held: np.ndarray) -> np.ndarray:
+    """TAS / EAS from the held values of the conversion's source channel.
+
+    Parameters
+    ----------
+    method : str
+        ``e2t`` (values: the ratio), ``pressure`` (static pressure Pa, temperature K) or ``isa``
+        (latitude rad, altitude m).
+    held : ndarray, shape (n, k)
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    if method == "e2t":
+        return held[:, 0]
+    if method == "pressure":
+        return np.sqrt(RHO0 / (held[:, 0] / (R_AIR * held[:, 1])))
+    return np.sqrt(RHO0 / isa_density(held[:, 1]))
+
+
 def _eas_to_tas_ratio(method: str, source: Channel | None, t: np.ndarray) -> np.ndarray:
     if source is None:
         return np.ones(len(t))
-    if method == "e2t":
-        return hold(source.t, source.values[:, 0], t)
-    if method == "pressure":
-        p = hold(source.t, source.values[:, 0], t)
-        temp = hold(source.t, source.values[:, 1], t)
-        return np.sqrt(RHO0 / (p / (R_AIR * temp)))
-    alt = hold(source.t, source.values[:, 1], t)
-    return np.sqrt(RHO0 / isa_density(alt))
+    return eas_to_tas_factor(method, hold(source.t, source.values, t))
 
 
 def assemble(

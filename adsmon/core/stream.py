@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .assemble import R_AIR, RHO0, SAME_INSTANT_S, AssemblyPlan, isa_density
+from .assemble import SAME_INSTANT_S, AssemblyPlan, eas_to_tas_factor
 from .gravity import normal_gravity
 from .types import StepBatch
 
@@ -52,14 +52,10 @@ class StreamingAssembler:
 
     def _eas2tas(self) -> float:
         method = self.plan.conversion
-        if method == "e2t" and "eas2tas" in self._hold:
-            return float(self._hold["eas2tas"][0])
-        if method == "pressure" and "pressure" in self._hold:
-            p, temp = self._hold["pressure"]
-            return math.sqrt(RHO0 / (p / (R_AIR * temp)))
-        if method == "isa" and "position" in self._hold:
-            return math.sqrt(RHO0 / float(isa_density(self._hold["position"][1])))
-        return 1.0
+        source = {"e2t": "eas2tas", "pressure": "pressure", "isa": "position"}.get(method)
+        if source not in self._hold:
+            return 1.0
+        return float(eas_to_tas_factor(method, np.array([self._hold[source]], dtype=float))[0])
 
     def add(
         self, kind: str, label: str, t: float, values, priority: int = 1, estimated: bool = False

@@ -7,6 +7,7 @@ attached to the step as *fresh* values; a value is used once and never again (no
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -46,12 +47,12 @@ class ProbeLayout:
         """Total number of probe columns."""
         return int(sum(self.counts))
 
-    @property
+    @cached_property
     def variable_index(self) -> np.ndarray:
         """Variable (0 tas, 1 alpha, 2 beta) of each probe column, shape (n_probes,)."""
         return np.repeat(np.arange(3), self.counts).astype(np.int64)
 
-    @property
+    @cached_property
     def probe_number(self) -> np.ndarray:
         """Probe number within its variable, from 1, shape (n_probes,)."""
         return np.concatenate([np.arange(1, c + 1) for c in self.counts]).astype(np.int64)
