@@ -108,6 +108,32 @@ def test_a_fault_that_ends_is_readmitted_within_hold_plus_one_window():
     assert readmitted[0].mse < cfg.tas.hysteresis * readmitted[0].threshold
 
 
+@pytest.mark.parametrize("method", [FdiEngine, MedianVoter], ids=["adaptive", "voter"])
+def test_a_silent_probe_is_isolated_and_readmitted_when_it_reports_again(method):
+    batch, _ = flight_batch(pitch_manoeuvre(), 60.0, seed=12)
+    col = LAYOUT.column("alpha", 3)
+    batch.probes_fresh[(batch.t >= 20.0) & (batch.t < 30.0), col] = False  # a 10 s dropout
+    out = method(LAYOUT).run(batch)
+    isolated = [e for e in out.events if e.kind == "isolated"]
+    readmitted = [e for e in out.events if e.kind == "readmitted"]
+    assert [(e.variable, e.probe) for e in isolated] == [("alpha", 3)]
+    assert 20.9 < isolated[0].t < 21.2  # silent_after_s = 1 s after the last reading
+    assert [(e.variable, e.probe) for e in readmitted] == [("alpha", 3)]
+    assert 30.0 < readmitted[0].t < 36.0
+    if method is FdiEngine:
+        assert isolated[0].detail == "silent"
+        assert out.isolated[(batch.t > 22) & (batch.t < 30), col].all()
+
+
+def test_every_probe_silent_loses_the_variable():
+    batch, _ = flight_batch(pitch_manoeuvre(), 30.0, seed=13)
+    for probe in (1, 2, 3):
+        batch.probes_fresh[batch.t >= 20.0, LAYOUT.column("tas", probe)] = False
+    out = FdiEngine(LAYOUT).run(batch)
+    assert [e.variable for e in out.events if e.kind == "variable_lost"] == ["tas"]
+    assert sorted(kinds(out.events, "isolated")) == [("tas", 1), ("tas", 2), ("tas", 3)]
+
+
 def test_every_probe_out_loses_and_restores_the_variable():
     batch, x_true = flight_batch(pitch_manoeuvre(), 60.0, seed=5)
     on = (batch.t >= 20.0) & (batch.t < 25.0)

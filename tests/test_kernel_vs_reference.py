@@ -24,6 +24,7 @@ def faulty_batch():
     batch.probes[:, a2] += ramp
     batch.probes[(t > 5) & (t < 9), LAYOUT.column("tas", 3)] += 2.0
     batch.probes[1200, 0] = np.nan
+    batch.probes_fresh[(t > 12) & (t < 15), LAYOUT.column("beta", 2)] = False  # a dropout
     return batch
 
 
@@ -41,7 +42,9 @@ def test_kernel_equals_reference(plain):
         (e.t, e.kind, e.variable, e.probe) for e in slow.events
     ]
     if not plain:
-        assert {("alpha", 1), ("alpha", 2), ("tas", 3)} <= {(e.variable, e.probe) for e in fast.events}
+        assert {("alpha", 1), ("alpha", 2), ("tas", 3), ("beta", 2)} <= {
+            (e.variable, e.probe) for e in fast.events
+        }
 
 
 @pytest.mark.parametrize("dt", [1e-3, 0.01, 0.2, 3.0])

@@ -23,17 +23,27 @@ from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
 
 @dataclass(frozen=True)
 class VoterConfig:
-    """Disagreement thresholds (SI: m/s, rad) and the confirmation time (s)."""
+    """Disagreement thresholds (SI: m/s, rad), the confirmation time (s) and how long a probe may
+    stay silent before it is out (s)."""
 
     tas: float = 5.0
     alpha: float = math.radians(2.0)
     beta: float = math.radians(2.0)
     confirmation_s: float = 1.0
+    silent_after_s: float = 1.0
 
 
 @njit(cache=True)
 def _median(values, n):
-    s = np.sort(values[:n])
+    # Insertion sort in place: a handful of probes, and no allocation per step.
+    s = values
+    for i in range(1, n):
+        key = s[i]
+        j = i - 1
+        while j >= 0 and s[j] > key:
+            s[j + 1] = s[j]
+            j -= 1
+        s[j + 1] = key
     if n % 2 == 1:
         return s[n // 2]
     return 0.5 * (s[n // 2 - 1] + s[n // 2])
@@ -49,8 +59,10 @@ def _vote_steps(
     var_of_probe,
     thr,
     confirm_s,
+    silent_s,
     isolated,
     since,
+    last_fresh,
     last_att,
     counts,
     o_state,
@@ -84,6 +96,7 @@ def _vote_steps(
                         counts[1] += 1
                         continue
                     counts[6] += 1
+                    last_fresh[j] = tk
                     if not isolated[j]:
                         buf[m] = z[k, j]
                         cols[m] = j
@@ -115,6 +128,19 @@ def _vote_steps(
                             return k + 1
                 else:
                     since[j] = np.nan
+        for j in range(n_probes):
+            # A silent probe (validity lost) is out at once; back after agreeing for confirm_s.
+            if not isolated[j] and tk - last_fresh[j] > silent_s:
+                isolated[j] = True
+                since[j] = np.nan
+                i = ev_n[0]
+                ev_t[i] = tk
+                ev_kind[i] = kernel.EV_ISOLATED
+                ev_var[i] = var_of_probe[j]
+                ev_col[i] = j
+                ev_n[0] = i + 1
+                if ev_n[0] >= ev_t.shape[0]:
+                    return k + 1
         for v in range(3):
             o_state[k, v] = med[v]
         o_state[k, 3] = last_att[0]
@@ -137,6 +163,7 @@ class MedianVoter:
         self._thr = np.array([getattr(self.config, name) for name in MONITORED])
         self.isolated = np.zeros(n, dtype=np.bool_)
         self._since = np.full(n, np.nan)
+        self._last_fresh = np.full(n, np.nan)
         self._last_att = np.full(2, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
         cap = 4096
@@ -165,8 +192,10 @@ class MedianVoter:
                 self._var,
                 self._thr,
                 self.config.confirmation_s,
+                self.config.silent_after_s,
                 self.isolated,
                 self._since,
+                self._last_fresh,
                 self._last_att,
                 self._counts,
                 out.state[start:],

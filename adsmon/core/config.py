@@ -89,6 +89,9 @@ class EngineConfig:
         Initial state standard deviations (m/s, rad x4): P0 = diag(initial_sigma**2).
     v_min_m_s : float
         Airspeed floor of the kinematics (no division by zero near V = 0).
+    silent_after_s : float
+        A probe with no valid reading for this long is isolated (a dropout); re-admitted like any
+        other, after a full window of healthy readings and the hold time.
     gap_s : float
         An IMU step longer than this (or a time going back) is a ``data_gap``: the filter restarts.
     default_latitude_deg, default_altitude_m : float
@@ -110,11 +113,19 @@ class EngineConfig:
     )
     v_min_m_s: float = 1.0
     gap_s: float = 0.5
+    silent_after_s: float = 1.0
     default_latitude_deg: float = 45.0
     default_altitude_m: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("attitude_sigma_rad", "accel_sigma_m_s2", "gyro_sigma_rad_s", "v_min_m_s", "gap_s"):
+        for name in (
+            "attitude_sigma_rad",
+            "accel_sigma_m_s2",
+            "gyro_sigma_rad_s",
+            "v_min_m_s",
+            "gap_s",
+            "silent_after_s",
+        ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
         _check(

@@ -15,6 +15,7 @@ Example
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -34,6 +35,8 @@ COUNT_NAMES = (
     "attitude_used",
 )
 _EVENT_BUFFER = 4096
+#: ``detail`` of an isolation for silence (no reading for ``silent_after_s``): a dropout.
+SILENT_DETAIL = "silent"
 
 
 class Method(Protocol):
@@ -113,6 +116,7 @@ class FdiEngine:
         self._lost = np.zeros(3, dtype=np.bool_)
         self._last_z = np.full(n, np.nan)
         self._last_att = np.full(2, np.nan)
+        self._last_fresh = np.full(n, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
         self._ev = (
             np.empty(_EVENT_BUFFER),
@@ -160,6 +164,7 @@ class FdiEngine:
                 self._p0_diag,
                 self.config.v_min_m_s,
                 self.config.gap_s,
+                self.config.silent_after_s,
                 self.x,
                 self.P,
                 self._u_prev,
@@ -174,6 +179,7 @@ class FdiEngine:
                 self._lost,
                 self._last_z,
                 self._last_att,
+                self._last_fresh,
                 self._counts,
                 out.state[start:],
                 out.fused[start:],
@@ -193,7 +199,15 @@ class FdiEngine:
         m = int(ev_n[0])
         decoded = decode_events(self.layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
         events = [
-            Event(t=t, kind=kind, variable=var, probe=probe, mse=float(ev_mse[i]), threshold=float(ev_thr[i]))
+            Event(
+                t=t,
+                kind=kind,
+                variable=var,
+                probe=probe,
+                mse=float(ev_mse[i]),
+                threshold=float(ev_thr[i]),
+                detail=SILENT_DETAIL if kind == "isolated" and math.isnan(ev_mse[i]) else "",
+            )
             for i, (t, kind, var, probe) in enumerate(decoded)
         ]
         ev_n[0] = 0

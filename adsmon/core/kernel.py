@@ -394,6 +394,7 @@ def run_steps(
     p0_diag,
     v_min,
     gap_s,
+    silent_s,
     x,
     P,
     u_prev,
@@ -408,6 +409,7 @@ def run_steps(
     lost,
     last_z,
     last_att,
+    last_fresh,
     counts,
     o_state,
     o_fused,
@@ -491,6 +493,7 @@ def run_steps(
         for j in range(n_probes):
             if valid[j]:
                 last_z[j] = z[k, j]
+                last_fresh[j] = tk
         if att_ok:
             last_att[0] = att[k, 0]
             last_att[1] = att[k, 1]
@@ -523,6 +526,8 @@ def run_steps(
                 ring_sum[j] = 0.0
                 ring_fresh_pushes[j] = 0
                 below_since[j] = np.nan
+                if math.isfinite(last_fresh[j]):
+                    last_fresh[j] = tk  # silence is counted from the restart
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]
@@ -562,6 +567,18 @@ def run_steps(
                 below_since[j] = bs
                 if ev >= 0:
                     _event(ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, ev, v, j, mse, thr)
+            elif mode == MODE_ADAPTIVE and not isolated[j] and tk - last_fresh[j] > silent_s:
+                # A silent probe (dropout) is out; its window restarts so that re-admission needs a
+                # full window of new readings. The event carries no MSE.
+                isolated[j] = True
+                below_since[j] = np.nan
+                ring_cnt[j] = 0
+                ring_pos[j] = 0
+                ring_sum[j] = 0.0
+                ring_fresh_pushes[j] = 0
+                _event(
+                    ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, EV_ISOLATED, v, j, np.nan, thr
+                )
         if mode == MODE_ADAPTIVE:
             for v in range(3):
                 if n_per_var[v] == 0:
