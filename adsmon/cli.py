@@ -187,11 +187,11 @@ def analyze(
         sys.exit(1)
 
 
-def _progress():
+def _progress(unit: str = "steps"):
     def show(done: int, total: int) -> None:
         width = 30
         filled = int(width * done / max(total, 1))
-        click.echo(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} steps", err=True, nl=False)
+        click.echo(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {unit}", err=True, nl=False)
 
     return show
 
@@ -348,28 +348,108 @@ def inspect(log, as_json):
         click.echo(f"  note: {n}")
 
 
-@main.command()
-@click.option("--quick", is_flag=True, help="Two seeds per scenario (under a minute).")
-@click.option("--seeds", default=10, show_default=True, help="Seeds per scenario (without --quick).")
-@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON.")
-def evaluate(quick, seeds, as_json):
-    """Detection quality of every method on simulated flights: the paper's Table 1, Perpignan, fault-free.
+def _default_cache_dir() -> str:
+    import os
 
-    A first version of the campaign (issue 6): Boeing 747 flights, the adaptive EKF against the plain
-    EKF and the median voter, scored with DESIGN.md's rules (detections, MDR, delays, false alarms,
-    correct isolation).
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return str(Path(base) / "adsmon" / "flights")
+
+
+@main.command()
+@click.option("--quick", is_flag=True, help="Table 1, Perpignan and a fault-free pitch on the B747, 2 seeds.")
+@click.option("--seeds", default=20, show_default=True, help="Seeds per scenario and flight.")
+@click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
+@click.option("--aircraft", "aircraft", multiple=True, help="Only this simulated aircraft (B747, c172p).")
+@click.option("--method", "methods", multiple=True, help="Only this method (repeatable).")
+@click.option(
+    "--real-log",
+    "real_logs",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False),
+    help="Add rows for a real log, its airspeed (and vanes) triplex-emulated (repeatable).",
+)
+@click.option("--workers", default=2, show_default=True, help="Processes.")
+@click.option(
+    "--cache-dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Where simulated flights are kept [default: $XDG_CACHE_HOME/adsmon/flights].",
+)
+@click.option("--no-cache", is_flag=True, help="Fly every flight again and keep none.")
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Tuning of the EKFs (TOML).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON.")
+@click.option(
+    "--save",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the tables and bar charts per metric into a Rerun recording (.rrd).",
+)
+def evaluate(
+    quick,
+    seeds,
+    scenarios,
+    aircraft,
+    methods,
+    real_logs,
+    workers,
+    cache_dir,
+    no_cache,
+    config_file,
+    as_json,
+    save,
+):
+    """Detection quality of every method: simulated flights and real logs, faults and fault-free.
+
+    Monte Carlo over scenarios and seeds (faulty probes, variable and onset drawn per seed),
+    scored with DESIGN.md's rules: missed detection rate, detection delay (median, 95th
+    percentile, DTP = delay / t_max per fault type), false alarms per flight hour and the share of
+    flights with any, correct isolation, and the RMS error of the fused value against the truth
+    after isolation. Methods: the adaptive EKF, the plain 3-channel EKF, the median voter with a
+    1 s confirmation. Prints a summary and the full table (markdown), or JSON.
 
     Example: adsmon evaluate --quick
     """
-    import dataclasses
+    from .config import load_config
+    from .evaluate import Campaign, markdown_table, quick_campaign, run_campaign, summary_table
 
-    from .evaluate import Campaign, markdown_table, run_campaign
+    try:
+        chosen = {"seeds": (1, 2) if quick else tuple(range(1, seeds + 1))}
+        if scenarios:
+            chosen["scenarios"] = scenarios
+        if aircraft:
+            chosen["aircraft"] = aircraft
+        if methods:
+            chosen["methods"] = methods
+        chosen.update(
+            real_logs=real_logs,
+            workers=max(1, workers),
+            cache_dir=None if no_cache else (cache_dir or _default_cache_dir()),
+            config=load_config(config_file),
+        )
+        campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
+        progress = _progress("tasks") if sys.stderr.isatty() else None
+        rows = run_campaign(campaign, progress)
+        if progress is not None:
+            click.echo("", err=True)
+    except ValueError as exc:
+        fail(str(exc))
+    except user_errors() as exc:
+        fail(str(exc))
+    if save:
+        from .sinks.rerun import save_campaign
 
-    campaign = Campaign(seeds=(1, 2) if quick else tuple(range(1, seeds + 1)))
-    rows = run_campaign(campaign)
+        save_campaign(save, rows, summary_table(rows), markdown_table(rows))
     if as_json:
-        click.echo(json.dumps([dataclasses.asdict(r) for r in rows], indent=1))
+        click.echo(json.dumps([r.summary() for r in rows], indent=1))
     else:
+        click.echo(summary_table(rows))
+        click.echo()
         click.echo(markdown_table(rows))
 
 

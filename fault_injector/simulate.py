@@ -12,11 +12,15 @@ mass, at the centre of gravity, body FRD.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import hashlib
 import io
+import json
 import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -64,6 +68,9 @@ class FlightSpec:
         None: the aircraft's cruise default.
     manoeuvre_at_s : float
         When the manoeuvre starts.
+    settle_s : float
+        Flown (and not recorded) before t = 0, after the wind comes on: the trim is for still air,
+        so a wind switched on at t = 0 is a step gust; settling makes it a constant wind.
     """
 
     aircraft: str = "B747"
@@ -78,6 +85,7 @@ class FlightSpec:
     altitude_m: float | None = None
     tas_m_s: float | None = None
     manoeuvre_at_s: float = 10.0
+    settle_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.manoeuvre not in MANOEUVRES:
@@ -249,6 +257,10 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     rows = np.empty((n, len(names)))
     t = np.empty(n)
     start = spec.manoeuvre_at_s
+    for k in range(int(round(spec.settle_s * spec.rate_hz))):
+        _steer(fdm, "cruise", -1.0, elevator0, throttle0, elev_size, ail_size)
+        if not fdm.run():
+            raise SimulationError(f"JSBSim stopped while settling, {k / spec.rate_hz:.2f} s in")
     for k in range(n):
         tk = k / spec.rate_hz
         _steer(fdm, spec.manoeuvre, tk - start, elevator0, throttle0, elev_size, ail_size)
@@ -305,3 +317,37 @@ def _steer(fdm, manoeuvre: str, tm: float, elevator0: float, throttle0: float, d
     for i in range(1, 4):
         with contextlib.suppress(Exception):
             fdm[f"fcs/throttle-cmd-norm[{i}]"] = throttle
+
+
+def _cache_key(spec: FlightSpec) -> str:
+    """File name of a flight in the cache: its parameters and the JSBSim version, hashed."""
+    import jsbsim
+
+    text = json.dumps([dataclasses.asdict(spec), jsbsim.__version__, CACHE_FORMAT], sort_keys=True)
+    return f"{spec.aircraft}-{spec.manoeuvre}-{hashlib.sha1(text.encode()).hexdigest()[:16]}.npz"
+
+
+#: Bump when SimulatedFlight or the simulation changes, so that old cache files are not reused.
+CACHE_FORMAT = 1
+
+
+def simulate_cached(spec: FlightSpec, cache_dir: str | Path | None) -> SimulatedFlight:
+    """:func:`simulate`, kept in ``cache_dir`` by the flight's parameters (None: no cache).
+
+    A flight is a pure function of its spec (JSBSim is deterministic, its turbulence too), so a
+    cached file stands for a new simulation. The file is written atomically (parallel workers).
+    """
+    if cache_dir is None:
+        return simulate(spec)
+    path = Path(cache_dir) / _cache_key(spec)
+    if path.exists():
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        return SimulatedFlight(spec=spec, gravity=float(arrays.pop("gravity")), **arrays)
+    flight = simulate(spec)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f.name: getattr(flight, f.name) for f in dataclasses.fields(flight) if f.name != "spec"}
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    return flight

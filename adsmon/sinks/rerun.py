@@ -315,3 +315,84 @@ class RerunSink:
         self.rec.disconnect()
         if self._server is not None:
             os.killpg(self._server.pid, signal.SIGTERM)  # the wrapper and the viewer binary it started
+
+
+#: What ``adsmon evaluate --save`` plots: a grouped bar chart per metric (key of Row.summary()).
+CAMPAIGN_METRICS = {
+    "missed_detection_rate": "missed detection rate",
+    "delay_median_s": "median detection delay, s",
+    "dtp_p95": "DTP (delay / t_max), 95th percentile",
+    "false_alarms_per_hour": "false alarms per flight hour",
+    "correct_isolation_rate": "correct isolation rate",
+    "rms_tas_m_s": "RMS of fused tas against truth after isolation, m/s",
+}
+
+
+def campaign_blueprint() -> rrb.Blueprint:
+    """Tables on the left, one grouped bar chart per metric on the right."""
+    charts = [
+        rrb.BarChartView(origin=f"campaign/{metric}", name=title)
+        for metric, title in CAMPAIGN_METRICS.items()
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.TextDocumentView(origin="campaign/summary", name="Summary"),
+                rrb.TextDocumentView(origin="campaign/rows", name="Bars: which row is which"),
+                rrb.TextDocumentView(origin="campaign/table", name="Every row"),
+            ),
+            rrb.Grid(*charts),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+def save_campaign(path: str | Path, rows: list, summary_markdown: str, table_markdown: str) -> None:
+    """Write an evaluation campaign into an .rrd: the tables and a bar chart per metric.
+
+    Bars are grouped by (flight, scenario), one colour per method, in the order of ``rows``;
+    a missing value (no fault to detect, no alarm possible) is drawn as 0 and listed as "-" in
+    the tables.
+    """
+    rec = rr.RecordingStream("adsmon", recording_id=f"adsmon-evaluate-{Path(path).stem}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    methods = list(dict.fromkeys(r.method for r in rows))
+    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=campaign_blueprint())
+    groups = list(dict.fromkeys((r.flight, r.scenario) for r in rows))
+    index = {g: i for i, g in enumerate(groups)}
+    legend = "\n".join(f"| {i} | {flight} | {scenario} |" for (flight, scenario), i in index.items())
+    rec.log(
+        "campaign/summary", rr.TextDocument(summary_markdown, media_type=rr.MediaType.MARKDOWN), static=True
+    )
+    rec.log("campaign/table", rr.TextDocument(table_markdown, media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(
+        "campaign/rows",
+        rr.TextDocument(
+            "Colours: "
+            + ", ".join(f"{m} ({_hex(PROBE_COLOURS[k])})" for k, m in enumerate(methods))
+            + "\n\n| bar | flight | scenario |\n|---|---|---|\n"
+            + legend,
+            media_type=rr.MediaType.MARKDOWN,
+        ),
+        static=True,
+    )
+    width = 0.8 / max(len(methods), 1)
+    for metric in CAMPAIGN_METRICS:
+        for k, method in enumerate(methods):
+            mine = [r for r in rows if r.method == method]
+            values = np.array([r.summary()[metric] or 0.0 for r in mine], dtype=float)
+            abscissa = np.array([index[(r.flight, r.scenario)] + k * width for r in mine])
+            rec.log(
+                f"campaign/{metric}/{method}",
+                rr.BarChart(
+                    values, abscissa=abscissa, widths=np.full(len(mine), width), color=PROBE_COLOURS[k]
+                ),
+                static=True,
+            )
+    rec.flush()
+    rec.disconnect()
+
+
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#" + "".join(f"{c:02x}" for c in rgb)
