@@ -357,7 +357,7 @@ def _default_cache_dir() -> str:
 
 @main.command()
 @click.option("--quick", is_flag=True, help="Table 1, Perpignan and a fault-free pitch on the B747, 2 seeds.")
-@click.option("--seeds", default=20, show_default=True, help="Seeds per scenario and flight.")
+@click.option("--seeds", default=50, show_default=True, help="Seeds per scenario and flight.")
 @click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
 @click.option("--aircraft", "aircraft", multiple=True, help="Only this simulated aircraft (B747, c172p).")
 @click.option("--method", "methods", multiple=True, help="Only this method (repeatable).")

@@ -173,7 +173,7 @@ class Campaign:
     """
 
     scenarios: tuple[str, ...] = tuple(SCENARIOS)
-    seeds: tuple[int, ...] = tuple(range(1, 21))
+    seeds: tuple[int, ...] = tuple(range(1, 51))
     aircraft: tuple[str, ...] = ("B747", "c172p")
     real_logs: tuple[str, ...] = ()
     seconds: float = 60.0
@@ -202,9 +202,10 @@ def quick_campaign(**overrides) -> Campaign:
 class Row:
     """One method on one flight kind and scenario, over the seeds.
 
-    ``sq_error``/``n_error`` pool the squared error of the fused value against the truth (per
-    variable, SI) from the method's isolation of a fault on that variable (its onset when missed;
-    the first onset for the other variables; the whole flight when fault-free).
+    ``sq_error``/``n_error`` pool the squared error against the truth (per variable, SI) of the
+    fused value (the estimate at steps where every probe is out), at air-data steps from the
+    method's isolation of a fault on that variable (its onset when missed; the first onset for the
+    other variables; the whole flight when fault-free).
     """
 
     method: str
@@ -407,6 +408,8 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
     onsets = [f["t_start"] for f in run.manifest["faults"]]
     first_onset = min(onsets) if onsets else -math.inf
     sq, n = {}, {}
+    var_of_column = run.layout.variable_index
+    fresh_any = [run.batch.probes_fresh[:, var_of_column == v].any(axis=1) for v in range(3)]
     for v, name in enumerate(MONITORED):
         if not run.layout.counts[v]:
             continue
@@ -416,8 +419,10 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
             t_from = min(hits) if hits else min(f["t_start"] for f in on_v)
         else:
             t_from = first_onset
-        err = out.fused[:, v] - run.truth[:, v]
-        keep = (t >= t_from) & np.isfinite(err)
+        # What the crew is given: the fused value, or the estimate while every probe is out.
+        given = np.where(np.isfinite(out.fused[:, v]), out.fused[:, v], out.state[:, v])
+        err = given - run.truth[:, v]
+        keep = (t >= t_from) & np.isfinite(err) & fresh_any[v]
         sq[name], n[name] = float(np.sum(err[keep] ** 2)), int(keep.sum())
     return {
         "steps": len(t),
