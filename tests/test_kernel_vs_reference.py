@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from adsmon.core import kernel
+from adsmon.core.config import EngineConfig
 from adsmon.core.engine import FdiEngine, PlainEkf
 from adsmon.core.reference import ReferenceEngine, discretise
 from adsmon.core.types import ProbeLayout
@@ -28,11 +29,14 @@ def faulty_batch():
     return batch
 
 
-@pytest.mark.parametrize("plain", [False, True], ids=["adaptive", "plain"])
-def test_kernel_equals_reference(plain):
+@pytest.mark.parametrize(
+    ("plain", "gusts"), [(False, False), (True, False), (False, True)], ids=["adaptive", "plain", "gusts"]
+)
+def test_kernel_equals_reference(plain, gusts):
     batch = faulty_batch()
-    fast = (PlainEkf if plain else FdiEngine)(LAYOUT).run(batch)
-    slow = ReferenceEngine(LAYOUT, plain=plain).run(batch)
+    cfg = EngineConfig(gust_sigma=(0.3, 0.002, 0.002)) if gusts else EngineConfig()
+    fast = (PlainEkf if plain else FdiEngine)(LAYOUT, cfg).run(batch)
+    slow = ReferenceEngine(LAYOUT, cfg, plain=plain).run(batch)
     for name in ("state", "fused", "innovation", "mse", "threshold", "weight"):
         np.testing.assert_allclose(
             getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name

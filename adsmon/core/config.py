@@ -87,6 +87,11 @@ class EngineConfig:
         Per-sample IMU noise (the diagonal of Q), as Lu et al. use for this method at 100 Hz.
     initial_sigma : tuple of 5 floats
         Initial state standard deviations (m/s, rad x4): P0 = diag(initial_sigma**2).
+    gust_sigma : tuple of 3 floats
+        Random walk of V_TAS (m/s per sqrt(s)), alpha and beta (rad per sqrt(s)) added to the
+        prediction: what gusts do to the air-relative states that the IMU cannot see. 0 (default)
+        is the paper's model, exact in still air or a constant wind; turbulence needs more (see
+        ``adsmon evaluate``'s turbulence rows).
     v_min_m_s : float
         Airspeed floor of the kinematics (no division by zero near V = 0).
     silent_after_s : float
@@ -111,6 +116,7 @@ class EngineConfig:
         math.radians(2.0),
         math.radians(2.0),
     )
+    gust_sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)
     v_min_m_s: float = 1.0
     gap_s: float = 0.5
     silent_after_s: float = 1.0
@@ -128,6 +134,12 @@ class EngineConfig:
         ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        _check(
+            len(self.gust_sigma) == 3 and all(s >= 0 and math.isfinite(s) for s in self.gust_sigma),
+            "gust_sigma",
+            self.gust_sigma,
+            "must be 3 values >= 0",
+        )
         _check(
             len(self.initial_sigma) == 5 and all(s > 0 for s in self.initial_sigma),
             "initial_sigma",
@@ -183,7 +195,7 @@ def config_from_mapping(table: Mapping[str, Any], base: EngineConfig | None = No
             except TypeError as exc:
                 raise ConfigError(f"invalid value in '{key}': {exc}") from None
         else:
-            changes[key] = tuple(value) if key == "initial_sigma" else value
+            changes[key] = tuple(value) if key in ("initial_sigma", "gust_sigma") else value
     try:
         return dataclasses.replace(base, **changes)
     except TypeError as exc:

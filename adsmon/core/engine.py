@@ -97,6 +97,7 @@ class FdiEngine:
         self._r_att = np.full(2, cfg.attitude_sigma_rad**2)
         self._q_diag = np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
         self._p0_diag = np.asarray(cfg.initial_sigma, dtype=float) ** 2
+        self._q_air = np.asarray(cfg.gust_sigma, dtype=float) ** 2
         self.reset()
 
     def reset(self) -> None:
@@ -161,6 +162,7 @@ class FdiEngine:
                 self._hold,
                 self._r_att,
                 self._q_diag,
+                self._q_air,
                 self._p0_diag,
                 self.config.v_min_m_s,
                 self.config.gap_s,

@@ -241,8 +241,9 @@ def transition(F, dt, Phi, Psi, term, tmp):
 
 
 @njit(cache=True)
-def _predict(x, P, u_prev, u_now, dt, g, q_diag, v_min, ws):
-    """Time update (eqs. 17-22) in place: x <- x_{k|k-1}, P <- P_{k|k-1}."""
+def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, v_min, ws):
+    """Time update (eqs. 17-22) in place: x <- x_{k|k-1}, P <- P_{k|k-1}; ``q_air`` (per second)
+    is the random walk of V_TAS, alpha, beta that gusts add (0: the paper's model)."""
     k1, k2, k3, k4, xt, um = ws.k1, ws.k2, ws.k3, ws.k4, ws.xt, ws.um
     for i in range(6):
         um[i] = 0.5 * (u_prev[i] + u_now[i])
@@ -280,6 +281,8 @@ def _predict(x, P, u_prev, u_now, dt, g, q_diag, v_min, ws):
                 s += Gam[i, k] * q_diag[k] * Gam[j, k]
             P[i, j] = s
             P[j, i] = s
+    for i in range(3):
+        P[i, i] += q_air[i] * dt
 
 
 @njit(cache=True)
@@ -391,6 +394,7 @@ def run_steps(
     hold_s,
     r_att,
     q_diag,
+    q_air,
     p0_diag,
     v_min,
     gap_s,
@@ -534,7 +538,7 @@ def run_steps(
             _write_outputs(k, x, isolated, o_state, o_isolated)
             continue
 
-        _predict(x, P, u_prev, uk, dt, grav[k], q_diag, v_min, ws)
+        _predict(x, P, u_prev, uk, dt, grav[k], q_diag, q_air, v_min, ws)
         xp = ws.xp
         for i in range(5):
             xp[i] = x[i]

@@ -50,6 +50,7 @@ def predict(
     g: float,
     Q: np.ndarray,
     v_min: float,
+    q_air: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Time update, eqs. 17-22: RK4 with the input linear over the step; ``P = Phi P Phi' + Qd``.
 
@@ -64,6 +65,8 @@ def predict(
     Q : ndarray, shape (6, 6)
         Input noise covariance.
     v_min : float
+    q_air : ndarray, shape (3,), optional
+        Random-walk intensity of V_TAS, alpha, beta (per second) that gusts add.
 
     Returns
     -------
@@ -78,6 +81,8 @@ def predict(
     x_pred = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     Phi, Gamma = discretise(state_jacobian(x, u_mid, g, v_min), input_matrix(x, v_min), dt)
     P_pred = Phi @ P @ Phi.T + Gamma @ Q @ Gamma.T
+    if q_air is not None:
+        P_pred[:3, :3] += np.diag(q_air) * dt
     return x_pred, 0.5 * (P_pred + P_pred.T)
 
 
@@ -121,6 +126,7 @@ class ReferenceEngine:
         self.vcfg = per
         self.Q = np.diag([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
         self.P0 = np.diag(np.asarray(cfg.initial_sigma) ** 2)
+        self.q_air = np.asarray(cfg.gust_sigma, dtype=float) ** 2
         self.r_att = cfg.attitude_sigma_rad**2
         n = layout.n_probes
         self.x = np.zeros(5)
@@ -200,7 +206,9 @@ class ReferenceEngine:
                 out.state[k] = self.x
                 out.isolated[k] = self.isolated
                 continue
-            x, P = predict(self.x, self.P, self.u_prev, u, dt, batch.gravity[k], self.Q, cfg.v_min_m_s)
+            x, P = predict(
+                self.x, self.P, self.u_prev, u, dt, batch.gravity[k], self.Q, cfg.v_min_m_s, self.q_air
+            )
             innov = np.full(self.layout.n_probes, np.nan)
             for j in range(self.layout.n_probes):
                 v, c = self.var[j], self.vcfg[j]
