@@ -272,6 +272,10 @@ def run_live(
             continue
         if stream is not None:
             adapter.feed(item)
+            if stream.has_steps:
+                # A new IMU sample closed the previous step: hand it on now, not after the backlog
+                # a scheduling stall leaves in the socket.
+                step()
             continue
         discovery_adapter.feed(item)
         buffered.append(item)

@@ -1,7 +1,10 @@
-"""Live latency: a 400 Hz IMU stream over UDP on 127.0.0.1 into ``run_live``; prints the p50/p99
-time from a step's IMU message leaving the sender to its estimate being handed to the sinks, the
-same from the moment adsmon took the message off the socket, and the machine's own scheduling
-jitter (how late a 0.5 ms sleep wakes) measured in the same run.
+"""Live latency: a 400 Hz IMU stream over UDP on 127.0.0.1 into ``run_live``.
+
+Prints ``arrival_to_sinks_p99_ms``, the issue's figure: the time from adsmon taking a step's IMU
+message off the socket to that step's estimate being handed to the sinks; then the same from the
+sender's send (which adds the time a message waits in the socket while the machine runs something
+else), and the machine's own scheduling jitter (how late a 0.5 ms sleep wakes) measured in the same
+run as the baseline.
 
 The sender is another process replaying a simulated flight at its recorded pace; both use the
 same monotonic clock (time.perf_counter). Usage: ``python benches/bench_live.py [--seconds 20]``.
@@ -132,16 +135,15 @@ def main() -> None:
         f"imu_rate_hz: 400; steps measured: {len(lat)} of {len(sent)} sent; "
         f"received: {result['counts']['imu']}"
     )
-    print(f"latency_p50_ms: {np.percentile(lat, 50):.3f}")
-    print(f"latency_p99_ms: {np.percentile(lat, 99):.3f}")
-    print(f"latency_max_ms: {lat.max():.3f}")
     own = np.array(
         [sink.handed[t] - RECEIVED[t] for t in sent if t in sink.handed and t in RECEIVED and t > t_start]
     )
     own *= 1e3
+    print(f"arrival_to_sinks_p50_ms: {np.percentile(own, 50):.3f}")
+    print(f"arrival_to_sinks_p99_ms: {np.percentile(own, 99):.3f}")
     print(
-        f"from_receipt_p50_ms: {np.percentile(own, 50):.3f}; "
-        f"p99 {np.percentile(own, 99):.3f}; max {own.max():.1f}"
+        f"send_to_sinks_p50_ms: {np.percentile(lat, 50):.3f}; p99 {np.percentile(lat, 99):.3f}; "
+        f"max {lat.max():.1f}"
     )
     print(
         f"baseline_wakeup_late_p99_ms: {np.percentile(jitter, 99):.3f}; max {jitter.max():.1f}; "

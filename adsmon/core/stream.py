@@ -130,6 +130,11 @@ class StreamingAssembler:
             self._pending_att = (math.nan, math.nan, math.nan)
         self._count("imu")
 
+    @property
+    def has_steps(self) -> bool:
+        """True when a step has been completed since the last :meth:`take`."""
+        return bool(self._rows)
+
     def take(self) -> StepBatch | None:
         """The steps completed since the last call (None if there are none)."""
         rows = self._rows
