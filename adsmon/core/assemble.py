@@ -299,7 +299,9 @@ def assemble(
     positions = rec.of_kind("position")
     if positions:
         pos = _clean(positions[0], counts, tolerance)
-        gravity = normal_gravity(hold(pos.t, pos.values[:, 0], t), hold(pos.t, pos.values[:, 1], t))
+        # A position stamped at the step's own instant (to within rounding) counts, as when streaming.
+        at = t + SAME_INSTANT_S
+        gravity = normal_gravity(hold(pos.t, pos.values[:, 0], at), hold(pos.t, pos.values[:, 1], at))
         used_labels.add(pos.label)
     else:
         gravity = np.full(
