@@ -26,6 +26,7 @@ import numpy as np
 from .core.baselines import MedianVoter
 from .core.config import MONITORED, EngineConfig
 from .core.engine import FdiEngine, PlainEkf
+from .core.models import engine_for
 from .core.score import score
 from .core.types import ProbeLayout, StepBatch
 
@@ -401,8 +402,7 @@ def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _R
 
 
 def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
-    engine = METHODS[method](run.layout) if method == "median-voter" else METHODS[method](run.layout, config)
-    out = engine.run(run.batch)
+    out = _engine(method, run, config).run(run.batch)
     t = run.batch.t
     s = score(run.manifest, [e.as_dict() for e in out.events], float(t[-1]), _probe_counts(run.layout))
     onsets = [f["t_start"] for f in run.manifest["faults"]]
@@ -434,6 +434,13 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
         "sq": sq,
         "n": n,
     }
+
+
+def _engine(method: str, run: _Run, config: EngineConfig):
+    """The method on the run's model: a pitot-only real log with GPS gets the wind model."""
+    if method == "median-voter":
+        return MedianVoter(run.layout)
+    return engine_for(run.layout, run.batch.velocity is not None, config, plain=method == "plain-ekf")
 
 
 def _probe_counts(layout: ProbeLayout) -> dict[str, int]:

@@ -20,6 +20,7 @@ from pathlib import Path
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble
 from .core.config import EngineConfig
 from .core.engine import FdiEngine
+from .core.models import engine_for, model_name, uses_wind_model
 from .core.recording import ChannelCollector, Recording
 from .core.stream import StreamingAssembler
 from .core.types import Event, StepBatch
@@ -82,6 +83,7 @@ def _counts(
 
 
 def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, injected, live=False) -> RunInfo:
+    has_velocity = assembly.batch.velocity is not None
     labels = assembly.probe_labels
     if injected is not None:
         labels = {
@@ -98,6 +100,7 @@ def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, inj
         airspeed_conversion=assembly.airspeed_conversion,
         notes=list(assembly.notes),
         injected=injected,
+        model=model_name(layout, has_velocity),
         live=live,
     )
 
@@ -121,7 +124,7 @@ def analyze_log(
         duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
         injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
         layout = injector.layout
-    engine = FdiEngine(layout, config)
+    engine = engine_for(layout, batch.velocity is not None, config)
     report = ReportSink(report_path)
     all_sinks = [report, *sinks]
     info = _run_info(str(path), assembly, layout, config, injected)
@@ -310,7 +313,7 @@ def run_live(
             injector, injected = _injector(injection, assembly, t0, onset)
             layout = injector.layout
             injection = None
-        engine = FdiEngine(layout, config)
+        engine = engine_for(layout, assembly.batch.velocity is not None, config)
         info = _run_info(connection, assembly, layout, config, injected, live=True)
         for s in all_sinks:
             s.start(info)
@@ -357,8 +360,12 @@ def warm_up() -> None:
         np.zeros((1, 3)),
         np.zeros((1, 3), bool),
         np.full(1, 9.8),
+        np.zeros((1, 3)),
     )
     FdiEngine(ProbeLayout((1, 1, 1))).run(batch)
+    pitot_only = batch.slice(0, 1)
+    pitot_only.probes, pitot_only.probes_fresh = batch.probes[:, :1].copy(), batch.probes_fresh[:, :1].copy()
+    engine_for(ProbeLayout((1, 0, 0)), True).run(pitot_only)
 
 
 def inspect_log(path: str | Path) -> dict:
@@ -386,12 +393,18 @@ def inspect_log(path: str | Path) -> dict:
     try:
         a = assemble(rec)
         out["monitorable"] = True
-        out["model"] = "five-state (V_TAS, alpha, beta, phi, theta)"
+        has_velocity = a.batch.velocity is not None
+        out["model"] = model_name(a.layout, has_velocity)
         out["probes"] = a.probe_labels
         out["imu"] = a.imu_label
         out["airspeed_conversion"] = a.airspeed_conversion
         out["notes"] = rec.notes + a.notes
-        if not a.layout.counts[1] or not a.layout.counts[2]:
+        if uses_wind_model(a.layout, has_velocity):
+            out["notes"].append(
+                f"airspeed probes only: monitored against the ground velocity of {a.velocity_label} "
+                "and a wind estimate"
+            )
+        elif not a.layout.counts[1] or not a.layout.counts[2]:
             out["notes"].append(
                 "no angle-of-attack/sideslip probes: alpha and beta are not observed and coast"
             )

@@ -53,4 +53,5 @@ class BatchInjector:
             np.stack(columns, axis=1),
             np.stack(fresh_cols, axis=1),
             batch.gravity,
+            batch.velocity,
         )

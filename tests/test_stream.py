@@ -56,5 +56,10 @@ def test_streaming_steps_equal_offline_steps(path):
     # Values are read only where fresh.
     fresh = want.probes_fresh
     np.testing.assert_allclose(live["probes"][fresh], want.probes[fresh], rtol=1e-12)
+    # Ground velocity: the same, except at steps where a sample that came late was put back in
+    # order offline (the quadplane log's first seconds); live takes it as it comes.
+    differs = ~np.all((live["velocity"] == want.velocity) | np.isnan(want.velocity), axis=1)
+    differs |= np.isnan(live["velocity"][:, 0]) != np.isnan(want.velocity[:, 0])
+    assert differs.sum() <= offline.counts.get("reordered_velocity", 0)
     att = want.attitude_fresh
     np.testing.assert_allclose(live["attitude"][att], want.attitude[att], rtol=1e-12)

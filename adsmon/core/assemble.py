@@ -53,12 +53,15 @@ class AssemblyOptions:
         Streams (tlog, live): a message at most this far behind the newest one is put back in
         order; one further behind (a vehicle reboot, a replayed burst) is counted and dropped.
         Files whose topics are stored in independent chunks (ULog, dataflash) are sorted whole.
+    velocity_max_age_s : float
+        A GPS ground velocity is held for the steps after it for at most this long (s).
     """
 
     imu: str | None = None
     max_age_s: float = 0.5
     eas_to_tas: str = "auto"
     reorder_tolerance_s: float = 1.0
+    velocity_max_age_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,8 @@ class AssemblyPlan:
     start: dict
     max_age_s: float
     gravity_default: float
+    velocity_label: str | None = None
+    velocity_max_age_s: float = 1.0
 
 
 @dataclass
@@ -95,6 +100,7 @@ class Assembly:
     notes: list[str] = field(default_factory=list)
     unused_channels: list[str] = field(default_factory=list)
     plan: AssemblyPlan | None = None
+    velocity_label: str | None = None
 
 
 def isa_density(altitude_m: np.ndarray) -> np.ndarray:
@@ -111,6 +117,17 @@ def hold(t_src: np.ndarray, v_src: np.ndarray, t_query: np.ndarray) -> np.ndarra
     """Zero-order hold: the latest source value at or before each query time (the first before it)."""
     idx = np.searchsorted(t_src, t_query, side="right") - 1
     return v_src[np.clip(idx, 0, len(t_src) - 1)]
+
+
+def held_velocity(t_src: np.ndarray, v_src: np.ndarray, t_steps: np.ndarray, max_age_s: float) -> np.ndarray:
+    """The latest ground velocity at or before each step (the step's own instant included), NaN
+    where there is none or it is older than ``max_age_s``; shape (n, 3)."""
+    idx = np.searchsorted(t_src, t_steps + SAME_INSTANT_S, side="right") - 1
+    out = np.full((len(t_steps), 3), np.nan)
+    ok = idx >= 0
+    ok[ok] = t_steps[ok] - t_src[idx[ok]] <= max_age_s
+    out[ok] = v_src[idx[ok]]
+    return out
 
 
 def _clean(channel: Channel, counts: dict[str, int], tolerance_s: float | None) -> Channel:
@@ -318,7 +335,14 @@ def assemble(
     layout = ProbeLayout(tuple(len(labels[v]) for v in MONITORED))
     probes = np.stack(columns, axis=1)
     fresh = np.stack(fresh_cols, axis=1)
-    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity)
+    velocities = rec.of_kind("velocity")
+    velocity = velocity_label = None
+    if velocities:
+        vel = _clean(velocities[0], counts, tolerance)
+        velocity = held_velocity(vel.t, vel.values, t, options.velocity_max_age_s)
+        velocity_label = vel.label
+        used_labels.add(vel.label)
+    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity, velocity)
     unused = sorted({c.label for c in rec.channels} - used_labels)
     start = {}
     for kind in ("eas2tas", "pressure", "position"):
@@ -338,6 +362,8 @@ def assemble(
         gravity_default=float(
             normal_gravity(np.radians(config.default_latitude_deg), config.default_altitude_m)
         ),
+        velocity_label=velocity_label,
+        velocity_max_age_s=options.velocity_max_age_s,
     )
     return Assembly(
         batch=batch,
@@ -350,4 +376,5 @@ def assemble(
         notes=notes,
         unused_channels=unused,
         plan=plan,
+        velocity_label=velocity_label,
     )

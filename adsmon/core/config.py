@@ -92,6 +92,10 @@ class EngineConfig:
         prediction: what gusts do to the air-relative states that the IMU cannot see. 0 (default)
         is the paper's model, exact in still air or a constant wind; turbulence needs more (see
         ``adsmon evaluate``'s turbulence rows).
+    wind_sigma_m_s, ground_velocity_sigma_m_s, wind_initial_sigma_m_s, min_airspeed_m_s : float
+        The pitot-only (wind) model, :mod:`adsmon.core.wind`: how fast the wind changes (m/s per
+        sqrt(s)), the error of the held GPS ground velocity (m/s), the initial wind uncertainty
+        (m/s), and the airspeed below which nothing is monitored (on the ground, hovering; m/s).
     v_min_m_s : float
         Airspeed floor of the kinematics (no division by zero near V = 0).
     silent_after_s : float
@@ -117,6 +121,10 @@ class EngineConfig:
         math.radians(2.0),
     )
     gust_sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wind_sigma_m_s: float = 0.5
+    ground_velocity_sigma_m_s: float = 0.8
+    wind_initial_sigma_m_s: float = 10.0
+    min_airspeed_m_s: float = 5.0
     v_min_m_s: float = 1.0
     gap_s: float = 0.5
     silent_after_s: float = 1.0
@@ -134,6 +142,7 @@ class EngineConfig:
         ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        _check(self.min_airspeed_m_s >= 0, "min_airspeed_m_s", self.min_airspeed_m_s, "must be >= 0")
         _check(
             len(self.gust_sigma) == 3 and all(s >= 0 and math.isfinite(s) for s in self.gust_sigma),
             "gust_sigma",

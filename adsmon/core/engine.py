@@ -33,6 +33,7 @@ COUNT_NAMES = (
     "steps_before_init",
     "air_used",
     "attitude_used",
+    "air_without_ground_velocity",
 )
 _EVENT_BUFFER = 4096
 #: ``detail`` of an isolation for silence (no reading for ``silent_after_s``): a dropout.

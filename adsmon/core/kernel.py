@@ -40,7 +40,8 @@ C_RESETS = 4
 C_UNINITIALISED = 5
 C_AIR_USED = 6
 C_ATTITUDE_USED = 7
-N_COUNTS = 8
+C_AIR_NO_VELOCITY = 8  # the wind model's airspeed samples with no ground velocity to compare
+N_COUNTS = 9
 
 MODE_ADAPTIVE = 0
 MODE_PLAIN = 1

@@ -36,6 +36,7 @@ class StreamingAssembler:
         self._pending = np.full(n, np.nan)
         self._pending_t = np.full(n, np.nan)
         self._pending_att = (math.nan, math.nan, math.nan)  # t, phi, theta
+        self._velocity = (math.nan, (math.nan, math.nan, math.nan))  # t, NED
         self._hold = dict(plan.start)
         self._gravity = self._gravity_now()
         self._last_imu_t = -math.inf
@@ -92,6 +93,8 @@ class StreamingAssembler:
             self._pending_t[j] = t
         elif kind in ("eas2tas", "pressure") and label == plan.conversion_label:
             self._hold[kind] = tuple(np.atleast_1d(values))
+        elif kind == "velocity" and label == plan.velocity_label:
+            self._velocity = (t, tuple(values))
         elif kind == "position" and label == plan.position_label:
             self._hold["position"] = tuple(values)
             self._gravity = self._gravity_now()
@@ -124,7 +127,10 @@ class StreamingAssembler:
         att_fresh = att_held and not att_newer and t - t_att <= max_age
         if att_held and not att_newer and not att_fresh:
             self._count("dropped_attitude_no_imu_step")
-        self._rows.append((t, imu, phi, theta, att_fresh, self._pending.copy(), fresh, self._gravity))
+        t_vel, vel = self._velocity
+        if not (t_vel <= t + SAME_INSTANT_S and t - t_vel <= self.plan.velocity_max_age_s):
+            vel = (math.nan, math.nan, math.nan)
+        self._rows.append((t, imu, phi, theta, att_fresh, self._pending.copy(), fresh, self._gravity, vel))
         self._pending_t[~newer] = np.nan
         if not att_newer:
             self._pending_att = (math.nan, math.nan, math.nan)
@@ -141,7 +147,7 @@ class StreamingAssembler:
         if not rows:
             return None
         self._rows = []
-        t, imu, phi, theta, att_fresh, probes, fresh, gravity = zip(*rows)
+        t, imu, phi, theta, att_fresh, probes, fresh, gravity, vel = zip(*rows)
         return StepBatch(
             np.array(t),
             np.array(imu),
@@ -150,4 +156,5 @@ class StreamingAssembler:
             np.array(probes),
             np.array(fresh),
             np.array(gravity),
+            np.array(vel) if self.plan.velocity_label is not None else None,
         )

@@ -92,6 +92,9 @@ class StepBatch:
     probes_fresh : ndarray of bool, shape (n, n_probes)
     gravity : ndarray, shape (n,)
         Local gravity, m/s^2 (see :func:`adsmon.core.gravity.normal_gravity`).
+    velocity : ndarray, shape (n, 3), optional
+        GPS ground velocity NED (m/s), the latest sample held at each step (NaN where none is
+        recent enough); None when the source has none. The pitot-only model needs it.
     """
 
     t: np.ndarray
@@ -101,6 +104,7 @@ class StepBatch:
     probes: np.ndarray
     probes_fresh: np.ndarray
     gravity: np.ndarray
+    velocity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -111,6 +115,8 @@ class StepBatch:
         self.probes = np.ascontiguousarray(self.probes, dtype=np.float64).reshape(n, -1)
         self.probes_fresh = np.ascontiguousarray(self.probes_fresh, dtype=np.bool_).reshape(self.probes.shape)
         self.gravity = np.ascontiguousarray(np.broadcast_to(self.gravity, (n,)), dtype=np.float64)
+        if self.velocity is not None:
+            self.velocity = np.ascontiguousarray(self.velocity, dtype=np.float64).reshape(n, 3)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -126,6 +132,7 @@ class StepBatch:
             self.probes[s],
             self.probes_fresh[s],
             self.gravity[s],
+            None if self.velocity is None else self.velocity[s],
         )
 
 

@@ -1,0 +1,134 @@
+"""The pitot-only wind model: on a JSBSim flight in a known wind, and on real airborne logs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adsmon.core.engine import FdiEngine
+from adsmon.core.models import engine_for, model_name
+from adsmon.core.types import ProbeLayout, StepBatch
+from adsmon.core.wind import MODEL_NAME, PlainWindEkf, WindEkf, airspeed, airspeed_jacobian
+from adsmon.service import Injection, analyze_log
+from fault_injector.simulate import FlightSpec, simulate
+
+from .conftest import SHARED_LOGS
+
+LAYOUT = ProbeLayout((3, 0, 0))
+WIND = (8.0, -5.0)  # m/s north, east
+ALFA_CLEAN = [
+    "alfa_2018-07-30-16-29-45.tlog",
+    "alfa_2018-07-30-16-39-00_3_nofailure.tlog",
+    "alfa_2018-07-30-17-10-45.tlog",
+    "alfa_2018-07-30-17-36-35.tlog",
+]
+
+
+@pytest.fixture(scope="module")
+def flight():
+    """A c172p in a 25 deg banked turn (10-50 s) in a steady wind (blowing for 30 s before)."""
+    spec = FlightSpec(
+        aircraft="c172p", seconds=60.0, manoeuvre="turn", rate_hz=50.0,
+        wind_north_m_s=WIND[0], wind_east_m_s=WIND[1], settle_s=30.0,
+    )  # fmt: skip
+    return simulate(spec)
+
+
+def pitot_batch(flight, seed=1, offsets=None):
+    """Three pitots at 25 Hz (0.1 m/s noise each), GPS velocity at 10 Hz (0.1 m/s), held."""
+    rng = np.random.default_rng(seed)
+    t, n = flight.t, len(flight.t)
+    fresh = np.zeros((n, 3), dtype=bool)
+    fresh[::2] = True
+    probes = flight.state[:, :1] + rng.normal(0, 0.1, (n, 3))
+    if offsets is not None:
+        probes += offsets(t)
+    gps = flight.ground_velocity + rng.normal(0, 0.1, (n, 3))
+    held = gps[(np.arange(n) // 5) * 5]
+    return StepBatch(
+        t, flight.imu, flight.state[:, 3:5], np.ones(n, bool), probes, fresh, np.full(n, flight.gravity), held
+    )
+
+
+def test_airspeed_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    out = np.zeros(2)
+    for _ in range(200):
+        wind, velocity = rng.normal(0, 10, 2), rng.normal(0, 30, 3)
+        airspeed_jacobian(wind, velocity, out)
+        for i in range(2):
+            step = np.zeros(2)
+            step[i] = 1e-6
+            numeric = (airspeed(wind + step, velocity) - airspeed(wind - step, velocity)) / 2e-6
+            assert abs(numeric - out[i]) < 1e-6
+
+
+def test_fault_free_turn_no_isolation_and_the_wind_is_found(flight):
+    engine = WindEkf(LAYOUT)
+    out = engine.run(pitot_batch(flight))
+    assert not [e for e in out.events if e.kind == "isolated"]
+    assert np.hypot(*(engine.wind - WIND)) < 1.0  # the turn makes both components observable
+    late = flight.t > 30.0
+    assert np.sqrt(np.nanmean((out.state[late, 0] - flight.state[late, 0]) ** 2)) < 0.3
+
+
+def test_a_biased_pitot_is_isolated_and_the_others_carry_on(flight):
+    def bias(t):
+        off = np.zeros((len(t), 3))
+        off[t >= 30.0, 1] = 3.0
+        return off
+
+    out = WindEkf(LAYOUT).run(pitot_batch(flight, seed=2, offsets=bias))
+    isolated = [(e.probe, e.t) for e in out.events if e.kind == "isolated"]
+    assert [p for p, _ in isolated] == [2]
+    assert 30.0 <= isolated[0][1] < 32.0
+    after = flight.t > isolated[0][1]
+    fused = out.fused[after, 0]
+    ok = np.isfinite(fused)
+    assert np.sqrt(np.mean((fused[ok] - flight.state[after, 0][ok]) ** 2)) < 0.3
+
+
+def test_a_sudden_common_mode_error_is_caught(flight):
+    """Every pitot 8 m/s low from 15 s (iced together): more than the wind can change, at once."""
+
+    def low(t):
+        return np.where(t[:, None] >= 15.0, -8.0, 0.0) * np.ones((1, 3))
+
+    out = WindEkf(LAYOUT).run(pitot_batch(flight, seed=3, offsets=low))
+    lost = [e.t for e in out.events if e.kind == "variable_lost"]
+    assert lost and 15.0 <= lost[0] < 16.0
+
+
+def test_plain_baseline_never_isolates(flight):
+    def bias(t):
+        off = np.zeros((len(t), 3))
+        off[t >= 30.0, 0] = 5.0
+        return off
+
+    out = PlainWindEkf(LAYOUT).run(pitot_batch(flight, offsets=bias))
+    assert not out.events
+
+
+def test_the_model_is_chosen_from_what_the_source_carries():
+    assert isinstance(engine_for(ProbeLayout((3, 0, 0)), True), WindEkf)
+    assert isinstance(engine_for(ProbeLayout((3, 0, 0)), False), FdiEngine)  # no GPS: five-state
+    assert isinstance(engine_for(ProbeLayout((3, 3, 0)), True), FdiEngine)  # vanes: five-state
+    assert model_name(ProbeLayout((1, 0, 0)), True) == MODEL_NAME
+
+
+@pytest.mark.parametrize("name", ALFA_CLEAN)
+def test_real_flights_fault_free_and_two_noisy_emulated_pitots(name):
+    log = SHARED_LOGS / name
+    clean = analyze_log(log, injection=Injection("none"))
+    assert clean["model"] == MODEL_NAME
+    assert not clean["isolations"], clean["isolations"]
+    noisy = analyze_log(log, injection=Injection("table1-3"))
+    assert sorted({(i["variable"], i["probe"]) for i in noisy["isolations"]}) == [("tas", 1), ("tas", 2)]
+
+
+def test_real_stuck_at_zero_pitot_is_caught():
+    """ALFA's pitot reads 0 all flight while the autopilot calls it healthy: no vote could tell."""
+    report = analyze_log(SHARED_LOGS / "alfa_2018-10-05-15-52-12_1_airspeed_reads_zero.tlog")
+    assert report["model"] == MODEL_NAME
+    kinds = [(e["kind"], e.get("variable"), e.get("probe")) for e in report["events"]]
+    assert ("isolated", "tas", 1) in kinds and ("variable_lost", "tas", None) in kinds[:3]
