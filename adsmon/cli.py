@@ -342,6 +342,7 @@ def inspect(log, as_json):
     if info["monitorable"]:
         probes = ", ".join(f"{v}: {', '.join(ls)}" for v, ls in info["probes"].items() if ls)
         click.echo(f"monitorable: yes ({info['imu']}; {probes}; airspeed {info['airspeed_conversion']})")
+        click.echo(f"model: {info['model']}")
     else:
         click.echo(f"monitorable: no ({info['missing']})")
     for n in info["notes"]:

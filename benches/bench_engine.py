@@ -1,7 +1,9 @@
 """Engine speed: median microseconds per IMU step, compiled kernel against the numpy reference.
 
 3 probes on each of tas/alpha/beta, all updating every step, attitude every step (the heaviest
-case). Prints ``engine_step_us``, ``reference_step_us`` and their ratio, measured in this run.
+case). Prints ``engine_step_us``, ``reference_step_us`` and their ratio, measured in this run, and
+``wind_step_us``: the pitot-only wind model on the same steps' three airspeed probes with a ground
+velocity every step.
 Usage: ``python benches/bench_engine.py [--steps N] [--repeats R]``.
 """
 
@@ -11,9 +13,12 @@ import argparse
 import statistics
 import time
 
+import numpy as np
+
 from adsmon.core.engine import FdiEngine
 from adsmon.core.reference import ReferenceEngine
-from adsmon.core.types import ProbeLayout
+from adsmon.core.types import ProbeLayout, StepBatch
+from adsmon.core.wind import WindEkf
 from adsmon.synthetic import flight_batch, pitch_manoeuvre
 
 
@@ -43,6 +48,17 @@ def main() -> None:
     print(f"engine_step_us: {fast:.2f}")
     print(f"reference_step_us: {slow:.1f}")
     print(f"speedup_over_reference: {slow / fast:.0f}")
+    pitot = ProbeLayout((3, 0, 0))
+    # Ground velocity: the true airspeed along north, no wind (the model's own world).
+    velocity = np.zeros((len(batch), 3))
+    velocity[:, 0] = batch.probes[:, 0]
+    pitot_batch = StepBatch(
+        batch.t, batch.imu, batch.attitude, batch.attitude_fresh, batch.probes[:, :3],
+        batch.probes_fresh[:, :3], batch.gravity, velocity,
+    )  # fmt: skip
+    WindEkf(pitot).run(pitot_batch.slice(0, 100))
+    wind = per_step_us(lambda: WindEkf(pitot), pitot_batch, args.repeats)
+    print(f"wind_step_us: {wind:.2f}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from click.testing import CliRunner
 from pymavlink import mavutil
 
 from adsmon.cli import main as cli
-from adsmon.service import analyze_log
+from adsmon.service import Injection, analyze_log
 
 from .conftest import ROOT
 from .replay import free_udp_port, send_udp, tlog_packets
@@ -157,6 +157,9 @@ def test_inspect_says_what_is_missing(shared_logs):
     ok = CliRunner().invoke(cli, ["inspect", str(shared_logs / "ardupilot_plane_sitl_flight_simtruth.bin")])
     assert ok.exit_code == 0 and "monitorable: yes" in ok.output and "ARSP[0]" in ok.output
     assert "IMU[0]" in ok.output and "50.0 Hz" in ok.output
+    assert "model: five-state" in ok.output  # ArduPilot's AOA/SSA estimates stand in for vanes
+    alfa = CliRunner().invoke(cli, ["inspect", str(shared_logs / "alfa_2018-07-30-17-36-35.tlog")])
+    assert "model: wind" in alfa.output and "ground velocity of GLOBAL_POSITION_INT" in alfa.output
     no = CliRunner().invoke(cli, ["inspect", str(shared_logs / "px4_quad_auavx21_sample.ulg")])
     assert no.exit_code == 0 and "monitorable: no (no airspeed data" in no.output
 
@@ -202,6 +205,25 @@ def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
     assert live["counts"]["imu"] == 3000  # nothing lost
     rows = rrd_rows(tmp_path / "live.rrd")
     assert 30 < rows["/beta/estimate"] < 3000 and rows["/events"] >= 3  # viewer-rate traces, every event
+
+
+def test_live_pitot_only_real_flight_uses_the_wind_model_like_offline(tmp_path, shared_logs):
+    """A real ALFA flight (pitot only, GPS) over UDP with two emulated pitots made noisy at 40 s."""
+    log = shared_logs / "alfa_2018-07-30-17-36-35.tlog"
+    port = free_udp_port()
+    proc, report_path = start_run(port, tmp_path, "--inject", "table1-3", "--fault-at", "40")
+    send_udp(tlog_packets(log), port, speed=20.0)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    live = json.loads(report_path.read_text())
+    offline = analyze_log(log, injection=Injection("table1-3", fault_at_s=40.0))
+    assert live["model"] == offline["model"] and live["model"].startswith("wind")
+    first = {}
+    for r, name in ((live, "live"), (offline, "offline")):
+        first[name] = {(e["variable"], e["probe"]) for e in r["events"] if e["kind"] == "isolated"}
+    assert first["live"] == first["offline"] == {("tas", 1), ("tas", 2)}
 
 
 def test_alert_sends_statustext_back_on_the_link(tmp_path):

@@ -349,9 +349,14 @@ class DataflashAdapter:
         self.out.add("position", "POS", t, (lat * DEG, alt), priority=1)
 
     def _gps(self, m) -> None:
-        t, status, lat, alt = self._fields(m, ("Status", "Lat", "Alt"))
+        t, status, lat, alt, speed, course, v_down = self._fields(
+            m, ("Status", "Lat", "Alt", "Spd", "GCrs", "VZ")
+        )
         if status >= 3 and self._instance(m) == 0:
             self.out.add("position", "GPS", t, (lat * DEG, alt), priority=2)
+            # Ground speed and course over ground (deg); VZ is NED, positive down.
+            c = course * DEG
+            self.out.add("velocity", "GPS", t, (speed * math.cos(c), speed * math.sin(c), v_down))
 
 
 # ------------------------------------------------------------------------------------------------
