@@ -590,10 +590,11 @@ def markdown_table(rows: list[Row]) -> str:
 
 
 def summary_table(rows: list[Row]) -> str:
-    """Per method and flight kind: faults detected, isolation, false alarms on fault-free flights."""
+    """Per method, over the simulated flights and per real log: faults detected, correct isolation,
+    false alarms on fault-free flights."""
     groups: dict[tuple[str, str], dict] = {}
     for r in rows:
-        kind = "real logs" if r.flight.startswith("real:") else "simulated"
+        kind = r.flight if r.flight.startswith("real:") else "simulated"
         g = groups.setdefault(
             (r.method, kind),
             {

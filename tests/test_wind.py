@@ -132,3 +132,27 @@ def test_real_stuck_at_zero_pitot_is_caught():
     assert report["model"] == MODEL_NAME
     kinds = [(e["kind"], e.get("variable"), e.get("probe")) for e in report["events"]]
     assert ("isolated", "tas", 1) in kinds and ("variable_lost", "tas", None) in kinds[:3]
+
+
+@pytest.mark.parametrize("name", ALFA_CLEAN)
+def test_real_wind_estimate_agrees_with_the_autopilots(name):
+    """ArduPilot's own EKF logs its wind (WIND: speed, and the direction it blows from)."""
+    import math
+
+    from pymavlink import mavutil
+
+    from adsmon.core.assemble import assemble
+    from adsmon.sources import read_log
+
+    path = SHARED_LOGS / name
+    assembly = assemble(read_log(path))
+    engine = WindEkf(assembly.layout)
+    engine.run(assembly.batch)
+    log = mavutil.mavlogfile(str(path))
+    last = None
+    while (m := log.recv_match(type="WIND")) is not None:
+        last = m
+    log.close()
+    frm = math.radians(last.direction)
+    autopilot = np.array([-last.speed * math.cos(frm), -last.speed * math.sin(frm)])
+    assert np.hypot(*(engine.wind - autopilot)) < 2.0, (engine.wind, autopilot)
