@@ -40,6 +40,41 @@ _EVENT_BUFFER = 4096
 SILENT_DETAIL = "silent"
 
 
+def event_buffers(capacity: int = _EVENT_BUFFER) -> tuple:
+    """The kernels' event buffers: t, kind, variable, probe column, MSE, threshold, and the count."""
+    return (
+        np.empty(capacity),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity),
+        np.empty(capacity),
+        np.zeros(1, dtype=np.int64),
+    )
+
+
+def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
+    """The events a kernel wrote into ``buffers`` (which are emptied); an isolation without an MSE
+    is one for silence."""
+    ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_n = buffers
+    m = int(ev_n[0])
+    decoded = decode_events(layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
+    events = [
+        Event(
+            t=t,
+            kind=kind,
+            variable=var,
+            probe=probe,
+            mse=float(ev_mse[i]),
+            threshold=float(ev_thr[i]),
+            detail=SILENT_DETAIL if kind == "isolated" and math.isnan(ev_mse[i]) else "",
+        )
+        for i, (t, kind, var, probe) in enumerate(decoded)
+    ]
+    ev_n[0] = 0
+    return events
+
+
 class Method(Protocol):
     """What every FDI method offers (the adaptive EKF and the baselines)."""
 
@@ -120,15 +155,7 @@ class FdiEngine:
         self._last_att = np.full(2, np.nan)
         self._last_fresh = np.full(n, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
-        self._ev = (
-            np.empty(_EVENT_BUFFER),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER),
-            np.empty(_EVENT_BUFFER),
-            np.zeros(1, dtype=np.int64),
-        )
+        self._ev = event_buffers()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -193,28 +220,9 @@ class FdiEngine:
                 out.isolated[start:],
                 *self._ev,
             )
-            out.events.extend(self._drain_events())
+            out.events.extend(drain_events(self.layout, self._ev))
             start += done
         return out
-
-    def _drain_events(self) -> list[Event]:
-        ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_n = self._ev
-        m = int(ev_n[0])
-        decoded = decode_events(self.layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
-        events = [
-            Event(
-                t=t,
-                kind=kind,
-                variable=var,
-                probe=probe,
-                mse=float(ev_mse[i]),
-                threshold=float(ev_thr[i]),
-                detail=SILENT_DETAIL if kind == "isolated" and math.isnan(ev_mse[i]) else "",
-            )
-            for i, (t, kind, var, probe) in enumerate(decoded)
-        ]
-        ev_n[0] = 0
-        return events
 
 
 class PlainEkf(FdiEngine):

@@ -29,11 +29,10 @@ from numba import njit
 
 from . import kernel
 from .config import EngineConfig
-from .engine import SILENT_DETAIL, decode_events
-from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
+from .engine import drain_events, event_buffers
+from .types import ProbeLayout, StepBatch, StepOutputs, empty_outputs
 
 MODEL_NAME = "wind (GPS ground velocity and a wind estimate predict the pitots)"
-_EVENT_BUFFER = 4096
 
 
 @njit(cache=True)
@@ -415,15 +414,7 @@ class WindEkf:
         self._last_fresh = np.full(n, np.nan)
         self._last_att = np.full(2, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
-        self._ev = (
-            np.empty(_EVENT_BUFFER),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER, dtype=np.int64),
-            np.empty(_EVENT_BUFFER),
-            np.empty(_EVENT_BUFFER),
-            np.zeros(1, dtype=np.int64),
-        )
+        self._ev = event_buffers()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -485,28 +476,9 @@ class WindEkf:
                 out.isolated[start:],
                 *self._ev,
             )
-            out.events.extend(self._drain_events())
+            out.events.extend(drain_events(self.layout, self._ev))
             start += done
         return out
-
-    def _drain_events(self) -> list[Event]:
-        ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_n = self._ev
-        m = int(ev_n[0])
-        decoded = decode_events(self.layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
-        events = [
-            Event(
-                t=t,
-                kind=kind,
-                variable=var,
-                probe=probe,
-                mse=float(ev_mse[i]),
-                threshold=float(ev_thr[i]),
-                detail=SILENT_DETAIL if kind == "isolated" and math.isnan(ev_mse[i]) else "",
-            )
-            for i, (t, kind, var, probe) in enumerate(decoded)
-        ]
-        ev_n[0] = 0
-        return events
 
 
 class PlainWindEkf(WindEkf):
