@@ -55,26 +55,27 @@ def ours(path: Path) -> int:
     return len(assemble(read_log(path)).batch)
 
 
-def median_s(fn, path: Path, repeats: int) -> float:
-    times = []
+def median_pair_s(base, mine, path: Path, repeats: int) -> tuple[float, float]:
+    """Median times of the two readers, run in turn (so that a slow spell of the machine hits both)."""
+    times: tuple[list[float], list[float]] = ([], [])
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn(path)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        for fn, out in ((base, times[0]), (mine, times[1])):
+            start = time.perf_counter()
+            fn(path)
+            out.append(time.perf_counter() - start)
+    return statistics.median(times[0]), statistics.median(times[1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
     plain = {"tlog": plain_tlog, "dataflash": plain_dataflash, "ulog": plain_ulog}
     worst = 0.0
     for fmt, name in CASES.items():
         path = LOGS / name
         ours(path)  # warm the file cache and imports
-        base = median_s(plain[fmt], path, args.repeats)
-        mine = median_s(ours, path, args.repeats)
+        base, mine = median_pair_s(plain[fmt], ours, path, args.repeats)
         ratio = mine / base
         worst = max(worst, ratio)
         print(f"{fmt}: {name}: plain {base * 1e3:.0f} ms, adsmon {mine * 1e3:.0f} ms, ratio {ratio:.2f}")
