@@ -125,6 +125,19 @@ def test_a_silent_probe_is_isolated_and_readmitted_when_it_reports_again(method)
         assert out.isolated[(batch.t > 22) & (batch.t < 30), col].all()
 
 
+def test_a_slow_probe_is_silent_only_after_five_of_its_intervals():
+    batch, _ = flight_batch(pitch_manoeuvre(), 40.0, seed=14)
+    col = LAYOUT.column("tas", 3)
+    slow = np.zeros(len(batch), dtype=bool)
+    slow[::100] = True  # 1 Hz (the others at the IMU rate)
+    batch.probes_fresh[:, col] &= slow
+    batch.probes_fresh[batch.t >= 25.0, col] = False  # and then it stops
+    out = FdiEngine(LAYOUT).run(batch)
+    isolated = [e for e in out.events if e.kind == "isolated"]
+    assert [(e.variable, e.probe) for e in isolated] == [("tas", 3)]
+    assert isolated[0].detail == "silent" and 28.9 < isolated[0].t < 29.2  # last reading at 24.01 s
+
+
 def test_every_probe_silent_loses_the_variable():
     batch, _ = flight_batch(pitch_manoeuvre(), 30.0, seed=13)
     for probe in (1, 2, 3):

@@ -96,7 +96,7 @@ def _vote_steps(
                         counts[1] += 1
                         continue
                     counts[6] += 1
-                    last_fresh[j] = tk
+                    kernel.note_fresh(last_fresh, j, tk)
                     if not isolated[j]:
                         buf[m] = z[k, j]
                         cols[m] = j
@@ -130,7 +130,7 @@ def _vote_steps(
                     since[j] = np.nan
         for j in range(n_probes):
             # A silent probe (validity lost) is out at once; back after agreeing for confirm_s.
-            if not isolated[j] and tk - last_fresh[j] > silent_s:
+            if not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
                 isolated[j] = True
                 since[j] = np.nan
                 i = ev_n[0]
@@ -163,7 +163,7 @@ class MedianVoter:
         self._thr = np.array([getattr(self.config, name) for name in MONITORED])
         self.isolated = np.zeros(n, dtype=np.bool_)
         self._since = np.full(n, np.nan)
-        self._last_fresh = np.full(n, np.nan)
+        self._last_fresh = np.full((n, 2), np.nan)
         self._last_att = np.full(2, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
         cap = 4096

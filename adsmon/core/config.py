@@ -95,7 +95,7 @@ class EngineConfig:
     wind_sigma_m_s, ground_velocity_sigma_m_s, wind_initial_sigma_m_s, min_airspeed_m_s : float
         The pitot-only (wind) model, :mod:`adsmon.core.wind`: how fast the wind changes (m/s per
         sqrt(s)), the error of the held GPS ground velocity (m/s), the initial wind uncertainty
-        (m/s), and the airspeed below which nothing is monitored (on the ground, hovering; m/s).
+        (m/s), and the ground speed below which nothing is monitored (on the ground, hovering; m/s).
     v_min_m_s : float
         Airspeed floor of the kinematics (no division by zero near V = 0).
     silent_after_s : float

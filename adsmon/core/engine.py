@@ -153,7 +153,7 @@ class FdiEngine:
         self._lost = np.zeros(3, dtype=np.bool_)
         self._last_z = np.full(n, np.nan)
         self._last_att = np.full(2, np.nan)
-        self._last_fresh = np.full(n, np.nan)
+        self._last_fresh = np.full((n, 2), np.nan)  # last reading's time, mean interval
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
         self._ev = event_buffers()
 

@@ -53,6 +53,34 @@ MSE_FLOOR_RATIO = 1e-9
 REJECT_EVENT_SPACING_S = 1.0
 
 
+#: A probe is silent after max(silent_after_s, SILENT_INTERVALS x its usual interval) without a reading.
+SILENT_INTERVALS = 5.0
+
+
+@njit(cache=True)
+def note_fresh(last_fresh, j, t):
+    """Probe j read at ``t``: ``last_fresh[j] = [t, mean interval]`` (an exponential average)."""
+    prev = last_fresh[j, 0]
+    if math.isfinite(prev):
+        d = t - prev
+        interval = last_fresh[j, 1]
+        last_fresh[j, 1] = d if math.isnan(interval) else 0.9 * interval + 0.1 * d
+    last_fresh[j, 0] = t
+
+
+@njit(cache=True)
+def is_silent(last_fresh, j, t, silent_s):
+    """No reading of probe j for ``silent_s`` or five of its usual intervals, whichever is longer
+    (a 1 Hz airspeed topic is not silent after a second); five times ``silent_s`` while its rate
+    is not known yet (one reading so far)."""
+    interval = last_fresh[j, 1]
+    if interval != interval:
+        limit = SILENT_INTERVALS * silent_s
+    else:
+        limit = max(silent_s, SILENT_INTERVALS * interval)
+    return t - last_fresh[j, 0] > limit
+
+
 @njit(cache=True)
 def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresis, hold_s):
     """Isolation / re-admission decision for one probe (eq. 29 against T, with hysteresis).
@@ -498,7 +526,7 @@ def run_steps(
         for j in range(n_probes):
             if valid[j]:
                 last_z[j] = z[k, j]
-                last_fresh[j] = tk
+                note_fresh(last_fresh, j, tk)
         if att_ok:
             last_att[0] = att[k, 0]
             last_att[1] = att[k, 1]
@@ -531,8 +559,8 @@ def run_steps(
                 ring_sum[j] = 0.0
                 ring_fresh_pushes[j] = 0
                 below_since[j] = np.nan
-                if math.isfinite(last_fresh[j]):
-                    last_fresh[j] = tk  # silence is counted from the restart
+                if math.isfinite(last_fresh[j, 0]):
+                    last_fresh[j, 0] = tk  # silence is counted from the restart
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]
@@ -572,7 +600,7 @@ def run_steps(
                 below_since[j] = bs
                 if ev >= 0:
                     _event(ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, ev, v, j, mse, thr)
-            elif mode == MODE_ADAPTIVE and not isolated[j] and tk - last_fresh[j] > silent_s:
+            elif mode == MODE_ADAPTIVE and not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
                 # A silent probe (dropout) is out; its window restarts so that re-admission needs a
                 # full window of new readings. The event carries no MSE.
                 isolated[j] = True

@@ -137,7 +137,7 @@ class ReferenceEngine:
         self.lost = np.zeros(3, dtype=bool)
         self.last_z = np.full(n, np.nan)
         self.last_att = np.full(2, np.nan)
-        self.last_fresh = np.full(n, np.nan)
+        self.last_fresh = np.full((n, 2), np.nan)  # last reading's time, mean interval
         self.t_prev = np.nan
         self.u_prev = np.full(6, np.nan)
         self.initialised = False
@@ -177,7 +177,8 @@ class ReferenceEngine:
             self._counts["air_used"] += int(valid.sum())
             self._counts["attitude_used"] += int(att_ok)
             self.last_z[valid] = batch.probes[k, valid]
-            self.last_fresh[valid] = tk
+            for j in np.flatnonzero(valid):
+                kernel.note_fresh.py_func(self.last_fresh, j, tk)
             if att_ok:
                 self.last_att = batch.attitude[k].copy()
             if not self.initialised:
@@ -201,7 +202,7 @@ class ReferenceEngine:
                 self._reinitialise()
                 self.windows = [[] for _ in self.windows]
                 self.below_since[:] = np.nan
-                self.last_fresh[np.isfinite(self.last_fresh)] = tk
+                self.last_fresh[np.isfinite(self.last_fresh[:, 0]), 0] = tk
                 self.t_prev, self.u_prev = tk, u.copy()
                 out.state[k] = self.x
                 out.isolated[k] = self.isolated
@@ -237,7 +238,11 @@ class ReferenceEngine:
                     self.isolated[j], self.below_since[j] = iso, bs
                     if ev >= 0:
                         raw_events.append((tk, ev, v, j, mse, thr))
-                elif not self.plain and not self.isolated[j] and tk - self.last_fresh[j] > cfg.silent_after_s:
+                elif (
+                    not self.plain
+                    and not self.isolated[j]
+                    and kernel.is_silent.py_func(self.last_fresh, j, tk, cfg.silent_after_s)
+                ):
                     self.isolated[j], self.below_since[j] = True, np.nan  # silent: a dropout
                     self.windows[j] = []
                     raw_events.append((tk, kernel.EV_ISOLATED, v, j, np.nan, thr))

@@ -13,8 +13,9 @@ silence, and MSE-reciprocal fusion (eqs. 27-30), and a Joseph-form update with t
 What it can and cannot see: a probe that departs from the others (bias, noise, oscillation,
 runaway, stuck, dropout) is isolated as in the five-state model; a common-mode error of every
 pitot is taken for wind while the aircraft flies straight, and shows only when a turn changes the
-heading (a wind does not turn with the aircraft; a pitot error does). With both the predicted
-airspeed and the ground speed below ``min_airspeed_m_s`` (on the ground) nothing is monitored.
+heading (a wind does not turn with the aircraft; a pitot error does). Below a ground speed of
+``min_airspeed_m_s`` (on the ground, hovering, or into a headwind as strong as the airspeed)
+nothing is monitored.
 
 The math is in plain functions (:func:`airspeed`, :func:`airspeed_jacobian`) beside the compiled
 loop :func:`run_wind_steps`, which mirrors :func:`adsmon.core.kernel.run_steps`.
@@ -165,7 +166,7 @@ def run_wind_steps(
                 if math.isfinite(z[k, j]):
                     valid[j] = True
                     n_valid += 1
-                    last_fresh[j] = tk
+                    kernel.note_fresh(last_fresh, j, tk)
                 else:
                     counts[kernel.C_REJECTED_AIR] += 1
                     rejected = True
@@ -249,8 +250,8 @@ def run_wind_steps(
             )
             for j in range(n_probes):
                 _reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
-                if math.isfinite(last_fresh[j]):
-                    last_fresh[j] = tk
+                if math.isfinite(last_fresh[j, 0]):
+                    last_fresh[j, 0] = tk
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
                 P[1, 1] += q_wind * dt
@@ -264,9 +265,10 @@ def run_wind_steps(
         P[1, 1] += q_wind * dt
 
         h = airspeed_jacobian(x, v, H) if vel_ok else np.nan
-        # Moving through the air or over the ground: a stuck-at-zero pitot on a flying aircraft
-        # must not switch its own monitoring off by making the predicted airspeed small.
-        monitored = vel_ok and (h >= min_airspeed or math.hypot(v[0], v[1]) >= min_airspeed)
+        # Moving over the ground, not the predicted airspeed: a stuck-at-zero pitot on a flying
+        # aircraft must not switch its own monitoring off by making that prediction small, and on
+        # the ground or hovering a pitot reads gusts that no wind model follows.
+        monitored = vel_ok and math.hypot(v[0], v[1]) >= min_airspeed
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
         for j in range(n_probes):
             ve = hph + r_probe[j] + r_vel
@@ -298,7 +300,7 @@ def run_wind_steps(
                     kernel._event(
                         ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, ev, 0, j, mse, thr
                     )
-            elif not isolated[j] and tk - last_fresh[j] > silent_s:
+            elif not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
                 isolated[j] = True
                 _reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
                 kernel._event(
@@ -411,7 +413,7 @@ class WindEkf:
         self.isolated = np.zeros(n, dtype=np.bool_)
         self._below_since = np.full(n, np.nan)
         self._lost = np.zeros(1, dtype=np.bool_)
-        self._last_fresh = np.full(n, np.nan)
+        self._last_fresh = np.full((n, 2), np.nan)
         self._last_att = np.full(2, np.nan)
         self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
         self._ev = event_buffers()
