@@ -43,6 +43,10 @@ C_ATTITUDE_USED = 7
 C_AIR_NO_VELOCITY = 8  # the wind model's airspeed samples with no ground velocity to compare
 N_COUNTS = 9
 
+# Fused multiply-add and reassociation in the pure arithmetic (never the no-NaN/no-inf
+# assumptions: the loop must still see a diverged filter).
+_ARITHMETIC = {"contract", "reassoc", "arcp", "nsz"}
+
 MODE_ADAPTIVE = 0
 MODE_PLAIN = 1
 
@@ -124,7 +128,7 @@ def _guard_cos(c):
     return COS_FLOOR if c >= 0.0 else -COS_FLOOR
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def _derivative(x, u, g, v_min, out):
     """out = f(x) + G(x) u (eqs. 12-16)."""
     v = max(x[0], v_min)
@@ -148,7 +152,7 @@ def _derivative(x, u, g, v_min, out):
     out[4] = q * cp - r * sp
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def _jacobians(x, u, g, v_min, F, G):
     """F = d(f + G u)/dx (eq. 20) and G(x), written into F (5, 5) and G (5, 6)."""
     v = max(x[0], v_min)
@@ -204,7 +208,7 @@ def _jacobians(x, u, g, v_min, F, G):
     G[4, 5] = -sp
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def _matmul5(A, B, out):
     for i in range(5):
         for j in range(5):
@@ -214,7 +218,7 @@ def _matmul5(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def transition(F, dt, Phi, Psi, term, tmp):
     """Phi = expm(F dt) and Psi = int_0^dt expm(F s) ds by scaled Taylor series (see module doc).
 
@@ -269,7 +273,7 @@ def transition(F, dt, Phi, Psi, term, tmp):
                 Phi[i, j] = tmp[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, v_min, ws):
     """Time update (eqs. 17-22) in place: x <- x_{k|k-1}, P <- P_{k|k-1}; ``q_air`` (per second)
     is the random walk of V_TAS, alpha, beta that gusts add (0: the paper's model)."""
@@ -314,7 +318,7 @@ def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, v_min, ws):
         P[i, i] += q_air[i] * dt
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_ARITHMETIC)
 def scalar_update(x, P, j, innovation, r, ws):
     """Measurement update of state ``j`` (h = e_j) in Joseph form (eqs. 23-25), in place."""
     K, AP = ws.K, ws.tmp
