@@ -65,6 +65,13 @@ def main() -> None:
     "--wind", nargs=2, type=float, default=(0.0, 0.0), show_default=True, help="Wind north, east, m/s."
 )
 @click.option(
+    "--settle",
+    type=float,
+    default=None,
+    help="Seconds flown before the recording starts, after the wind comes on (the trim is for "
+    "still air) [default: 30 with --wind, else 0].",
+)
+@click.option(
     "--turbulence",
     default="none",
     show_default=True,
@@ -85,6 +92,7 @@ def simulate(
     seconds,
     manoeuvre,
     wind,
+    settle,
     turbulence,
     imu_rate,
     air_rate,
@@ -113,6 +121,7 @@ def simulate(
             wind_north_m_s=wind[0],
             wind_east_m_s=wind[1],
             turbulence=turbulence,
+            settle_s=settle if settle is not None else (30.0 if any(wind) else 0.0),
         )
         sensors = SensorSuite(air_rate_hz=air_rate, imu_message=imu_message)
         triplex = TriplexConfig(n_probes=probes)

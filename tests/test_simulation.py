@@ -52,6 +52,18 @@ def test_simulated_truth_satisfies_the_kinematics_over_60_s(aircraft, manoeuvre)
     assert flight.imu[0, 2] == pytest.approx(-flight.gravity * np.cos(flight.state[0, 4]), rel=0.02)
 
 
+def test_a_settled_constant_wind_keeps_the_kinematics_exact():
+    """The trim is for still air: switched on at t = 0 the wind is a step gust (13 deg of sideslip
+    on the c172p); blowing for 30 s before the recording it is the constant wind eqs. 12-16 allow."""
+    windy = dict(aircraft="c172p", seconds=60.0, wind_north_m_s=15.0, wind_east_m_s=-10.0)
+    settled = simulate(FlightSpec(**windy, settle_s=30.0))
+    worst = integrate(settled)
+    assert worst[0] < 0.05 and np.all(np.degrees(worst[1:]) < 0.2), worst
+    assert abs(np.degrees(settled.state[0, 2])) < 1.0  # weathervaned into the wind
+    step = simulate(FlightSpec(**windy))
+    assert abs(np.degrees(step.state[0, 2])) > 10.0  # the crosswind hits a still-air trim
+
+
 def test_turbulence_and_wind_change_the_flight():
     calm = simulate(FlightSpec(aircraft="c172p", seconds=20.0))
     rough = simulate(FlightSpec(aircraft="c172p", seconds=20.0, turbulence="severe", wind_north_m_s=10.0))
