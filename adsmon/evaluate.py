@@ -158,7 +158,8 @@ class Campaign:
         Names in :data:`SCENARIOS`.
     seeds : tuple of int
     aircraft : tuple of str
-        Simulated aircraft (JSBSim models of :mod:`fault_injector.simulate`).
+        Simulated aircraft (JSBSim models of :mod:`fault_injector.simulate`); ``NAME:pitot`` flies
+        it with airspeed probes only and a 10 Hz GPS ground velocity (the wind model's case).
     real_logs : tuple of str
         Real logs whose first probe of each variable is triplex-emulated (real noise, no truth).
     seconds, imu_rate_hz, air_rate_hz : float
@@ -175,7 +176,7 @@ class Campaign:
 
     scenarios: tuple[str, ...] = tuple(SCENARIOS)
     seeds: tuple[int, ...] = tuple(range(1, 51))
-    aircraft: tuple[str, ...] = ("B747", "c172p")
+    aircraft: tuple[str, ...] = ("B747", "c172p", "c172p:pitot")
     real_logs: tuple[str, ...] = ()
     seconds: float = 60.0
     imu_rate_hz: float = 50.0
@@ -301,12 +302,17 @@ def _rng(kind: str, flight: str, scenario: str, seed: int) -> np.random.Generato
     return np.random.default_rng([seed, zlib.crc32(f"{kind}|{flight}|{scenario}".encode())])
 
 
+PITOT_ONLY = ":pitot"
+#: GPS ground-velocity noise of the pitot-only flights, m/s.
+GPS_VELOCITY_SIGMA_M_S = 0.1
+
+
 def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario):
-    """The simulated flight a scenario runs on."""
+    """The simulated flight a scenario runs on (``NAME:pitot`` flies ``NAME``)."""
     from fault_injector.simulate import FlightSpec
 
     return FlightSpec(
-        aircraft=aircraft,
+        aircraft=aircraft.removesuffix(PITOT_ONLY),
         seconds=campaign.seconds,
         manoeuvre=scenario.manoeuvre,
         rate_hz=campaign.imu_rate_hz,
@@ -324,22 +330,31 @@ def _simulated(spec, cache_dir: str | None):
     return simulate_cached(spec, cache_dir)
 
 
-def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: int) -> _Run:
-    """One simulated flight of ``scenario_name`` with ``seed``'s noise and faults."""
+def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: int) -> _Run | None:
+    """One simulated flight of ``scenario_name`` with ``seed``'s noise and faults.
+
+    None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta.
+    """
     from fault_injector.flightlog import BOOT_OFFSET_S, SensorSuite, manifest, simulated_flight_streams
     from fault_injector.triplex import TriplexConfig
 
+    from .core.assemble import held_velocity
+
     scenario = SCENARIOS[scenario_name]
+    pitot_only = aircraft.endswith(PITOT_ONLY)
+    monitored = ("tas",) if pitot_only else MONITORED
     flight = _simulated(flight_spec(campaign, aircraft, scenario), campaign.cache_dir)
     rng = _rng("sim", aircraft, scenario_name, seed)
     onset = BOOT_OFFSET_S + float(rng.uniform(*scenario.onset_s))
-    faults = _draw_faults(scenario, rng, onset, MONITORED)
+    faults = _draw_faults(scenario, rng, onset, monitored)
+    if faults is None:
+        return None
     streams, truth = simulated_flight_streams(
         flight, faults, seed, SensorSuite(air_rate_hz=campaign.air_rate_hz), TriplexConfig()
     )
     t = streams.t_imu
     columns, fresh_cols = [], []
-    for name in MONITORED:
+    for name in monitored:
         t_air, values, present = streams.probes[name]
         idx = np.searchsorted(t, t_air - 1e-9)
         for p in range(values.shape[0]):
@@ -347,6 +362,12 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
             col[idx], fresh[idx] = values[p], present[p]
             columns.append(col)
             fresh_cols.append(fresh)
+    velocity = None
+    if pitot_only:
+        noise = np.random.default_rng([seed, 2]).normal(
+            0.0, GPS_VELOCITY_SIGMA_M_S, streams.ground_velocity.shape
+        )
+        velocity = held_velocity(streams.t_slow, streams.ground_velocity + noise, t, 1.0)
     batch = StepBatch(
         t,
         streams.imu,
@@ -355,8 +376,10 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
         np.stack(columns, 1),
         np.stack(fresh_cols, 1),
         np.full(len(t), flight.gravity),
+        velocity,
     )
-    return _Run(batch, ProbeLayout((3, 3, 3)), manifest(seed, faults), truth[:, 1:4])
+    layout = ProbeLayout((3, 0, 0) if pitot_only else (3, 3, 3))
+    return _Run(batch, layout, manifest(seed, faults), truth[:, 1:4])
 
 
 @lru_cache(maxsize=8)
@@ -463,8 +486,8 @@ def _run_task(campaign: Campaign, task: _Task) -> list[tuple[str, str, str, dict
             run = simulated_run(campaign, task.flight, task.scenario, seed)
         else:
             run = real_run(campaign, task.flight, task.scenario, seed)
-            if run is None:
-                return results
+        if run is None:
+            return results
         for method in campaign.methods:
             results.append((method, label, task.scenario, _score_run(method, run, campaign.config)))
     return results
@@ -594,7 +617,7 @@ def summary_table(rows: list[Row]) -> str:
     false alarms on fault-free flights."""
     groups: dict[tuple[str, str], dict] = {}
     for r in rows:
-        kind = r.flight if r.flight.startswith("real:") else "simulated"
+        kind = r.flight if r.flight.startswith("real:") or r.flight.endswith(PITOT_ONLY) else "simulated"
         g = groups.setdefault(
             (r.method, kind),
             {

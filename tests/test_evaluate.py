@@ -146,3 +146,19 @@ def test_unknown_scenario_is_one_line():
     assert result.output.strip().splitlines() == [
         f"adsmon: unknown scenario 'nope' (known: {', '.join(SCENARIOS)})"
     ]
+
+
+def test_pitot_only_flights_run_the_wind_model(cache):
+    campaign = Campaign(
+        scenarios=("table1-1", "bias-3pct", "clean-turbulence-moderate"),
+        aircraft=("c172p:pitot",),
+        seeds=(1, 2),
+        methods=("adaptive-ekf",),
+        cache_dir=cache,
+    )
+    run = simulated_run(campaign, "c172p:pitot", "bias-3pct", 1)
+    assert run.layout.counts == (3, 0, 0) and run.batch.velocity is not None
+    rows = {r.scenario: r for r in run_campaign(campaign)}
+    assert "table1-1" not in rows  # an alpha fault: no vanes on this flight
+    assert rows["bias-3pct"].detected == rows["bias-3pct"].faults == 2
+    assert rows["clean-turbulence-moderate"].false_alarms == 0  # gusts pass for wind
