@@ -360,7 +360,12 @@ def _default_cache_dir() -> str:
 @click.option("--quick", is_flag=True, help="Table 1, Perpignan and a fault-free pitch on the B747, 2 seeds.")
 @click.option("--seeds", default=50, show_default=True, help="Seeds per scenario and flight.")
 @click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
-@click.option("--aircraft", "aircraft", multiple=True, help="Only this simulated aircraft (B747, c172p).")
+@click.option(
+    "--aircraft",
+    "aircraft",
+    multiple=True,
+    help="Only this simulated aircraft, repeatable (B747, c172p; NAME:pitot: airspeed probes only, with GPS).",
+)
 @click.option("--method", "methods", multiple=True, help="Only this method (repeatable).")
 @click.option(
     "--real-log",
