@@ -364,7 +364,7 @@ def _default_cache_dir() -> str:
     "--aircraft",
     "aircraft",
     multiple=True,
-    help="Only this simulated aircraft, repeatable (B747, c172p; NAME:pitot: airspeed probes only, with GPS).",
+    help="Only this simulated aircraft, repeatable (B747, c172p; NAME:pitot: airspeed probes and GPS only).",
 )
 @click.option("--method", "methods", multiple=True, help="Only this method (repeatable).")
 @click.option(
