@@ -82,8 +82,21 @@ def _counts(
     return out
 
 
+def _model_note(assembly: Assembly, layout) -> str | None:
+    """What the report says about the model, where it is not the paper's with vanes."""
+    if uses_wind_model(layout, assembly.batch.velocity is not None):
+        return (
+            f"airspeed probes only: monitored against the ground velocity of {assembly.velocity_label} "
+            "and a wind estimate"
+        )
+    if not layout.counts[1] or not layout.counts[2]:
+        return "no angle-of-attack/sideslip probes: alpha and beta are not observed and coast"
+    return None
+
+
 def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, injected, live=False) -> RunInfo:
     has_velocity = assembly.batch.velocity is not None
+    note = _model_note(assembly, layout)
     labels = assembly.probe_labels
     if injected is not None:
         labels = {
@@ -98,7 +111,7 @@ def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, inj
         imu=assembly.imu_label,
         attitude=assembly.attitude_label,
         airspeed_conversion=assembly.airspeed_conversion,
-        notes=list(assembly.notes),
+        notes=list(assembly.notes) + ([note] if note else []),
         injected=injected,
         model=model_name(layout, has_velocity),
         live=live,
@@ -399,15 +412,9 @@ def inspect_log(path: str | Path) -> dict:
         out["imu"] = a.imu_label
         out["airspeed_conversion"] = a.airspeed_conversion
         out["notes"] = rec.notes + a.notes
-        if uses_wind_model(a.layout, has_velocity):
-            out["notes"].append(
-                f"airspeed probes only: monitored against the ground velocity of {a.velocity_label} "
-                "and a wind estimate"
-            )
-        elif not a.layout.counts[1] or not a.layout.counts[2]:
-            out["notes"].append(
-                "no angle-of-attack/sideslip probes: alpha and beta are not observed and coast"
-            )
+        note = _model_note(a, a.layout)
+        if note:
+            out["notes"].append(note)
     except NotMonitorableError as exc:
         out["monitorable"] = False
         out["missing"] = str(exc).split(": ", 1)[-1]
