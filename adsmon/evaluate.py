@@ -30,7 +30,8 @@ from .core.models import engine_for
 from .core.score import score
 from .core.types import ProbeLayout, StepBatch
 
-METHODS = {"adaptive-ekf": FdiEngine, "plain-ekf": PlainEkf, "median-voter": MedianVoter}
+#: The methods compared (each runs on the flight's model, see :func:`_engine`).
+METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name)
 
 #: Maximum detection time per fault type (s), the t_max of the paper's DTP = t_detect / t_max. Fast
 #: faults within 2 s (a voter's 1 s confirmation and a window); a bias or spikes within 5 s; a stuck
@@ -181,7 +182,7 @@ class Campaign:
     seconds: float = 60.0
     imu_rate_hz: float = 50.0
     air_rate_hz: float = 25.0
-    methods: tuple[str, ...] = tuple(METHODS)
+    methods: tuple[str, ...] = METHODS
     workers: int = 2
     cache_dir: str | None = None
     config: EngineConfig = field(default_factory=EngineConfig)
@@ -198,6 +199,20 @@ class Campaign:
 def quick_campaign(**overrides) -> Campaign:
     """Table 1, Perpignan and the fault-free pitch manoeuvre on the B747, 2 seeds."""
     return replace(Campaign(scenarios=QUICK_SCENARIOS, seeds=(1, 2), aircraft=("B747",)), **overrides)
+
+
+#: The fields of a :class:`Row` that add up when rows are pooled.
+_COUNTED = (
+    "flights",
+    "flight_hours",
+    "steps",
+    "faults",
+    "detected",
+    "false_alarms",
+    "flights_with_alarm",
+    "correct",
+    "variables",
+)
 
 
 @dataclass
@@ -227,6 +242,36 @@ class Row:
     sq_error: dict[str, float] = field(default_factory=dict)
     n_error: dict[str, int] = field(default_factory=dict)
 
+    def add_run(self, r: dict) -> None:
+        """Count one scored run (what :func:`_score_run` returns)."""
+        self.flights += 1
+        self.flight_hours += r["hours"]
+        self.steps += r["steps"]
+        self.faults += len(r["faults"])
+        for fault_type, detected, delay in r["faults"]:
+            if detected:
+                self.detected += 1
+                self.delays.append(delay)
+                self.dtp.append(delay / T_MAX_S[fault_type])
+        self.false_alarms += r["false_alarms"]
+        self.flights_with_alarm += r["false_alarms"] > 0
+        self.correct += r["correct"]
+        self.variables += r["variables"]
+        self._add_errors(r["sq"], r["n"])
+
+    def add(self, other: Row) -> None:
+        """Pool another row into this one (for summaries over flights and scenarios)."""
+        for name in _COUNTED:
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.delays += other.delays
+        self.dtp += other.dtp
+        self._add_errors(other.sq_error, other.n_error)
+
+    def _add_errors(self, sq: dict[str, float], n: dict[str, int]) -> None:
+        for name, value in sq.items():
+            self.sq_error[name] = self.sq_error.get(name, 0.0) + value
+            self.n_error[name] = self.n_error.get(name, 0) + n[name]
+
     def rms(self, variable: str) -> float | None:
         n = self.n_error.get(variable, 0)
         return math.sqrt(self.sq_error[variable] / n) if n else None
@@ -255,8 +300,8 @@ class Row:
             "variables": self.variables,
             "correct_isolation_rate": _ratio(self.correct, self.variables),
             "rms_tas_m_s": self.rms("tas"),
-            "rms_alpha_deg": None if self.rms("alpha") is None else math.degrees(self.rms("alpha")),
-            "rms_beta_deg": None if self.rms("beta") is None else math.degrees(self.rms("beta")),
+            "rms_alpha_deg": _degrees(self.rms("alpha")),
+            "rms_beta_deg": _degrees(self.rms("beta")),
         }
 
 
@@ -384,10 +429,19 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
 
 @lru_cache(maxsize=8)
 def _real_assembly(path: str, config: EngineConfig):
+    """A real log's steps and its truth: the first probe of each variable where fresh, shape (n, 3)."""
     from .core.assemble import assemble
     from .sources import read_log
 
-    return assemble(read_log(path), config)
+    assembly = assemble(read_log(path), config)
+    batch, layout = assembly.batch, assembly.layout
+    truth = np.full((len(batch), 3), np.nan)
+    for v, name in enumerate(MONITORED):
+        if layout.counts[v]:
+            col = layout.column(name, 1)
+            fresh = batch.probes_fresh[:, col]
+            truth[fresh, v] = batch.probes[fresh, col]
+    return assembly, truth
 
 
 def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _Run | None:
@@ -401,7 +455,7 @@ def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _R
     from fault_injector.triplex import TriplexConfig
 
     scenario = SCENARIOS[scenario_name]
-    assembly = _real_assembly(path, campaign.config)
+    assembly, truth = _real_assembly(path, campaign.config)
     batch, layout = assembly.batch, assembly.layout
     monitored = tuple(v for v, c in zip(MONITORED, layout.counts) if c)
     rng = _rng("real", Path(path).name, scenario_name, seed)
@@ -411,12 +465,6 @@ def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _R
     if faults is None or (scenario.fault_free and scenario.name != "none"):
         return None  # a real flight is what it was: no manoeuvre, wind or turbulence to choose
     injector = BatchInjector(layout, faults, seed, TriplexConfig())
-    truth = np.full((len(batch), 3), np.nan)
-    for v, name in enumerate(MONITORED):
-        if layout.counts[v]:
-            col = layout.column(name, 1)
-            fresh = batch.probes_fresh[:, col]
-            truth[fresh, v] = batch.probes[fresh, col]
     return _Run(injector(batch), injector.layout, manifest(seed, faults), truth)
 
 
@@ -461,9 +509,9 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
 
 def _engine(method: str, run: _Run, config: EngineConfig):
     """The method on the run's model: a pitot-only real log with GPS gets the wind model."""
-    if method == "median-voter":
+    if method == MedianVoter.name:
         return MedianVoter(run.layout)
-    return engine_for(run.layout, run.batch.velocity is not None, config, plain=method == "plain-ekf")
+    return engine_for(run.layout, run.batch.velocity is not None, config, plain=method == PlainEkf.name)
 
 
 def _probe_counts(layout: ProbeLayout) -> dict[str, int]:
@@ -527,32 +575,12 @@ def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None
     prepare_flights(campaign)
     tasks = _tasks(campaign)
     rows: dict[tuple[str, str, str], Row] = {}
-    for aircraft in campaign.aircraft:
-        for scenario in campaign.scenarios:
-            for method in campaign.methods:
-                rows[(method, aircraft, scenario)] = Row(method, aircraft, scenario)
     done = 0
 
     def collect(results) -> None:
         nonlocal done
         for method, flight, scenario, r in results:
-            row = rows.setdefault((method, flight, scenario), Row(method, flight, scenario))
-            row.flights += 1
-            row.flight_hours += r["hours"]
-            row.steps += r["steps"]
-            row.faults += len(r["faults"])
-            for fault_type, detected, delay in r["faults"]:
-                if detected:
-                    row.detected += 1
-                    row.delays.append(delay)
-                    row.dtp.append(delay / T_MAX_S[fault_type])
-            row.false_alarms += r["false_alarms"]
-            row.flights_with_alarm += r["false_alarms"] > 0
-            row.correct += r["correct"]
-            row.variables += r["variables"]
-            for name, value in r["sq"].items():
-                row.sq_error[name] = row.sq_error.get(name, 0.0) + value
-                row.n_error[name] = row.n_error.get(name, 0) + r["n"][name]
+            rows.setdefault((method, flight, scenario), Row(method, flight, scenario)).add_run(r)
         done += 1
         if progress is not None:
             progress(done, len(tasks))
@@ -564,15 +592,17 @@ def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None
     else:
         for task in tasks:
             collect(_run_task(campaign, task))
-    order = {m: i for i, m in enumerate(campaign.methods)}
+    method_order = {m: i for i, m in enumerate(campaign.methods)}
+    scenario_order = {name: i for i, name in enumerate(SCENARIOS)}
     return sorted(
-        (r for r in rows.values() if r.flights),
-        key=lambda r: (order[r.method], r.flight.startswith("real:"), r.flight, _scenario_order(r.scenario)),
+        rows.values(),
+        key=lambda r: (
+            method_order[r.method],
+            r.flight.startswith("real:"),
+            r.flight,
+            scenario_order[r.scenario],
+        ),
     )
-
-
-def _scenario_order(name: str) -> int:
-    return list(SCENARIOS).index(name)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -585,6 +615,10 @@ def _ratio(a: float, b: float) -> float | None:
 
 def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
+
+
+def _degrees(radians: float | None) -> float | None:
+    return None if radians is None else math.degrees(radians)
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -613,45 +647,28 @@ def markdown_table(rows: list[Row]) -> str:
 
 
 def summary_table(rows: list[Row]) -> str:
-    """Per method, over the simulated flights and per real log: faults detected, correct isolation,
-    false alarms on fault-free flights."""
-    groups: dict[tuple[str, str], dict] = {}
+    """Per method, over the simulated flights and per real log (and pitot-only aircraft): faults
+    detected, correct isolation, false alarms on fault-free flights."""
+    pooled: dict[tuple[str, str], tuple[Row, Row]] = {}
     for r in rows:
         kind = r.flight if r.flight.startswith("real:") or r.flight.endswith(PITOT_ONLY) else "simulated"
-        g = groups.setdefault(
-            (r.method, kind),
-            {
-                "det": 0,
-                "faults": 0,
-                "delays": [],
-                "correct": 0,
-                "vars": 0,
-                "fa": 0,
-                "hours": 0.0,
-                "ff": 0,
-                "ffa": 0,
-            },
+        every, fault_free = pooled.setdefault(
+            (r.method, kind), (Row(r.method, kind, ""), Row(r.method, kind, ""))
         )
-        g["det"] += r.detected
-        g["faults"] += r.faults
-        g["delays"] += r.delays
-        g["correct"] += r.correct
-        g["vars"] += r.variables
+        every.add(r)
         if SCENARIOS[r.scenario].fault_free:
-            g["fa"] += r.false_alarms
-            g["hours"] += r.flight_hours
-            g["ff"] += r.flights
-            g["ffa"] += r.flights_with_alarm
+            fault_free.add(r)
     lines = [
         "| method | flights | faults detected | median delay s | correct isolation "
         "| fault-free flights with alarm | FAR /h (fault-free) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for (method, kind), g in groups.items():
-        delay = f"{np.median(g['delays']):.2f}" if g["delays"] else "-"
+    for (method, kind), (every, fault_free) in pooled.items():
+        s, ff = every.summary(), fault_free.summary()
         lines.append(
-            f"| {method} | {kind} | {g['det']}/{g['faults']} | {delay} "
-            f"| {_fmt(g['correct'] / g['vars'] if g['vars'] else None, '.0%')} "
-            f"| {g['ffa']}/{g['ff']} | {_fmt(g['fa'] / g['hours'] if g['hours'] else None, '.0f')} |"
+            f"| {method} | {kind} | {every.detected}/{every.faults} | {_fmt(s['delay_median_s'], '.2f')} "
+            f"| {_fmt(s['correct_isolation_rate'], '.0%')} "
+            f"| {fault_free.flights_with_alarm}/{fault_free.flights} "
+            f"| {_fmt(ff['false_alarms_per_hour'], '.0f')} |"
         )
     return "\n".join(lines)

@@ -19,7 +19,6 @@ from pathlib import Path
 
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble
 from .core.config import EngineConfig
-from .core.engine import FdiEngine
 from .core.models import engine_for, model_name, uses_wind_model
 from .core.recording import ChannelCollector, Recording
 from .core.stream import StreamingAssembler
@@ -360,25 +359,26 @@ def run_live(
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the engine's kernel with a one-step run."""
+    """Compile (or load from the cache) the models' kernels with a one-step run each."""
     import numpy as np
 
     from .core.types import ProbeLayout
 
-    batch = StepBatch(
-        np.zeros(1),
-        np.zeros((1, 6)),
-        np.zeros((1, 2)),
-        np.zeros(1, bool),
-        np.zeros((1, 3)),
-        np.zeros((1, 3), bool),
-        np.full(1, 9.8),
-        np.zeros((1, 3)),
-    )
-    FdiEngine(ProbeLayout((1, 1, 1))).run(batch)
-    pitot_only = batch.slice(0, 1)
-    pitot_only.probes, pitot_only.probes_fresh = batch.probes[:, :1].copy(), batch.probes_fresh[:, :1].copy()
-    engine_for(ProbeLayout((1, 0, 0)), True).run(pitot_only)
+    def one_step(n_probes: int) -> StepBatch:
+        return StepBatch(
+            np.zeros(1),
+            np.zeros((1, 6)),
+            np.zeros((1, 2)),
+            np.zeros(1, bool),
+            np.zeros((1, n_probes)),
+            np.zeros((1, n_probes), bool),
+            np.full(1, 9.8),
+            np.zeros((1, 3)),
+        )
+
+    # Both models: which one a link needs is known only after discovery.
+    engine_for(ProbeLayout((1, 1, 1)), True).run(one_step(3))
+    engine_for(ProbeLayout((1, 0, 0)), True).run(one_step(1))
 
 
 def inspect_log(path: str | Path) -> dict:

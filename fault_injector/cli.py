@@ -182,7 +182,7 @@ def corrupt(source, out, scenario, seed, fault_at, probes):
         t1 = float(imu[0].t[-1]) if imu else 0.0
         onset = t0 + (fault_at if fault_at is not None else (t1 - t0) / 3)
         name, faults = load_scenario(scenario, onset)
-        doc = corrupt_log(source, out, faults, seed, name, TriplexConfig(n_probes=probes))
+        doc = corrupt_log(rec, out, faults, seed, name, TriplexConfig(n_probes=probes))
     except (SourceError, NotMonitorableError, ScenarioError, ValueError) as exc:
         fail(str(exc))
     click.echo(f"{out}: {source} with {len(doc['faults'])} fault(s) [{name}]")

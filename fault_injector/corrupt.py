@@ -7,15 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from adsmon.core.assemble import assemble, isa_density
+from adsmon.core.assemble import assemble, isa_eas_to_tas, isa_troposphere
+from adsmon.core.config import MONITORED
 from adsmon.core.recording import Recording
-from adsmon.sources import read_log
 
 from .faults import Corruptor, Fault
 from .flightlog import TriplexFlight, spec_dict, write_outputs
 from .triplex import TriplexConfig, TriplexEmulator
-
-VARIABLES = ("tas", "alpha", "beta")
 
 
 def recording_streams(
@@ -25,7 +23,7 @@ def recording_streams(
     a = assemble(rec)
     b = a.batch
     probes = {}
-    for v, name in enumerate(VARIABLES):
+    for v, name in enumerate(MONITORED):
         if not a.layout.counts[v]:
             continue
         col = a.layout.column(name, 1)
@@ -54,8 +52,7 @@ def recording_streams(
             [np.interp(t_slow, pressures[0].t, pressures[0].values[:, i]) for i in range(2)]
         )
     else:  # the ISA at the logged altitude
-        temp = 288.15 - 0.0065 * np.minimum(position[:, 2], 11000.0)
-        pressure = np.column_stack([101325.0 * (temp / 288.15) ** 5.25588, temp])
+        pressure = np.column_stack(isa_troposphere(position[:, 2]))
     att_fresh = b.attitude_fresh
     attitude = np.column_stack([b.attitude[att_fresh], np.zeros(int(att_fresh.sum()))])
     return TriplexFlight(
@@ -68,7 +65,7 @@ def recording_streams(
         position=position,
         ground_velocity=ground_velocity,
         pressure=pressure,
-        eas2tas=np.sqrt(1.225 / isa_density(alt_air)),
+        eas2tas=isa_eas_to_tas(alt_air),
         extra={
             "imu": a.imu_label,
             "probes_from": a.probe_labels,
@@ -78,7 +75,7 @@ def recording_streams(
 
 
 def corrupt_log(
-    source: str | Path,
+    rec: Recording,
     out: str | Path,
     faults: list[Fault],
     seed: int,
@@ -86,9 +83,10 @@ def corrupt_log(
     triplex: TriplexConfig | None = None,
     imu_message: str = "HIGHRES_IMU",
 ) -> dict:
-    """Read ``source``, write the corrupted triplex log ``out`` and its manifest; return the manifest."""
+    """Write the corrupted triplex log ``out`` of a log read into ``rec`` and its manifest; return
+    the manifest."""
     triplex = triplex or TriplexConfig()
-    streams = recording_streams(read_log(source), faults, seed, triplex)
+    streams = recording_streams(rec, faults, seed, triplex)
     return write_outputs(
         out,
         streams,
@@ -97,7 +95,7 @@ def corrupt_log(
         imu_message,
         None,
         scenario=scenario,
-        source=str(source),
+        source=rec.source,
         triplex=spec_dict(triplex),
         **streams.extra,
     )

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from adsmon.core.config import MONITORED
+
 from .faults import RANGE, Corruptor, Fault
 from .simulate import SimulatedFlight
 from .tlog import TlogWriter
@@ -24,7 +26,6 @@ BOOT_OFFSET_S = 100.0
 #: Receive stamps: a fixed UNIX time plus the boot clock (deterministic logs).
 RECEIVE_EPOCH_S = 1.767e9
 MG = 9.80665 / 1000.0
-VARIABLES = ("tas", "alpha", "beta")
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ def simulated_flight_streams(
     slow_idx = np.arange(0, n, max(1, int(round(sim_rate / sensors.position_rate_hz))))
     emulator = TriplexEmulator(triplex, Corruptor(faults, seed), seed)
     probes = {}
-    for v, name in enumerate(VARIABLES):
+    for v, name in enumerate(MONITORED):
         values, present = emulator.probes(name, t[air_idx], flight.state[air_idx, v])
         probes[name] = (t[air_idx], values, present)
     streams = TriplexFlight(

@@ -103,11 +103,16 @@ class Assembly:
     velocity_label: str | None = None
 
 
-def isa_density(altitude_m: np.ndarray) -> np.ndarray:
-    """ISA density (kg/m^3) in the troposphere (and an isothermal layer above 11 km)."""
+def isa_troposphere(altitude_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ISA static pressure (Pa) and temperature (K), the troposphere's formula (held above 11 km)."""
     h = np.minimum(np.asarray(altitude_m, dtype=float), 11000.0)
     temp = T0 - LAPSE * h
-    p = P0 * (temp / T0) ** 5.25588
+    return P0 * (temp / T0) ** 5.25588, temp
+
+
+def isa_density(altitude_m: np.ndarray) -> np.ndarray:
+    """ISA density (kg/m^3) in the troposphere (and an isothermal layer above 11 km)."""
+    p, temp = isa_troposphere(altitude_m)
     rho = p / (R_AIR * temp)
     above = np.asarray(altitude_m, dtype=float) - 11000.0
     return np.where(above > 0, rho * np.exp(-np.maximum(above, 0) / 6341.6), rho)
@@ -217,7 +222,12 @@ def eas_to_tas_factor(method: str, held: np.ndarray) -> np.ndarray:
         return held[:, 0]
     if method == "pressure":
         return np.sqrt(RHO0 / (held[:, 0] / (R_AIR * held[:, 1])))
-    return np.sqrt(RHO0 / isa_density(held[:, 1]))
+    return isa_eas_to_tas(held[:, 1])
+
+
+def isa_eas_to_tas(altitude_m: np.ndarray) -> np.ndarray:
+    """TAS / EAS in the ISA at ``altitude_m``."""
+    return np.sqrt(RHO0 / isa_density(altitude_m))
 
 
 def _eas_to_tas_ratio(method: str, source: Channel | None, t: np.ndarray) -> np.ndarray:

@@ -50,6 +50,18 @@ def _median(values, n):
 
 
 @njit(cache=True)
+def _record(ev_t, ev_kind, ev_var, ev_col, ev_n, t, kind, var, col):
+    """Append an event; True when the buffers are full (the caller returns to have them drained)."""
+    i = ev_n[0]
+    ev_t[i] = t
+    ev_kind[i] = kind
+    ev_var[i] = var
+    ev_col[i] = col
+    ev_n[0] = i + 1
+    return ev_n[0] >= ev_t.shape[0]
+
+
+@njit(cache=True)
 def _vote_steps(
     t,
     att,
@@ -118,13 +130,8 @@ def _vote_steps(
                     if tk - since[j] >= confirm_s:
                         isolated[j] = disagrees
                         since[j] = np.nan
-                        i = ev_n[0]
-                        ev_t[i] = tk
-                        ev_kind[i] = kernel.EV_ISOLATED if disagrees else kernel.EV_READMITTED
-                        ev_var[i] = v
-                        ev_col[i] = j
-                        ev_n[0] = i + 1
-                        if ev_n[0] >= ev_t.shape[0]:
+                        kind = kernel.EV_ISOLATED if disagrees else kernel.EV_READMITTED
+                        if _record(ev_t, ev_kind, ev_var, ev_col, ev_n, tk, kind, v, j):
                             return k + 1
                 else:
                     since[j] = np.nan
@@ -133,13 +140,7 @@ def _vote_steps(
             if not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
                 isolated[j] = True
                 since[j] = np.nan
-                i = ev_n[0]
-                ev_t[i] = tk
-                ev_kind[i] = kernel.EV_ISOLATED
-                ev_var[i] = var_of_probe[j]
-                ev_col[i] = j
-                ev_n[0] = i + 1
-                if ev_n[0] >= ev_t.shape[0]:
+                if _record(ev_t, ev_kind, ev_var, ev_col, ev_n, tk, kernel.EV_ISOLATED, var_of_probe[j], j):
                     return k + 1
         for v in range(3):
             o_state[k, v] = med[v]

@@ -75,6 +75,86 @@ def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
     return events
 
 
+def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple[np.ndarray, ...]:
+    """Per probe column, in the kernels' order: R (sigma^2), window (samples), threshold multiple,
+    absolute threshold (0: none), hysteresis, re-admission hold (s); each shape (n_probes,)."""
+    per = [config.variable(MONITORED[v]) for v in layout.variable_index]
+    return (
+        np.array([c.sigma**2 for c in per]),
+        np.array([c.window for c in per], dtype=np.int64),
+        np.array([c.threshold_multiple for c in per]),
+        np.array([c.threshold_absolute or 0.0 for c in per]),
+        np.array([c.hysteresis for c in per]),
+        np.array([c.readmit_hold_s for c in per]),
+    )
+
+
+class MonitorState:
+    """What the windowed-MSE monitor keeps between calls, for either model's kernel.
+
+    ``windows()`` gives, in the kernels' order, the MSE rings (values, position, count, running
+    sum, pushes since the exact re-sum), ``isolated``, ``below_since`` and ``lost`` (per variable);
+    then ``last_att``, ``last_fresh`` (per probe: last reading's time, mean interval), ``counts``
+    (:data:`COUNT_NAMES`) and the event ``buffers``.
+    """
+
+    def __init__(self, n_probes: int, window_max: int) -> None:
+        self.ring = np.zeros((n_probes, window_max))
+        self.ring_pos = np.zeros(n_probes, dtype=np.int64)
+        self.ring_cnt = np.zeros(n_probes, dtype=np.int64)
+        self.ring_sum = np.zeros(n_probes)
+        self.ring_pushes = np.zeros(n_probes, dtype=np.int64)
+        self.isolated = np.zeros(n_probes, dtype=np.bool_)
+        self.below_since = np.full(n_probes, np.nan)
+        self.lost = np.zeros(3, dtype=np.bool_)
+        self.last_att = np.full(2, np.nan)
+        self.last_fresh = np.full((n_probes, 2), np.nan)
+        self.counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
+        self.buffers = event_buffers()
+
+    def windows(self) -> tuple[np.ndarray, ...]:
+        return (
+            self.ring,
+            self.ring_pos,
+            self.ring_cnt,
+            self.ring_sum,
+            self.ring_pushes,
+            self.isolated,
+            self.below_since,
+            self.lost,
+        )
+
+    def count_dict(self) -> dict[str, int]:
+        """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
+        return {name: int(c) for name, c in zip(COUNT_NAMES, self.counts)}
+
+
+def output_views(out: StepOutputs, start: int) -> tuple[np.ndarray, ...]:
+    """The output rows from ``start`` on, in the kernels' order."""
+    return (
+        out.state[start:],
+        out.fused[start:],
+        out.innovation[start:],
+        out.mse[start:],
+        out.threshold[start:],
+        out.weight[start:],
+        out.isolated[start:],
+    )
+
+
+def run_in_chunks(batch: StepBatch, layout: ProbeLayout, monitor: MonitorState, advance) -> StepOutputs:
+    """Outputs of ``batch``: ``advance(out, start)`` runs a kernel from step ``start`` and returns the
+    steps it did (it stops early when the event buffers are nearly full, and they are drained)."""
+    if batch.probes.shape[1] != layout.n_probes:
+        raise ValueError(f"batch has {batch.probes.shape[1]} probe columns, the layout {layout.n_probes}")
+    out = empty_outputs(batch.t, layout.n_probes)
+    start = 0
+    while start < len(batch):
+        start += advance(out, start)
+        out.events.extend(drain_events(layout, monitor.buffers))
+    return out
+
+
 class Method(Protocol):
     """What every FDI method offers (the adaptive EKF and the baselines)."""
 
@@ -120,16 +200,9 @@ class FdiEngine:
         self.layout = layout
         self.config = config or EngineConfig()
         cfg = self.config
-        var = layout.variable_index
-        per_probe = [cfg.variable(MONITORED[v]) for v in var]
-        self._var_of_probe = var
+        self._var_of_probe = layout.variable_index
         self._n_per_var = np.asarray(layout.counts, dtype=np.int64)
-        self._r_probe = np.array([c.sigma**2 for c in per_probe])
-        self._window = np.array([c.window for c in per_probe], dtype=np.int64)
-        self._thr_mult = np.array([c.threshold_multiple for c in per_probe])
-        self._thr_abs = np.array([c.threshold_absolute or 0.0 for c in per_probe])
-        self._hysteresis = np.array([c.hysteresis for c in per_probe])
-        self._hold = np.array([c.readmit_hold_s for c in per_probe])
+        self._probe_params = probe_parameters(layout, cfg)
         self._r_att = np.full(2, cfg.attitude_sigma_rad**2)
         self._q_diag = np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
         self._p0_diag = np.asarray(cfg.initial_sigma, dtype=float) ** 2
@@ -143,35 +216,21 @@ class FdiEngine:
         self.P = np.diag(self._p0_diag)
         self._u_prev = np.full(6, np.nan)
         self._scal = np.array([np.nan, 0.0, -np.inf])
-        self._ring = np.zeros((n, int(self._window.max(initial=2))))
-        self._ring_pos = np.zeros(n, dtype=np.int64)
-        self._ring_cnt = np.zeros(n, dtype=np.int64)
-        self._ring_sum = np.zeros(n)
-        self._ring_pushes = np.zeros(n, dtype=np.int64)
-        self.isolated = np.zeros(n, dtype=np.bool_)
-        self._below_since = np.full(n, np.nan)
-        self._lost = np.zeros(3, dtype=np.bool_)
+        self._monitor = MonitorState(n, int(self._probe_params[1].max(initial=2)))
+        self.isolated = self._monitor.isolated
         self._last_z = np.full(n, np.nan)
-        self._last_att = np.full(2, np.nan)
-        self._last_fresh = np.full((n, 2), np.nan)  # last reading's time, mean interval
-        self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
-        self._ev = event_buffers()
 
     @property
     def counts(self) -> dict[str, int]:
         """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
-        return {name: int(c) for name, c in zip(COUNT_NAMES, self._counts)}
+        return self._monitor.count_dict()
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (shape checks, then the compiled kernel)."""
-        if batch.probes.shape[1] != self.layout.n_probes:
-            raise ValueError(
-                f"batch has {batch.probes.shape[1]} probe columns, the layout {self.layout.n_probes}"
-            )
-        out = empty_outputs(batch.t, self.layout.n_probes)
-        start = 0
-        while start < len(batch):
-            done = kernel.run_steps(
+        m, cfg = self._monitor, self.config
+
+        def advance(out: StepOutputs, start: int) -> int:
+            return kernel.run_steps(
                 self._mode,
                 batch.t[start:],
                 batch.imu[start:],
@@ -182,47 +241,28 @@ class FdiEngine:
                 batch.gravity[start:],
                 self._var_of_probe,
                 self._n_per_var,
-                self._r_probe,
-                self._window,
-                self._thr_mult,
-                self._thr_abs,
-                self._hysteresis,
-                self._hold,
+                *self._probe_params,
                 self._r_att,
                 self._q_diag,
                 self._q_air,
                 self._p0_diag,
-                self.config.v_min_m_s,
-                self.config.gap_s,
-                self.config.silent_after_s,
+                cfg.v_min_m_s,
+                cfg.gap_s,
+                cfg.silent_after_s,
                 self.x,
                 self.P,
                 self._u_prev,
                 self._scal,
-                self._ring,
-                self._ring_pos,
-                self._ring_cnt,
-                self._ring_sum,
-                self._ring_pushes,
-                self.isolated,
-                self._below_since,
-                self._lost,
+                *m.windows(),
                 self._last_z,
-                self._last_att,
-                self._last_fresh,
-                self._counts,
-                out.state[start:],
-                out.fused[start:],
-                out.innovation[start:],
-                out.mse[start:],
-                out.threshold[start:],
-                out.weight[start:],
-                out.isolated[start:],
-                *self._ev,
+                m.last_att,
+                m.last_fresh,
+                m.counts,
+                *output_views(out, start),
+                *m.buffers,
             )
-            out.events.extend(drain_events(self.layout, self._ev))
-            start += done
-        return out
+
+        return run_in_chunks(batch, self.layout, m, advance)
 
 
 class PlainEkf(FdiEngine):

@@ -86,6 +86,85 @@ def is_silent(last_fresh, j, t, silent_s):
 
 
 @njit(cache=True)
+def take_air_and_attitude(k, t, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, counts):
+    """The readings of step ``k``: ``valid[j]`` for each fresh, finite probe (noted fresh), the
+    attitude taken into ``last_att`` if fresh and finite; non-finite ones counted as rejected.
+
+    Returns ``(n_valid, att_ok, rejected)``.
+    """
+    rejected = False
+    n_valid = 0
+    for j in range(valid.shape[0]):
+        valid[j] = False
+        if z_fresh[k, j]:
+            if math.isfinite(z[k, j]):
+                valid[j] = True
+                n_valid += 1
+                note_fresh(last_fresh, j, t)
+            else:
+                counts[C_REJECTED_AIR] += 1
+                rejected = True
+    att_ok = False
+    if att_fresh[k]:
+        if math.isfinite(att[k, 0]) and math.isfinite(att[k, 1]):
+            att_ok = True
+            last_att[0] = att[k, 0]
+            last_att[1] = att[k, 1]
+            counts[C_ATTITUDE_USED] += 1
+        else:
+            counts[C_REJECTED_ATTITUDE] += 1
+            rejected = True
+    return n_valid, att_ok, rejected
+
+
+@njit(cache=True)
+def note_rejected(t, scal, ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n):
+    """A ``rejected_input`` event, at most one per ``REJECT_EVENT_SPACING_S`` (``scal[2]``: the last)."""
+    if not (t - scal[2] < REJECT_EVENT_SPACING_S):
+        _event(
+            ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, t, EV_REJECTED_INPUT, -1, 0, np.nan, np.nan
+        )
+        scal[2] = t
+
+
+@njit(cache=True)
+def reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since):
+    """Empty probe j's MSE window (re-admission then needs a full window of new readings)."""
+    ring_cnt[j] = 0
+    ring_pos[j] = 0
+    ring_sum[j] = 0.0
+    ring_fresh_pushes[j] = 0
+    below_since[j] = np.nan
+
+
+@njit(cache=True)
+def restart_windows(ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since, last_fresh, t):
+    """After a data gap: every window empty, silence counted from ``t``."""
+    for j in range(ring_cnt.shape[0]):
+        reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
+        if math.isfinite(last_fresh[j, 0]):
+            last_fresh[j, 0] = t
+
+
+@njit(cache=True)
+def update_lost(
+    var_of_probe, n_per_var, isolated, lost, t, ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n
+):
+    """``variable_lost`` when every probe of a variable is out, ``variable_restored`` when one is back."""
+    for v in range(3):
+        if n_per_var[v] == 0:
+            continue
+        all_out = True
+        for j in range(var_of_probe.shape[0]):
+            if var_of_probe[j] == v and not isolated[j]:
+                all_out = False
+        if all_out != lost[v]:
+            lost[v] = all_out
+            kind = EV_VARIABLE_LOST if all_out else EV_VARIABLE_RESTORED
+            _event(ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, t, kind, v, -1, np.nan, np.nan)
+
+
+@njit(cache=True)
 def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresis, hold_s):
     """Isolation / re-admission decision for one probe (eq. 29 against T, with hysteresis).
 
@@ -493,47 +572,15 @@ def run_steps(
             rejected = True
             for i in range(6):
                 uk[i] = u_prev[i]
-        for j in range(n_probes):
-            valid[j] = False
-            if z_fresh[k, j]:
-                if math.isfinite(z[k, j]):
-                    valid[j] = True
-                    counts[C_AIR_USED] += 1
-                else:
-                    counts[C_REJECTED_AIR] += 1
-                    rejected = True
-        att_ok = False
-        if att_fresh[k]:
-            if math.isfinite(att[k, 0]) and math.isfinite(att[k, 1]):
-                att_ok = True
-                counts[C_ATTITUDE_USED] += 1
-            else:
-                counts[C_REJECTED_ATTITUDE] += 1
-                rejected = True
-        if rejected and not (tk - scal[2] < REJECT_EVENT_SPACING_S):
-            _event(
-                ev_t,
-                ev_kind,
-                ev_var,
-                ev_probe,
-                ev_mse,
-                ev_thr,
-                ev_n,
-                tk,
-                EV_REJECTED_INPUT,
-                -1,
-                0,
-                np.nan,
-                np.nan,
-            )
-            scal[2] = tk
+        n_valid, att_ok, air_rejected = take_air_and_attitude(
+            k, tk, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, counts
+        )
+        counts[C_AIR_USED] += n_valid
+        if rejected or air_rejected:
+            note_rejected(tk, scal, ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n)
         for j in range(n_probes):
             if valid[j]:
                 last_z[j] = z[k, j]
-                note_fresh(last_fresh, j, tk)
-        if att_ok:
-            last_att[0] = att[k, 0]
-            last_att[1] = att[k, 1]
         if imu_ok and not math.isfinite(u_prev[0]):
             for i in range(6):
                 u_prev[i] = uk[i]
@@ -557,14 +604,7 @@ def run_steps(
                 ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan
             )
             _reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated)
-            for j in range(n_probes):
-                ring_cnt[j] = 0
-                ring_pos[j] = 0
-                ring_sum[j] = 0.0
-                ring_fresh_pushes[j] = 0
-                below_since[j] = np.nan
-                if math.isfinite(last_fresh[j, 0]):
-                    last_fresh[j, 0] = tk  # silence is counted from the restart
+            restart_windows(ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since, last_fresh, tk)
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]
@@ -608,56 +648,25 @@ def run_steps(
                 # A silent probe (dropout) is out; its window restarts so that re-admission needs a
                 # full window of new readings. The event carries no MSE.
                 isolated[j] = True
-                below_since[j] = np.nan
-                ring_cnt[j] = 0
-                ring_pos[j] = 0
-                ring_sum[j] = 0.0
-                ring_fresh_pushes[j] = 0
+                reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
                 _event(
                     ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, EV_ISOLATED, v, j, np.nan, thr
                 )
         if mode == MODE_ADAPTIVE:
-            for v in range(3):
-                if n_per_var[v] == 0:
-                    continue
-                all_out = True
-                for j in range(n_probes):
-                    if var_of_probe[j] == v and not isolated[j]:
-                        all_out = False
-                if all_out and not lost[v]:
-                    lost[v] = True
-                    _event(
-                        ev_t,
-                        ev_kind,
-                        ev_var,
-                        ev_probe,
-                        ev_mse,
-                        ev_thr,
-                        ev_n,
-                        tk,
-                        EV_VARIABLE_LOST,
-                        v,
-                        -1,
-                        np.nan,
-                        np.nan,
-                    )
-                elif lost[v] and not all_out:
-                    lost[v] = False
-                    _event(
-                        ev_t,
-                        ev_kind,
-                        ev_var,
-                        ev_probe,
-                        ev_mse,
-                        ev_thr,
-                        ev_n,
-                        tk,
-                        EV_VARIABLE_RESTORED,
-                        v,
-                        -1,
-                        np.nan,
-                        np.nan,
-                    )
+            update_lost(
+                var_of_probe,
+                n_per_var,
+                isolated,
+                lost,
+                tk,
+                ev_t,
+                ev_kind,
+                ev_var,
+                ev_probe,
+                ev_mse,
+                ev_thr,
+                ev_n,
+            )
 
         # Fusion (eq. 30) and update (eqs. 23-25).
         for v in range(3):

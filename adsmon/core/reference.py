@@ -13,7 +13,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from . import kernel
-from .config import EngineConfig
+from .config import MONITORED, EngineConfig
 from .engine import COUNT_NAMES, decode_events
 from .kinematics import input_matrix, state_derivative, state_jacobian, wrap_angle
 from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
@@ -121,7 +121,7 @@ class ReferenceEngine:
         self.name = "reference-plain-ekf" if plain else "reference-adaptive-ekf"
         self.plain = plain
         self.var = layout.variable_index
-        per = [cfg.variable(("tas", "alpha", "beta")[v]) for v in self.var]
+        per = [cfg.variable(MONITORED[v]) for v in self.var]
         self.R = np.array([c.sigma**2 for c in per])
         self.vcfg = per
         self.Q = np.diag([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)

@@ -30,8 +30,8 @@ from numba import njit
 
 from . import kernel
 from .config import EngineConfig
-from .engine import drain_events, event_buffers
-from .types import ProbeLayout, StepBatch, StepOutputs, empty_outputs
+from .engine import MonitorState, output_views, probe_parameters, run_in_chunks
+from .types import ProbeLayout, StepBatch, StepOutputs
 
 MODEL_NAME = "wind (GPS ground velocity and a wind estimate predict the pitots)"
 
@@ -81,15 +81,6 @@ def _update(x, P, H, innovation, r, K):
 
 
 @njit(cache=True)
-def _reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since):
-    ring_cnt[j] = 0
-    ring_pos[j] = 0
-    ring_sum[j] = 0.0
-    ring_fresh_pushes[j] = 0
-    below_since[j] = np.nan
-
-
-@njit(cache=True)
 def run_wind_steps(
     mode,
     t,
@@ -121,8 +112,8 @@ def run_wind_steps(
     isolated,
     below_since,
     lost,
-    last_fresh,
     last_att,
+    last_fresh,
     counts,
     o_state,
     o_fused,
@@ -148,6 +139,9 @@ def run_wind_steps(
     n_probes = r_probe.shape[0]
     cap = ev_t.shape[0]
     per_step_events = n_probes + 4
+    var_of_probe = np.zeros(n_probes, dtype=np.int64)  # every probe an airspeed probe
+    n_per_var = np.zeros(3, dtype=np.int64)
+    n_per_var[0] = n_probes
     valid = np.zeros(n_probes, dtype=np.bool_)
     innov = np.zeros(n_probes)
     w = np.zeros(n_probes)
@@ -158,43 +152,11 @@ def run_wind_steps(
         if ev_n[0] + per_step_events > cap:
             return k
         tk = t[k]
-        rejected = False
-        n_valid = 0
-        for j in range(n_probes):
-            valid[j] = False
-            if z_fresh[k, j]:
-                if math.isfinite(z[k, j]):
-                    valid[j] = True
-                    n_valid += 1
-                    kernel.note_fresh(last_fresh, j, tk)
-                else:
-                    counts[kernel.C_REJECTED_AIR] += 1
-                    rejected = True
-        if att_fresh[k]:
-            if math.isfinite(att[k, 0]) and math.isfinite(att[k, 1]):
-                last_att[0] = att[k, 0]
-                last_att[1] = att[k, 1]
-                counts[kernel.C_ATTITUDE_USED] += 1
-            else:
-                counts[kernel.C_REJECTED_ATTITUDE] += 1
-                rejected = True
-        if rejected and not (tk - scal[2] < kernel.REJECT_EVENT_SPACING_S):
-            kernel._event(
-                ev_t,
-                ev_kind,
-                ev_var,
-                ev_probe,
-                ev_mse,
-                ev_thr,
-                ev_n,
-                tk,
-                kernel.EV_REJECTED_INPUT,
-                -1,
-                0,
-                np.nan,
-                np.nan,
-            )
-            scal[2] = tk
+        n_valid, _, rejected = kernel.take_air_and_attitude(
+            k, tk, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, counts
+        )
+        if rejected:
+            kernel.note_rejected(tk, scal, ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n)
         vel_ok = math.isfinite(vel[k, 0]) and math.isfinite(vel[k, 1]) and math.isfinite(vel[k, 2])
         for i in range(3):
             v[i] = vel[k, i]
@@ -248,10 +210,9 @@ def run_wind_steps(
                 np.nan,
                 np.nan,
             )
-            for j in range(n_probes):
-                _reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
-                if math.isfinite(last_fresh[j, 0]):
-                    last_fresh[j, 0] = tk
+            kernel.restart_windows(
+                ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since, last_fresh, tk
+            )
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
                 P[1, 1] += q_wind * dt
@@ -302,7 +263,7 @@ def run_wind_steps(
                     )
             elif not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
                 isolated[j] = True
-                _reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
+                kernel.reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
                 kernel._event(
                     ev_t,
                     ev_kind,
@@ -319,16 +280,20 @@ def run_wind_steps(
                     thr,
                 )
         if mode == kernel.MODE_ADAPTIVE:
-            all_out = True
-            for j in range(n_probes):
-                if not isolated[j]:
-                    all_out = False
-            if all_out != lost[0]:
-                lost[0] = all_out
-                kind = kernel.EV_VARIABLE_LOST if all_out else kernel.EV_VARIABLE_RESTORED
-                kernel._event(
-                    ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, kind, 0, -1, np.nan, np.nan
-                )
+            kernel.update_lost(
+                var_of_probe,
+                n_per_var,
+                isolated,
+                lost,
+                tk,
+                ev_t,
+                ev_kind,
+                ev_var,
+                ev_probe,
+                ev_mse,
+                ev_thr,
+                ev_n,
+            )
 
         if monitored:
             if mode == kernel.MODE_ADAPTIVE:
@@ -388,54 +353,29 @@ class WindEkf:
         if layout.counts[0] < 1 or layout.counts[1] or layout.counts[2]:
             raise ValueError("the wind model takes airspeed probes only")
         self.layout = layout
-        self.config = cfg = config or EngineConfig()
-        n = layout.n_probes
-        c = cfg.tas
-        self._r_probe = np.full(n, c.sigma**2)
-        self._window = np.full(n, c.window, dtype=np.int64)
-        self._thr_mult = np.full(n, c.threshold_multiple)
-        self._thr_abs = np.full(n, c.threshold_absolute or 0.0)
-        self._hysteresis = np.full(n, c.hysteresis)
-        self._hold = np.full(n, c.readmit_hold_s)
+        self.config = config or EngineConfig()
+        self._probe_params = probe_parameters(layout, self.config)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next step starts a new flight."""
-        n = self.layout.n_probes
         self.wind = np.zeros(2)
         self.P = np.diag(np.full(2, self.config.wind_initial_sigma_m_s**2))
         self._scal = np.array([np.nan, 0.0, -np.inf])
-        self._ring = np.zeros((n, int(self._window.max())))
-        self._ring_pos = np.zeros(n, dtype=np.int64)
-        self._ring_cnt = np.zeros(n, dtype=np.int64)
-        self._ring_sum = np.zeros(n)
-        self._ring_pushes = np.zeros(n, dtype=np.int64)
-        self.isolated = np.zeros(n, dtype=np.bool_)
-        self._below_since = np.full(n, np.nan)
-        self._lost = np.zeros(1, dtype=np.bool_)
-        self._last_fresh = np.full((n, 2), np.nan)
-        self._last_att = np.full(2, np.nan)
-        self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
-        self._ev = event_buffers()
+        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
+        self.isolated = self._monitor.isolated
 
     @property
     def counts(self) -> dict[str, int]:
-        from .engine import COUNT_NAMES
-
-        return {name: int(c) for name, c in zip(COUNT_NAMES, self._counts)}
+        return self._monitor.count_dict()
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (which must carry ``velocity``)."""
-        if batch.probes.shape[1] != self.layout.n_probes:
-            raise ValueError(
-                f"batch has {batch.probes.shape[1]} probe columns, the layout {self.layout.n_probes}"
-            )
-        cfg = self.config
+        m, cfg = self._monitor, self.config
         velocity = batch.velocity if batch.velocity is not None else np.full((len(batch), 3), np.nan)
-        out = empty_outputs(batch.t, self.layout.n_probes)
-        start = 0
-        while start < len(batch):
-            done = run_wind_steps(
+
+        def advance(out: StepOutputs, start: int) -> int:
+            return run_wind_steps(
                 self._mode,
                 batch.t[start:],
                 batch.attitude[start:],
@@ -443,12 +383,7 @@ class WindEkf:
                 batch.probes[start:],
                 batch.probes_fresh[start:],
                 velocity[start:],
-                self._r_probe,
-                self._window,
-                self._thr_mult,
-                self._thr_abs,
-                self._hysteresis,
-                self._hold,
+                *self._probe_params,
                 cfg.wind_sigma_m_s**2,
                 cfg.ground_velocity_sigma_m_s**2,
                 cfg.wind_initial_sigma_m_s**2,
@@ -458,29 +393,15 @@ class WindEkf:
                 self.wind,
                 self.P,
                 self._scal,
-                self._ring,
-                self._ring_pos,
-                self._ring_cnt,
-                self._ring_sum,
-                self._ring_pushes,
-                self.isolated,
-                self._below_since,
-                self._lost,
-                self._last_fresh,
-                self._last_att,
-                self._counts,
-                out.state[start:],
-                out.fused[start:],
-                out.innovation[start:],
-                out.mse[start:],
-                out.threshold[start:],
-                out.weight[start:],
-                out.isolated[start:],
-                *self._ev,
+                *m.windows(),
+                m.last_att,
+                m.last_fresh,
+                m.counts,
+                *output_views(out, start),
+                *m.buffers,
             )
-            out.events.extend(drain_events(self.layout, self._ev))
-            start += done
-        return out
+
+        return run_in_chunks(batch, self.layout, m, advance)
 
 
 class PlainWindEkf(WindEkf):

@@ -378,11 +378,12 @@ def save_campaign(path: str | Path, rows: list, summary_markdown: str, table_mar
         static=True,
     )
     width = 0.8 / max(len(methods), 1)
+    summaries = [r.summary() for r in rows]
     for metric in CAMPAIGN_METRICS:
         for k, method in enumerate(methods):
-            mine = [r for r in rows if r.method == method]
-            values = np.array([r.summary()[metric] or 0.0 for r in mine], dtype=float)
-            abscissa = np.array([index[(r.flight, r.scenario)] + k * width for r in mine])
+            mine = [(r, x) for r, x in zip(rows, summaries) if r.method == method]
+            values = np.array([x[metric] or 0.0 for _, x in mine], dtype=float)
+            abscissa = np.array([index[(r.flight, r.scenario)] + k * width for r, _ in mine])
             rec.log(
                 f"campaign/{metric}/{method}",
                 rr.BarChart(
