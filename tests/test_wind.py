@@ -65,8 +65,11 @@ def test_airspeed_jacobian_matches_finite_differences():
 
 def test_fault_free_turn_no_isolation_and_the_wind_is_found(flight):
     engine = WindEkf(LAYOUT)
-    out = engine.run(pitot_batch(flight))
+    batch = pitot_batch(flight)
+    out = engine.run(batch)
     assert not [e for e in out.events if e.kind == "isolated"]
+    assert engine.counts["air_used"] == batch.probes_fresh.sum()  # every reading had a ground velocity
+    assert engine.counts["air_without_ground_velocity"] == 0
     assert np.hypot(*(engine.wind - WIND)) < 1.0  # the turn makes both components observable
     late = flight.t > 30.0
     assert np.sqrt(np.nanmean((out.state[late, 0] - flight.state[late, 0]) ** 2)) < 0.3

@@ -164,8 +164,7 @@ def run_wind_steps(
         o_state[k, 2] = np.nan
         o_state[k, 3] = last_att[0]
         o_state[k, 4] = last_att[1]
-        if n_valid and not vel_ok:
-            counts[kernel.C_AIR_NO_VELOCITY] += n_valid
+        counts[kernel.C_AIR_USED if vel_ok else kernel.C_AIR_NO_VELOCITY] += n_valid
 
         if scal[1] == 0.0:
             if vel_ok and n_valid:
