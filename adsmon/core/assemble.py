@@ -83,12 +83,21 @@ class AssemblyPlan:
     max_age_s: float
     gravity_default: float
     velocity_label: str | None = None
+    min_airspeed_m_s: float | None = None
+    min_airspeed_label: str | None = None
+    not_probes: dict[str, str] = field(default_factory=dict)
     velocity_max_age_s: float = 1.0
 
 
 @dataclass
 class Assembly:
-    """Engine-ready steps and what was chosen to make them."""
+    """Engine-ready steps and what was chosen to make them.
+
+    ``min_airspeed_m_s`` is the airspeed below which the vehicle is not flying, from the log's own
+    parameters where present (``min_airspeed_label`` names it, e.g. ``ARSPD_FBW_MIN``), else None
+    (the engine's default applies). ``not_probes`` maps a channel that looks like air data but is
+    not a sensor (an autopilot's estimate) to the reason it was not monitored.
+    """
 
     batch: StepBatch
     layout: ProbeLayout

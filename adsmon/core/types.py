@@ -95,6 +95,10 @@ class StepBatch:
     velocity : ndarray, shape (n, 3), optional
         GPS ground velocity NED (m/s), the latest sample held at each step (NaN where none is
         recent enough); None when the source has none. The pitot-only model needs it.
+    landed : ndarray of bool, shape (n,), optional
+        True where the source's own landed state (EXTENDED_SYS_STATE, ULog vehicle_land_detected,
+        dataflash) says the vehicle is on the ground, held at each step; None when the source
+        carries no landed state.
     """
 
     t: np.ndarray
@@ -105,6 +109,7 @@ class StepBatch:
     probes_fresh: np.ndarray
     gravity: np.ndarray
     velocity: np.ndarray | None = None
+    landed: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -117,6 +122,8 @@ class StepBatch:
         self.gravity = np.ascontiguousarray(np.broadcast_to(self.gravity, (n,)), dtype=np.float64)
         if self.velocity is not None:
             self.velocity = np.ascontiguousarray(self.velocity, dtype=np.float64).reshape(n, 3)
+        if self.landed is not None:
+            self.landed = np.ascontiguousarray(self.landed, dtype=np.bool_).reshape(n)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -133,6 +140,7 @@ class StepBatch:
             self.probes_fresh[s],
             self.gravity[s],
             None if self.velocity is None else self.velocity[s],
+            None if self.landed is None else self.landed[s],
         )
 
 
