@@ -358,6 +358,19 @@ def _default_cache_dir() -> str:
 
 @main.command()
 @click.option("--quick", is_flag=True, help="Table 1, Perpignan and a fault-free pitch on the B747, 2 seeds.")
+@click.option(
+    "--world",
+    is_flag=True,
+    help="The world-mismatch rows instead (rotating Earth, IMU biases and noise, probe noise, "
+    "trajectories, turbulence, gust fronts); with --quick a few of them on both aircraft, 2 seeds.",
+)
+@click.option(
+    "--tlog-every",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Seeds that are multiples of N go through a .tlog and read_log/assemble [default: 25 with "
+    "--world, else 0 = none].",
+)
 @click.option("--seeds", default=50, show_default=True, help="Seeds per scenario and flight.")
 @click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
 @click.option(
@@ -398,6 +411,8 @@ def _default_cache_dir() -> str:
 )
 def evaluate(
     quick,
+    world,
+    tlog_every,
     seeds,
     scenarios,
     aircraft,
@@ -416,16 +431,27 @@ def evaluate(
     scored with DESIGN.md's rules: missed detection rate, detection delay (median, 95th
     percentile, DTP = delay / t_max per fault type), false alarms per flight hour and the share of
     flights with any, correct isolation, and the RMS error of the fused value against the truth
-    after isolation. Methods: the adaptive EKF, the plain 3-channel EKF, the median voter with a
-    1 s confirmation. Prints a summary and the full table (markdown), or JSON.
+    after isolation, and the share of flight time in model mismatch. Methods: the adaptive EKF, the
+    plain 3-channel EKF, the median voter with a 1 s confirmation (5 m/s, 2 deg) and the same voter
+    tuned (per flight kind and variable, the lowest threshold with no alarm on the campaign's
+    fault-free flights). Prints a summary and the full table (markdown), or JSON.
 
     Example: adsmon evaluate --quick
     """
     from .config import load_config
-    from .evaluate import Campaign, markdown_table, quick_campaign, run_campaign, summary_table
+    from .evaluate import (
+        Campaign,
+        markdown_table,
+        quick_campaign,
+        run_campaign,
+        summary_table,
+        world_campaign,
+    )
 
     try:
         chosen = {"seeds": (1, 2) if quick else tuple(range(1, seeds + 1))}
+        if tlog_every is not None:
+            chosen["tlog_every"] = tlog_every
         if scenarios:
             chosen["scenarios"] = scenarios
         if aircraft:
@@ -438,7 +464,10 @@ def evaluate(
             cache_dir=None if no_cache else (cache_dir or _default_cache_dir()),
             config=load_config(config_file),
         )
-        campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
+        if world:
+            campaign = world_campaign(quick, **chosen)
+        else:
+            campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
         progress = _progress("tasks") if sys.stderr.isatty() else None
         rows = run_campaign(campaign, progress)
         if progress is not None:

@@ -23,15 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.baselines import MedianVoter
+from .core.baselines import MedianVoter, VoterConfig
 from .core.config import MONITORED, EngineConfig
 from .core.engine import FdiEngine, PlainEkf
 from .core.models import engine_for
 from .core.score import score
 from .core.types import ProbeLayout, StepBatch
 
+#: The voter with thresholds tuned to the campaign: per flight kind and variable, the lowest that
+#: raises no alarm on the campaign's fault-free flights (see :func:`tuned_voter_thresholds`).
+TUNED_VOTER = "median-voter-tuned"
 #: The methods compared (each runs on the flight's model, see :func:`_engine`).
-METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name)
+METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name, TUNED_VOTER)
 
 #: Maximum detection time per fault type (s), the t_max of the paper's DTP = t_detect / t_max. Fast
 #: faults within 2 s (a voter's 1 s confirmation and a window); a bias or spikes within 5 s; a stuck
@@ -65,6 +68,9 @@ class FaultTemplate:
         Fraction of the operational range.
     params : tuple of (name, value)
         Type-specific parameters (``frequency_hz``, ``ramp_s``, ``over_s``, ``rate_hz``).
+    amplitude_max : float or None
+        Given: the amplitude is drawn per seed uniformly in ``[amplitude, amplitude_max]`` (the
+        same for every probe of the fault).
     """
 
     type: str
@@ -72,6 +78,7 @@ class FaultTemplate:
     probes: int = 1
     amplitude: float = 0.0
     params: tuple[tuple[str, float], ...] = ()
+    amplitude_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,15 @@ class Scenario:
     onset_s : tuple of float
         Onset drawn uniformly in this range, s after the start of a simulated flight; on real logs
         the same fractions of the log's length (of 60 s) are used.
+    world : tuple of str
+        Where the world differs from the engine's model (names in :data:`WORLD_MISMATCHES`), drawn
+        per seed by :func:`world_draw`; empty: the simulator's own world (the paper's).
+    probe_noise_x : tuple of float
+        With ``probe-noise``: each probe's noise is drawn log-uniformly in this range, times the
+        configured sigma.
+    gust_m_s : float
+        A gust front of this size (m/s, horizontal, direction drawn per seed), rising over 1 s at
+        ``gust_at_s`` (0: none).
     """
 
     name: str
@@ -101,6 +117,10 @@ class Scenario:
     wind_m_s: tuple[float, float] = (0.0, 0.0)
     settle_s: float = 0.0
     onset_s: tuple[float, float] = (15.0, 35.0)
+    world: tuple[str, ...] = ()
+    probe_noise_x: tuple[float, float] = (0.3, 5.0)
+    gust_m_s: float = 0.0
+    gust_at_s: float = 30.0
 
     @property
     def fault_free(self) -> bool:
@@ -113,6 +133,100 @@ def _pair(type_: str, variable: str, amplitude: float = 0.0, **params: float) ->
 
 def _one(type_: str, amplitude: float = 0.0, **params: float) -> FaultTemplate:
     return FaultTemplate(type_, None, 1, amplitude, tuple(params.items()))
+
+
+#: Ways the world of a simulated flight can differ from the engine's model (see :func:`world_draw`).
+WORLD_MISMATCHES = (
+    "earth",  # JSBSim's rotating WGS-84 Earth (Coriolis, transport rate), not the flat still planet
+    "trajectory",  # one of VARIANTS_PER_AIRCRAFT flights: manoeuvre kind and size, speed, altitude
+    "wind",  # a settled wind of 0-15 m/s from any direction
+    "probe-noise",  # each probe its own noise, 0.3x-5x the configured sigma
+    "probe-scale",  # probe scale-factor errors up to 1 %
+    "imu-bias",  # accel 0.05-0.3 m/s^2 and gyro 0.05-0.3 deg/s per axis, random signs, random walk
+    "imu-noise",  # IMU white noise 3x-30x the defaults
+    "vibration",  # narrow-band accelerometer noise, 0.05-0.5 m/s^2 RMS at 8-20 Hz
+    "imu-scale",  # IMU scale-factor errors 0.5-2 %
+    "gps-lag",  # a 0.2-0.5 s lag of the GPS ground velocity (what the pitot-only model uses)
+)
+#: Every mismatch at once.
+WORLD = WORLD_MISMATCHES
+#: Distinct trajectories per aircraft (a seed flies variant (seed - 1) % this): bounded, so that the
+#: flight cache stays small and an empty-cache campaign fast.
+VARIANTS_PER_AIRCRAFT = 12
+#: A scenario manoeuvre that the trajectory variant chooses.
+VARIED = "varied"
+
+_TABLE1 = (
+    ("table1-1", (_pair("oscillation", "alpha", 0.03, frequency_hz=0.5),)),
+    ("table1-2", (_pair("runaway", "beta", 0.33, ramp_s=1.0),)),
+    ("table1-3", (_pair("noise", "tas", 0.03),)),
+    (
+        "table1-4",
+        (
+            _pair("oscillation", "alpha", 0.04, frequency_hz=0.5),
+            _pair("oscillation", "tas", 0.04, frequency_hz=0.5),
+        ),
+    ),
+)
+_PERPIGNAN = (_pair("stuck", "alpha"),)
+_TRIPLE_PITOT = (FaultTemplate("runaway", "tas", 0, -0.10, (("ramp_s", 30.0),)),)
+#: Two pitots drifting together at 0.05-0.3 m/s per second (issue 11): amplitude per second of drift.
+_DRIFT_PAIR_SLOW = (FaultTemplate("drift", "tas", 2, 0.05 / 300.0, (("over_s", 1.0),), 0.3 / 300.0),)
+
+
+def _world_rows() -> tuple[Scenario, ...]:
+    """The world-mismatch rows (issue 10) and the turbulence, gust and steady rows (issue 11)."""
+    rows = [
+        # One mismatch at a time, fault-free: which one the engine cannot take.
+        Scenario("world-earth", world=("earth",)),
+        Scenario("world-trajectory", manoeuvre=VARIED, world=("trajectory", "wind")),
+        Scenario("world-noise-low", world=("probe-noise",), probe_noise_x=(0.3, 1.0)),
+        Scenario("world-noise-high", world=("probe-noise",), probe_noise_x=(1.0, 5.0)),
+        Scenario("world-probe-scale", world=("probe-scale",)),
+        Scenario("world-imu-bias", world=("imu-bias",)),
+        Scenario("world-imu-noise", world=("imu-noise", "vibration")),
+        Scenario("world-imu-scale", world=("imu-scale",)),
+        Scenario("world-gps-lag", world=("gps-lag",)),
+        # Everything at once, fault-free and with the faults of the acceptance.
+        Scenario("world-none", manoeuvre=VARIED, world=WORLD),
+    ]
+    rows += [Scenario(f"world-{name}", faults, manoeuvre=VARIED, world=WORLD) for name, faults in _TABLE1]
+    rows += [
+        Scenario("world-perpignan", _PERPIGNAN, manoeuvre="pitch", onset_s=(3.0, 8.0), world=WORLD),
+        Scenario("world-bias-3pct", (_one("bias", 0.03),), manoeuvre=VARIED, world=WORLD),
+        Scenario("world-drift", (_one("drift", 0.03, over_s=20.0),), manoeuvre=VARIED, world=WORLD),
+        Scenario("world-triple-pitot", _TRIPLE_PITOT, manoeuvre=VARIED, world=WORLD),
+        # Issue 11: the stuck pair in steady flight, two pitots drifting slowly, a gust front.
+        Scenario("world-perpignan-steady", _PERPIGNAN, world=WORLD),
+        Scenario("world-drift-pair-slow", _DRIFT_PAIR_SLOW, manoeuvre=VARIED, world=WORLD),
+        Scenario("world-gust-front", manoeuvre=VARIED, world=WORLD, gust_m_s=5.0),
+        Scenario(
+            "world-gust-front-bias-3pct",
+            (_one("bias", 0.03),),
+            manoeuvre=VARIED,
+            world=WORLD,
+            gust_m_s=5.0,
+            onset_s=(35.0, 45.0),
+        ),
+    ]
+    for level in ("light", "moderate"):
+        turb = dict(manoeuvre=VARIED, turbulence=level, world=WORLD)
+        rows.append(Scenario(f"world-turb-{level}-none", **turb))
+        rows += [Scenario(f"world-turb-{level}-{name}", faults, **turb) for name, faults in _TABLE1]
+        rows += [
+            Scenario(
+                f"world-turb-{level}-perpignan",
+                _PERPIGNAN,
+                manoeuvre="pitch",
+                turbulence=level,
+                onset_s=(3.0, 8.0),
+                world=WORLD,
+            ),
+            Scenario(f"world-turb-{level}-bias-3pct", (_one("bias", 0.03),), **turb),
+            Scenario(f"world-turb-{level}-triple-pitot", _TRIPLE_PITOT, **turb),
+        ]
+    rows.append(Scenario("world-turb-severe-none", manoeuvre=VARIED, turbulence="severe", world=WORLD))
+    return tuple(rows)
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -143,10 +257,24 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("clean-turbulence-light", turbulence="light"),
         Scenario("clean-turbulence-moderate", turbulence="moderate"),
         Scenario("clean-turbulence-severe", turbulence="severe"),
+        *_world_rows(),
     )
 }
 
 QUICK_SCENARIOS = ("table1-1", "table1-2", "table1-3", "table1-4", "perpignan", "clean-pitch")
+#: The default campaign: the simulator's own world (the world rows are ``--world``).
+DEFAULT_SCENARIOS = tuple(name for name, s in SCENARIOS.items() if not s.world)
+#: ``adsmon evaluate --world``: the world-mismatch, turbulence, gust and steady-flight rows.
+WORLD_SCENARIOS = tuple(name for name, s in SCENARIOS.items() if s.world)
+#: ``adsmon evaluate --world --quick``.
+WORLD_QUICK_SCENARIOS = (
+    "world-none",
+    "world-noise-high",
+    "world-imu-bias",
+    "world-table1-2",
+    "world-perpignan",
+    "world-bias-3pct",
+)
 
 
 @dataclass(frozen=True)
@@ -172,10 +300,13 @@ class Campaign:
     cache_dir : str or None
         Where simulated flights are kept (None: not kept).
     config : EngineConfig
-        Tuning of the two EKFs.
+        Tuning of the two EKFs (the default in every campaign row: never what the simulator drew).
+    tlog_every : int
+        Every simulated run whose seed is a multiple of this goes through the production path (a
+        .tlog written, read back with ``read_log`` and ``assemble``); 0: none.
     """
 
-    scenarios: tuple[str, ...] = tuple(SCENARIOS)
+    scenarios: tuple[str, ...] = DEFAULT_SCENARIOS
     seeds: tuple[int, ...] = tuple(range(1, 51))
     aircraft: tuple[str, ...] = ("B747", "c172p", "c172p:pitot")
     real_logs: tuple[str, ...] = ()
@@ -186,6 +317,7 @@ class Campaign:
     workers: int = 2
     cache_dir: str | None = None
     config: EngineConfig = field(default_factory=EngineConfig)
+    tlog_every: int = 0
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.scenarios if s not in SCENARIOS]
@@ -194,11 +326,27 @@ class Campaign:
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown:
             raise ValueError(f"unknown method '{unknown[0]}' (known: {', '.join(METHODS)})")
+        if self.tlog_every < 0:
+            raise ValueError(f"tlog_every must be >= 0, got {self.tlog_every}")
 
 
 def quick_campaign(**overrides) -> Campaign:
     """Table 1, Perpignan and the fault-free pitch manoeuvre on the B747, 2 seeds."""
     return replace(Campaign(scenarios=QUICK_SCENARIOS, seeds=(1, 2), aircraft=("B747",)), **overrides)
+
+
+def world_campaign(quick: bool = False, **overrides) -> Campaign:
+    """The world rows (:data:`WORLD_SCENARIOS`), seeds 25 and 50 through the production path (a
+    .tlog costs seconds to write and read).
+
+    ``quick``: :data:`WORLD_QUICK_SCENARIOS` on the B747 and the c172p, 2 seeds.
+    """
+    base = Campaign(scenarios=WORLD_SCENARIOS, tlog_every=25)
+    if quick:
+        base = replace(
+            base, scenarios=WORLD_QUICK_SCENARIOS, seeds=(1, 2), aircraft=("B747", "c172p"), tlog_every=2
+        )
+    return replace(base, **overrides)
 
 
 #: The fields of a :class:`Row` that add up when rows are pooled.
@@ -212,6 +360,8 @@ _COUNTED = (
     "flights_with_alarm",
     "correct",
     "variables",
+    "mismatch_hours",
+    "via_tlog",
 )
 
 
@@ -222,7 +372,9 @@ class Row:
     ``sq_error``/``n_error`` pool the squared error against the truth (per variable, SI) of the
     fused value (the estimate at steps where every probe is out), at air-data steps from the
     method's isolation of a fault on that variable (its onset when missed; the first onset for the
-    other variables; the whole flight when fault-free).
+    other variables; the whole flight when fault-free). ``mismatch_hours`` pools the flight time
+    with a variable in ``model_mismatch`` (not a false alarm), ``via_tlog`` the runs that went
+    through the production path, ``voter`` the tuned voter's thresholds (SI).
     """
 
     method: str
@@ -241,6 +393,9 @@ class Row:
     steps: int = 0
     sq_error: dict[str, float] = field(default_factory=dict)
     n_error: dict[str, int] = field(default_factory=dict)
+    mismatch_hours: float = 0.0
+    via_tlog: int = 0
+    voter: dict | None = None
 
     def add_run(self, r: dict) -> None:
         """Count one scored run (what :func:`_score_run` returns)."""
@@ -257,6 +412,10 @@ class Row:
         self.flights_with_alarm += r["false_alarms"] > 0
         self.correct += r["correct"]
         self.variables += r["variables"]
+        self.mismatch_hours += r["mismatch_hours"]
+        self.via_tlog += r["via_tlog"]
+        if r.get("voter") is not None:
+            self.voter = r["voter"]
         self._add_errors(r["sq"], r["n"])
 
     def add(self, other: Row) -> None:
@@ -302,6 +461,9 @@ class Row:
             "rms_tas_m_s": self.rms("tas"),
             "rms_alpha_deg": _degrees(self.rms("alpha")),
             "rms_beta_deg": _degrees(self.rms("beta")),
+            "model_mismatch_share": _ratio(self.mismatch_hours, self.flight_hours),
+            "via_tlog": self.via_tlog,
+            "voter_thresholds": self.voter,
         }
 
 
@@ -328,6 +490,9 @@ def _draw_faults(scenario: Scenario, rng: np.random.Generator, onset: float, mon
         if variable not in monitored:
             return None
         probes = [None] if template.probes == 0 else sorted(rng.choice(3, template.probes, replace=False) + 1)
+        amplitude = template.amplitude
+        if template.amplitude_max is not None:
+            amplitude = float(rng.uniform(template.amplitude, template.amplitude_max))
         for p in probes:
             faults.append(
                 FAULT_TYPES[template.type](
@@ -335,7 +500,7 @@ def _draw_faults(scenario: Scenario, rng: np.random.Generator, onset: float, mon
                     None if p is None else int(p),
                     onset,
                     None,
-                    template.amplitude,
+                    amplitude,
                     **dict(template.params),
                 )
             )
@@ -352,12 +517,44 @@ PITOT_ONLY = ":pitot"
 GPS_VELOCITY_SIGMA_M_S = 0.1
 
 
-def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario):
-    """The simulated flight a scenario runs on (``NAME:pitot`` flies ``NAME``)."""
+#: Trajectory variants: altitude (m) and TAS factor ranges per aircraft.
+_VARIANT_ENVELOPE = {"B747": ((6000.0, 11000.0), (0.9, 1.05)), "c172p": ((500.0, 2500.0), (0.9, 1.1))}
+
+
+def trajectory_variant(aircraft: str, variant: int) -> dict:
+    """FlightSpec fields of trajectory ``variant`` (0 .. VARIANTS_PER_AIRCRAFT - 1) of ``aircraft``.
+
+    Drawn from (aircraft, variant) alone, so that a variant is the same flight in every scenario
+    and campaign (and flown once into the cache): the manoeuvre kind cycles through the five, its
+    size 0.5x-1.5x, speed, altitude, heading, latitude and the manoeuvre time are drawn.
+    """
+    from fault_injector.simulate import AIRCRAFT, MANOEUVRES
+
+    rng = np.random.default_rng([variant, zlib.crc32(f"variant|{aircraft}".encode())])
+    (alt_lo, alt_hi), (tas_lo, tas_hi) = _VARIANT_ENVELOPE.get(aircraft, ((1000.0, 3000.0), (0.95, 1.05)))
+    return {
+        "manoeuvre": MANOEUVRES[variant % len(MANOEUVRES)],
+        "amplitude": round(float(rng.uniform(0.5, 1.5)), 3),
+        "altitude_m": round(float(rng.uniform(alt_lo, alt_hi)), 1),
+        "tas_m_s": round(AIRCRAFT[aircraft][1] * float(rng.uniform(tas_lo, tas_hi)), 2),
+        "heading_deg": round(float(rng.uniform(0.0, 360.0)), 1),
+        "latitude_deg": round(float(rng.uniform(-60.0, 60.0)), 2),
+        "manoeuvre_at_s": round(float(rng.uniform(8.0, 20.0)), 2),
+    }
+
+
+def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario, seed: int = 1):
+    """The simulated flight a scenario runs on (``NAME:pitot`` flies ``NAME``).
+
+    World rows fly one of :data:`VARIANTS_PER_AIRCRAFT` trajectories (chosen by the seed), with a
+    settled wind drawn per variant, a distinct turbulence realisation per seed, and a gust front
+    where the scenario has one; the other rows do not depend on the seed.
+    """
     from fault_injector.simulate import FlightSpec
 
-    return FlightSpec(
-        aircraft=aircraft.removesuffix(PITOT_ONLY),
+    base = aircraft.removesuffix(PITOT_ONLY)
+    fields: dict = dict(
+        aircraft=base,
         seconds=campaign.seconds,
         manoeuvre=scenario.manoeuvre,
         rate_hz=campaign.imu_rate_hz,
@@ -366,6 +563,109 @@ def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario):
         turbulence=scenario.turbulence,
         settle_s=scenario.settle_s,
     )
+    if scenario.world:
+        variant = (seed - 1) % VARIANTS_PER_AIRCRAFT
+        drawn = trajectory_variant(base, variant)
+        if "trajectory" in scenario.world:
+            fields.update(drawn)
+        if scenario.manoeuvre != VARIED:
+            fields["manoeuvre"] = scenario.manoeuvre
+        elif "trajectory" not in scenario.world:
+            fields["manoeuvre"] = "cruise"
+        if "earth" in scenario.world:
+            fields["earth"] = "wgs84"
+        rng = np.random.default_rng([variant, zlib.crc32(f"wind|{base}".encode())])
+        speed, direction = float(rng.uniform(0.0, 15.0)), float(rng.uniform(0.0, 2 * math.pi))
+        if "wind" in scenario.world:
+            fields.update(
+                wind_north_m_s=round(speed * math.cos(direction), 2),
+                wind_east_m_s=round(speed * math.sin(direction), 2),
+                settle_s=30.0,
+            )
+        if scenario.turbulence != "none":
+            fields["turbulence_seed"] = seed
+        if scenario.gust_m_s:
+            towards = float(rng.uniform(0.0, 2 * math.pi))
+            fields.update(
+                gust_at_s=scenario.gust_at_s,
+                gust_north_m_s=round(scenario.gust_m_s * math.cos(towards), 3),
+                gust_east_m_s=round(scenario.gust_m_s * math.sin(towards), 3),
+                gust_rise_s=1.0,
+            )
+    return FlightSpec(**fields)
+
+
+def _signs(rng: np.random.Generator, k: int) -> np.ndarray:
+    """``k`` random signs (+-1)."""
+    return np.where(rng.random(k) < 0.5, -1.0, 1.0)
+
+
+def world_draw(aircraft: str, scenario: Scenario, seed: int, pitot_only: bool = False):
+    """The sensors of a world row, drawn per seed: never handed to the engine.
+
+    Drawn from (aircraft, seed) alone, so that a seed's sensors are the same in every world row
+    (a fault row and its fault-free row differ by the fault only); the scenario's ``world`` says
+    which of the draws are used.
+
+    Returns
+    -------
+    sensors : fault_injector.flightlog.SensorSuite
+    triplex : fault_injector.triplex.TriplexConfig
+    drawn : dict
+        What was drawn (SI), for the run's manifest.
+    """
+    from fault_injector.flightlog import SensorSuite
+    from fault_injector.triplex import TriplexConfig
+
+    rng = _rng("world", aircraft.removesuffix(PITOT_ONLY), "", seed)
+    on = set(scenario.world)
+    accel_bias = rng.uniform(0.05, 0.3, 3) * _signs(rng, 3)
+    gyro_bias = np.radians(rng.uniform(0.05, 0.3, 3)) * _signs(rng, 3)
+    accel_walk, gyro_walk = float(rng.uniform(0.001, 0.005)), math.radians(float(rng.uniform(0.001, 0.005)))
+    imu_noise_x = np.exp(rng.uniform(math.log(3.0), math.log(30.0), 2))
+    vibration = rng.uniform(0.05, 0.5, 3)
+    vibration_hz = float(rng.uniform(8.0, 20.0))
+    imu_scale = rng.uniform(0.005, 0.02, 6) * _signs(rng, 6)
+    gps_lag = float(rng.uniform(0.2, 0.5))
+    lo, hi = scenario.probe_noise_x
+    noise_x = np.exp(rng.uniform(math.log(lo), math.log(hi), (3, 3)))
+    probe_scale = rng.uniform(-0.01, 0.01, (3, 3))
+    base = SensorSuite()
+    triplex = TriplexConfig()
+    sensors = {"gps_velocity_sigma_m_s": GPS_VELOCITY_SIGMA_M_S if pitot_only else 0.0}
+    if "imu-bias" in on:
+        sensors.update(
+            accel_bias_m_s2=tuple(accel_bias),
+            gyro_bias_rad_s=tuple(gyro_bias),
+            accel_bias_walk=accel_walk,
+            gyro_bias_walk=gyro_walk,
+        )
+    if "imu-noise" in on:
+        sensors.update(
+            accel_sigma_m_s2=base.accel_sigma_m_s2 * float(imu_noise_x[0]),
+            gyro_sigma_rad_s=base.gyro_sigma_rad_s * float(imu_noise_x[1]),
+        )
+    if "vibration" in on:
+        sensors.update(vibration_m_s2=tuple(vibration), vibration_hz=vibration_hz)
+    if "imu-scale" in on:
+        sensors.update(accel_scale_error=tuple(imu_scale[:3]), gyro_scale_error=tuple(imu_scale[3:]))
+    if "gps-lag" in on and pitot_only:
+        sensors["gps_velocity_lag_s"] = gps_lag
+    probe = {}
+    if "probe-noise" in on:
+        probe["probe_sigma"] = {
+            name: tuple(triplex.sigma[name] * noise_x[v]) for v, name in enumerate(MONITORED)
+        }
+    if "probe-scale" in on:
+        probe["scale_error"] = {name: tuple(probe_scale[v]) for v, name in enumerate(MONITORED)}
+    suite = SensorSuite(**sensors)
+    drawn = {
+        k: (list(v) if isinstance(v, tuple) else v)
+        for k, v in sensors.items()
+        if getattr(suite, k) != getattr(base, k)
+    }
+    drawn.update({k: {n: list(t) for n, t in v.items()} for k, v in probe.items()})
+    return suite, replace(triplex, **probe), drawn
 
 
 @lru_cache(maxsize=32)
@@ -375,31 +675,57 @@ def _simulated(spec, cache_dir: str | None):
     return simulate_cached(spec, cache_dir)
 
 
-def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: int) -> _Run | None:
-    """One simulated flight of ``scenario_name`` with ``seed``'s noise and faults.
+def simulated_streams(campaign: Campaign, aircraft: str, scenario_name: str, seed: int):
+    """The sensor streams of one simulated run, before they become engine steps.
 
-    None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta.
+    Returns
+    -------
+    streams : fault_injector.flightlog.TriplexFlight or None
+        None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta.
+        A pitot-only flight's streams carry the airspeed probes only.
+    truth : ndarray, shape (n, 6)
+        Boot time and the true ``[V_TAS, alpha, beta, phi, theta]`` at every IMU sample.
+    manifest : dict
+        The truth manifest (with the world's draws under ``world``).
+    gravity : float
+        The flight's gravity, m/s^2.
     """
     from fault_injector.flightlog import BOOT_OFFSET_S, SensorSuite, manifest, simulated_flight_streams
     from fault_injector.triplex import TriplexConfig
 
-    from .core.assemble import held_velocity
-
     scenario = SCENARIOS[scenario_name]
     pitot_only = aircraft.endswith(PITOT_ONLY)
     monitored = ("tas",) if pitot_only else MONITORED
-    flight = _simulated(flight_spec(campaign, aircraft, scenario), campaign.cache_dir)
+    flight = _simulated(flight_spec(campaign, aircraft, scenario, seed), campaign.cache_dir)
     rng = _rng("sim", aircraft, scenario_name, seed)
     onset = BOOT_OFFSET_S + float(rng.uniform(*scenario.onset_s))
     faults = _draw_faults(scenario, rng, onset, monitored)
     if faults is None:
-        return None
-    streams, truth = simulated_flight_streams(
-        flight, faults, seed, SensorSuite(air_rate_hz=campaign.air_rate_hz), TriplexConfig()
-    )
+        return None, None, None, None
+    extra = {}
+    if scenario.world:
+        sensors, triplex, drawn = world_draw(aircraft, scenario, seed, pitot_only)
+        extra["world"] = {"mismatches": list(scenario.world), "drawn": drawn}
+    else:
+        sensors = SensorSuite(gps_velocity_sigma_m_s=GPS_VELOCITY_SIGMA_M_S if pitot_only else 0.0)
+        triplex = TriplexConfig()
+    sensors = replace(sensors, air_rate_hz=campaign.air_rate_hz)
+    streams, truth = simulated_flight_streams(flight, faults, seed, sensors, triplex)
+    streams.probes = {name: streams.probes[name] for name in monitored}
+    return streams, truth, manifest(seed, faults, **extra), flight.gravity
+
+
+def streams_batch(streams, gravity: float, pitot_only: bool) -> tuple[StepBatch, ProbeLayout]:
+    """Engine steps straight from a simulated run's streams (no log in between).
+
+    Every probe sample lands on the IMU step at (or just after) its time; a pitot-only flight gets
+    the GPS ground velocity held for 1 s, as :func:`adsmon.core.assemble.assemble` holds it.
+    """
+    from .core.assemble import held_velocity
+
     t = streams.t_imu
     columns, fresh_cols = [], []
-    for name in monitored:
+    for name in streams.probes:
         t_air, values, present = streams.probes[name]
         idx = np.searchsorted(t, t_air - 1e-9)
         for p in range(values.shape[0]):
@@ -407,12 +733,7 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
             col[idx], fresh[idx] = values[p], present[p]
             columns.append(col)
             fresh_cols.append(fresh)
-    velocity = None
-    if pitot_only:
-        noise = np.random.default_rng([seed, 2]).normal(
-            0.0, GPS_VELOCITY_SIGMA_M_S, streams.ground_velocity.shape
-        )
-        velocity = held_velocity(streams.t_slow, streams.ground_velocity + noise, t, 1.0)
+    velocity = held_velocity(streams.t_slow, streams.ground_velocity, t, 1.0) if pitot_only else None
     batch = StepBatch(
         t,
         streams.imu,
@@ -420,11 +741,57 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
         np.ones(len(t), bool),
         np.stack(columns, 1),
         np.stack(fresh_cols, 1),
-        np.full(len(t), flight.gravity),
+        np.full(len(t), gravity),
         velocity,
     )
-    layout = ProbeLayout((3, 0, 0) if pitot_only else (3, 3, 3))
-    return _Run(batch, layout, manifest(seed, faults), truth[:, 1:4])
+    return batch, ProbeLayout((3, 0, 0) if pitot_only else (3, 3, 3))
+
+
+def tlog_batch(streams, config: EngineConfig | None = None):
+    """Engine steps through the production path: the streams written as a .tlog
+    (:func:`fault_injector.flightlog.write_triplex_tlog`), read back with
+    :func:`adsmon.sources.read_log` and :func:`adsmon.core.assemble.assemble`.
+
+    Returns
+    -------
+    adsmon.core.assemble.Assembly
+    """
+    import tempfile
+
+    from fault_injector.flightlog import write_triplex_tlog
+
+    from .core.assemble import assemble
+    from .sources import read_log
+
+    with tempfile.TemporaryDirectory(prefix="adsmon-eval-") as tmp:
+        path = Path(tmp) / "flight.tlog"
+        write_triplex_tlog(path, streams)
+        # read_log's wall-clock budget guards a user's file against a hung parser; it is armed in
+        # the main thread only. This file was just written by us: read it in a thread, so that a
+        # busy machine does not fail the campaign.
+        with concurrent.futures.ThreadPoolExecutor(1) as reader:
+            recording = reader.submit(read_log, str(path)).result()
+        return assemble(recording, config)
+
+
+def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: int) -> _Run | None:
+    """One simulated flight of ``scenario_name`` with ``seed``'s noise and faults.
+
+    None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta. Seeds
+    that are multiples of ``campaign.tlog_every`` go through the production path
+    (:func:`tlog_batch`), the others straight to engine steps (:func:`streams_batch`).
+    """
+    streams, truth, manifest, gravity = simulated_streams(campaign, aircraft, scenario_name, seed)
+    if streams is None:
+        return None
+    pitot_only = aircraft.endswith(PITOT_ONLY)
+    if campaign.tlog_every and seed % campaign.tlog_every == 0:
+        assembly = tlog_batch(streams, campaign.config)
+        batch, layout = assembly.batch, assembly.layout
+        at = np.clip(np.searchsorted(truth[:, 0], batch.t - 1e-4), 0, len(truth) - 1)
+        return _Run(batch, layout, {**manifest, "path": "tlog"}, truth[at, 1:4])
+    batch, layout = streams_batch(streams, gravity, pitot_only)
+    return _Run(batch, layout, manifest, truth[:, 1:4])
 
 
 @lru_cache(maxsize=8)
@@ -472,8 +839,47 @@ def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _R
 # Running and scoring
 
 
-def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
-    out = _engine(method, run, config).run(run.batch)
+def voter_threshold_needed(batch: StepBatch, layout: ProbeLayout, confirmation_s: float) -> np.ndarray:
+    """Per variable, the lowest disagreement threshold at which the median voter raises no alarm on
+    ``batch`` (SI; NaN where the variable has no probe).
+
+    The voter isolates a probe whose distance to the median of the fresh probes stays above the
+    threshold at every fresh sample for ``confirmation_s``: the threshold needed is the largest,
+    over the probe's confirmation windows, of the smallest distance in the window.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    need = np.full(3, np.nan)
+    var_of_column = layout.variable_index
+    for v in range(3):
+        cols = np.flatnonzero(var_of_column == v)
+        if not len(cols):
+            continue
+        z = np.where(batch.probes_fresh[:, cols], batch.probes[:, cols], np.nan)
+        rows = np.isfinite(z).any(axis=1)
+        z, t = z[rows], batch.t[rows]
+        distance = np.abs(z - np.nanmedian(z, axis=1, keepdims=True))
+        need[v] = 0.0
+        for j in range(len(cols)):
+            ok = np.isfinite(distance[:, j])
+            d, tj = distance[ok, j], t[ok]
+            end = np.searchsorted(tj, tj + confirmation_s - 1e-9)  # first sample confirming from i
+            starts = np.flatnonzero(end < len(tj))
+            if not len(starts):
+                continue
+            # Smallest distance over samples i..end[i], by a running minimum over a fixed span.
+            span_n = int((end[starts] - starts).max()) + 1
+            padded = np.concatenate([d, np.full(span_n, np.inf)])
+            windows = np.lib.stride_tricks.sliding_window_view(padded, span_n)[starts]
+            mask = np.arange(span_n)[None, :] <= (end[starts] - starts)[:, None]
+            need[v] = max(need[v], float(np.where(mask, windows, np.inf).min(axis=1).max()))
+    return need
+
+
+def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None) -> dict:
+    out = _engine(method, run, config, voter).run(run.batch)
     t = run.batch.t
     s = score(run.manifest, [e.as_dict() for e in out.events], float(t[-1]), _probe_counts(run.layout))
     onsets = [f["t_start"] for f in run.manifest["faults"]]
@@ -498,6 +904,8 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
     return {
         "steps": len(t),
         "hours": float(t[-1] - t[0]) / 3600.0,
+        "mismatch_hours": s["model_mismatch_s"] / 3600.0,
+        "via_tlog": int(run.manifest.get("path") == "tlog"),
         "faults": [(f["type"], f["detected"], f["delay_s"]) for f in s["faults"]],
         "false_alarms": len(s["false_alarms"]),
         "correct": sum(s["correct_isolation"].values()),
@@ -507,10 +915,15 @@ def _score_run(method: str, run: _Run, config: EngineConfig) -> dict:
     }
 
 
-def _engine(method: str, run: _Run, config: EngineConfig):
-    """The method on the run's model: a pitot-only real log with GPS gets the wind model."""
+def _engine(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None):
+    """The method on the run's model: a pitot-only real log with GPS gets the wind model.
+
+    ``voter``: the tuned voter's thresholds (``median-voter-tuned``).
+    """
     if method == MedianVoter.name:
         return MedianVoter(run.layout)
+    if method == TUNED_VOTER:
+        return MedianVoter(run.layout, voter)
     return engine_for(run.layout, run.batch.velocity is not None, config, plain=method == PlainEkf.name)
 
 
@@ -526,19 +939,39 @@ class _Task:
     seeds: tuple[int, ...]
 
 
-def _run_task(campaign: Campaign, task: _Task) -> list[tuple[str, str, str, dict]]:
+def _label(task: _Task) -> str:
+    return task.flight if task.kind == "sim" else f"real:{Path(task.flight).name}"
+
+
+#: The tuned voter while its thresholds are being found: no threshold, so no alarm (on a
+#: fault-free flight its output is then the same as with the tuned thresholds: the median of all).
+_UNTUNED = VoterConfig(tas=math.inf, alpha=math.inf, beta=math.inf)
+
+
+def _run_task(
+    campaign: Campaign, task: _Task, voters: dict[str, VoterConfig] | None = None
+) -> tuple[list[tuple[str, str, str, dict]], np.ndarray]:
+    """Every method on every seed of one task; and per variable the largest voter threshold its
+    runs needed to raise no alarm (NaN where none: see :func:`voter_threshold_needed`)."""
     results = []
-    label = task.flight if task.kind == "sim" else f"real:{Path(task.flight).name}"
+    label = _label(task)
+    voter = _UNTUNED if voters is None else voters.get(label, VoterConfig())
+    need = np.full(3, np.nan)
     for seed in task.seeds:
         if task.kind == "sim":
             run = simulated_run(campaign, task.flight, task.scenario, seed)
         else:
             run = real_run(campaign, task.flight, task.scenario, seed)
         if run is None:
-            return results
+            break
+        if TUNED_VOTER in campaign.methods and SCENARIOS[task.scenario].fault_free:
+            need = np.fmax(need, voter_threshold_needed(run.batch, run.layout, voter.confirmation_s))
         for method in campaign.methods:
-            results.append((method, label, task.scenario, _score_run(method, run, campaign.config)))
-    return results
+            r = _score_run(method, run, campaign.config, voter)
+            if method == TUNED_VOTER and voters is not None:
+                r["voter"] = {name: getattr(voter, name) for name in MONITORED}
+            results.append((method, label, task.scenario, r))
+    return results, need
 
 
 def _tasks(campaign: Campaign) -> list[_Task]:
@@ -554,7 +987,12 @@ def _tasks(campaign: Campaign) -> list[_Task]:
 
 def prepare_flights(campaign: Campaign) -> int:
     """Fly (or find in the cache) every simulated flight the campaign needs; returns how many."""
-    specs = {flight_spec(campaign, a, SCENARIOS[s]) for a in campaign.aircraft for s in campaign.scenarios}
+    specs = {
+        flight_spec(campaign, a, SCENARIOS[s], seed)
+        for a in campaign.aircraft
+        for s in campaign.scenarios
+        for seed in (campaign.seeds if SCENARIOS[s].world else campaign.seeds[:1])
+    }
     if campaign.workers > 1 and campaign.cache_dir is not None and len(specs) > 1:
         with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:
             list(pool.map(_simulated, specs, [campaign.cache_dir] * len(specs)))
@@ -562,6 +1000,16 @@ def prepare_flights(campaign: Campaign) -> int:
         for spec in specs:
             _simulated(spec, campaign.cache_dir)
     return len(specs)
+
+
+def tuned_voter_config(need: np.ndarray) -> VoterConfig:
+    """The tuned voter's thresholds from what the fault-free flights needed (per variable, SI);
+    a variable no fault-free flight measured keeps the default threshold."""
+    default = VoterConfig()
+    values = [
+        float(need[v]) if np.isfinite(need[v]) else getattr(default, name) for v, name in enumerate(MONITORED)
+    ]
+    return replace(default, **dict(zip(MONITORED, values)))
 
 
 def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None = None) -> list[Row]:
@@ -574,6 +1022,7 @@ def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None
     """
     prepare_flights(campaign)
     tasks = _tasks(campaign)
+    total = len(tasks)
     rows: dict[tuple[str, str, str], Row] = {}
     done = 0
 
@@ -583,15 +1032,33 @@ def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None
             rows.setdefault((method, flight, scenario), Row(method, flight, scenario)).add_run(r)
         done += 1
         if progress is not None:
-            progress(done, len(tasks))
+            progress(done, total)
 
-    if campaign.workers > 1 and len(tasks) > 1:
-        with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:
-            for results in pool.map(_run_task, [campaign] * len(tasks), tasks):
-                collect(results)
-    else:
-        for task in tasks:
-            collect(_run_task(campaign, task))
+    def run_all(chosen: list[_Task], voters: dict[str, VoterConfig] | None):
+        if campaign.workers > 1 and len(chosen) > 1:
+            with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:
+                yield from pool.map(_run_task, [campaign] * len(chosen), chosen, [voters] * len(chosen))
+        else:
+            for task in chosen:
+                yield _run_task(campaign, task, voters)
+
+    voters = None
+    if TUNED_VOTER in campaign.methods:
+        # First pass: the fault-free flights, which set the tuned voter's thresholds per flight kind.
+        fault_free = [task for task in tasks if SCENARIOS[task.scenario].fault_free]
+        tasks = [task for task in tasks if not SCENARIOS[task.scenario].fault_free]
+        needed: dict[str, np.ndarray] = {}
+        for task, (results, need) in zip(fault_free, run_all(fault_free, None)):
+            collect(results)
+            label = _label(task)
+            needed[label] = np.fmax(needed.get(label, np.full(3, np.nan)), need)
+        voters = {label: tuned_voter_config(need) for label, need in needed.items()}
+        # Its fault-free rows ran untuned (no alarm, the median of all: what the tuned one gives).
+        for (method, flight, _), row in rows.items():
+            if method == TUNED_VOTER and flight in voters:
+                row.voter = {name: getattr(voters[flight], name) for name in MONITORED}
+    for results, _ in run_all(tasks, voters):
+        collect(results)
     method_order = {m: i for i, m in enumerate(campaign.methods)}
     scenario_order = {name: i for i, name in enumerate(SCENARIOS)}
     return sorted(
@@ -629,8 +1096,9 @@ def markdown_table(rows: list[Row]) -> str:
     """The campaign as a markdown table, one line per (method, flight, scenario)."""
     lines = [
         "| method | flight | scenario | flights | detected | MDR | delay s median / p95 | DTP median / p95 "
-        "| FAR /h | flights with alarm | correct isolation | RMS tas m/s | RMS alpha deg | RMS beta deg |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| FAR /h | flights with alarm | correct isolation | RMS tas m/s | RMS alpha deg | RMS beta deg "
+        "| model mismatch share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s = r.summary()
@@ -641,7 +1109,8 @@ def markdown_table(rows: list[Row]) -> str:
             f"| {_fmt(s['dtp_median'], '.2f')} / {_fmt(s['dtp_p95'], '.2f')} "
             f"| {_fmt(s['false_alarms_per_hour'], '.0f')} | {r.flights_with_alarm}/{r.flights} "
             f"| {_fmt(s['correct_isolation_rate'], '.0%')} | {_fmt(s['rms_tas_m_s'], '.2f')} "
-            f"| {_fmt(s['rms_alpha_deg'], '.2f')} | {_fmt(s['rms_beta_deg'], '.2f')} |"
+            f"| {_fmt(s['rms_alpha_deg'], '.2f')} | {_fmt(s['rms_beta_deg'], '.2f')} "
+            f"| {_fmt(s['model_mismatch_share'], '.0%')} |"
         )
     return "\n".join(lines)
 

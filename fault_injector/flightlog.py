@@ -32,8 +32,29 @@ MG = 9.80665 / 1000.0
 class SensorSuite:
     """Sensor models of a simulated flight (noise per sample, SI) and message rates.
 
-    Defaults: accel 0.01 m/s^2 and gyro 0.01 deg/s (as Lu et al. use for this method), attitude
-    0.1 deg; air-data noise is the triplex emulator's (0.1 m/s, 0.1 deg).
+    Defaults: accel 0.01 m/s^2 and gyro 0.01 deg/s white noise (as Lu et al. use for this method),
+    no IMU bias, scale error or vibration, attitude 0.1 deg, an exact GPS velocity; air-data noise
+    is the triplex emulator's (0.1 m/s, 0.1 deg). The world-mismatch rows of ``adsmon evaluate``
+    draw the other fields per seed.
+
+    Attributes
+    ----------
+    accel_sigma_m_s2, gyro_sigma_rad_s : float
+        White noise per sample.
+    accel_bias_m_s2, gyro_bias_rad_s : tuple of 3 float
+        Constant bias per axis at the start (m/s^2, rad/s).
+    accel_bias_walk, gyro_bias_walk : float
+        Bias random walk, m/s^2/sqrt(s) and rad/s/sqrt(s) (the bias drifts from its start value).
+    accel_scale_error, gyro_scale_error : tuple of 3 float
+        Scale-factor error per axis (0.01: the axis reads 1 % high).
+    vibration_m_s2 : tuple of 3 float
+        RMS of a narrow-band accelerometer noise per axis (engine and structure vibration).
+    vibration_hz, vibration_bandwidth_hz : float
+        Its centre frequency and -3 dB bandwidth, Hz (a second-order resonator driven by white noise).
+    gps_velocity_sigma_m_s : float
+        White noise on the GPS ground velocity per sample (NED).
+    gps_velocity_lag_s : float
+        First-order lag of the GPS ground velocity (a receiver's filter), s.
     """
 
     accel_sigma_m_s2: float = 0.01
@@ -44,12 +65,84 @@ class SensorSuite:
     air_rate_hz: float = 50.0
     position_rate_hz: float = 10.0
     imu_message: str = "HIGHRES_IMU"
+    accel_bias_walk: float = 0.0
+    gyro_bias_walk: float = 0.0
+    accel_scale_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_scale_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vibration_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vibration_hz: float = 12.0
+    vibration_bandwidth_hz: float = 1.0
+    gps_velocity_sigma_m_s: float = 0.0
+    gps_velocity_lag_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.imu_message not in ("HIGHRES_IMU", "RAW_IMU"):
             raise ValueError(f"imu_message must be HIGHRES_IMU or RAW_IMU, not {self.imu_message!r}")
         if not 1.0 <= self.air_rate_hz <= 1000.0:
             raise ValueError(f"air_rate_hz {self.air_rate_hz} outside 1-1000 Hz")
+        if self.vibration_hz <= 0 or self.vibration_bandwidth_hz <= 0:
+            raise ValueError("vibration_hz and vibration_bandwidth_hz must be > 0")
+        if self.gps_velocity_lag_s < 0 or self.accel_bias_walk < 0 or self.gyro_bias_walk < 0:
+            raise ValueError("gps_velocity_lag_s and the bias walks must be >= 0")
+
+
+def imu_errors(
+    t: np.ndarray, sensors: SensorSuite, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The IMU's additive error and scale factor per sample.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        IMU sample times, s.
+    sensors : SensorSuite
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    additive : ndarray, shape (n, 6)
+        Bias (with its random walk) plus white noise plus vibration; m/s^2 then rad/s.
+    scale : ndarray, shape (6,)
+        ``1 + scale error`` per axis.
+    """
+    n = len(t)
+    noise = np.array([sensors.accel_sigma_m_s2] * 3 + [sensors.gyro_sigma_rad_s] * 3)
+    bias = np.array(sensors.accel_bias_m_s2 + sensors.gyro_bias_rad_s)
+    additive = bias + rng.normal(size=(n, 6)) * noise  # first, as before: default flights unchanged
+    walk = np.array([sensors.accel_bias_walk] * 3 + [sensors.gyro_bias_walk] * 3)
+    if n > 1 and walk.any():
+        dt = np.diff(t, prepend=t[0])
+        additive += np.cumsum(rng.normal(size=(n, 6)) * np.sqrt(dt)[:, None], axis=0) * walk
+    if n > 1 and any(sensors.vibration_m_s2):
+        additive[:, :3] += _narrow_band(t, sensors, rng) * np.array(sensors.vibration_m_s2)
+    scale = 1.0 + np.array(sensors.accel_scale_error + sensors.gyro_scale_error)
+    return additive, scale
+
+
+def _narrow_band(t: np.ndarray, sensors: SensorSuite, rng: np.random.Generator) -> np.ndarray:
+    """Unit-RMS narrow-band noise, shape (n, 3): white noise through a resonator at vibration_hz."""
+    dt = float(np.median(np.diff(t)))
+    w0 = 2 * math.pi * min(sensors.vibration_hz, 0.45 / dt)
+    r = math.exp(-math.pi * sensors.vibration_bandwidth_hz * dt)
+    a1, a2 = 2 * r * math.cos(w0 * dt), -r * r
+    e = rng.normal(size=(len(t), 3))
+    y = np.zeros_like(e)
+    for k in range(2, len(t)):
+        y[k] = a1 * y[k - 1] + a2 * y[k - 2] + e[k]
+    rms = np.sqrt(np.mean(y**2, axis=0))
+    return y / np.where(rms > 0, rms, 1.0)
+
+
+def lagged(t: np.ndarray, x: np.ndarray, tau_s: float) -> np.ndarray:
+    """First-order lag of ``x`` (shape (n, ...)) with time constant ``tau_s`` (0: unchanged)."""
+    if tau_s <= 0 or len(t) < 2:
+        return x
+    y = np.empty_like(x)
+    y[0] = x[0]
+    for k in range(1, len(t)):
+        a = math.exp(-(t[k] - t[k - 1]) / tau_s)
+        y[k] = a * y[k - 1] + (1 - a) * x[k]
+    return y
 
 
 @dataclass
@@ -86,9 +179,9 @@ def simulated_flight_streams(
     rng = np.random.default_rng([seed, 1])
     t = flight.t + BOOT_OFFSET_S
     n = len(t)
-    noise = np.array([sensors.accel_sigma_m_s2] * 3 + [sensors.gyro_sigma_rad_s] * 3)
-    bias = np.array(sensors.accel_bias_m_s2 + sensors.gyro_bias_rad_s)
-    imu = flight.imu + bias + rng.normal(size=(n, 6)) * noise
+    additive, scale = imu_errors(t, sensors, np.random.default_rng([seed, 1]))
+    rng.normal(size=(n, 6))  # the same attitude noise as before the IMU error model
+    imu = flight.imu * scale + additive
     att = np.stack([flight.state[:, 3], flight.state[:, 4], flight.psi], axis=1)
     att[:, :2] += rng.normal(size=(n, 2)) * sensors.attitude_sigma_rad
     sim_rate = flight.spec.rate_hz
@@ -107,11 +200,19 @@ def simulated_flight_streams(
         probes=probes,
         t_slow=t[slow_idx],
         position=np.stack([flight.latitude, flight.longitude, flight.altitude], axis=1)[slow_idx],
-        ground_velocity=flight.ground_velocity[slow_idx],
+        ground_velocity=_gps_velocity(t[slow_idx], flight.ground_velocity[slow_idx], sensors, seed),
         pressure=np.stack([flight.pressure, flight.temperature], axis=1)[slow_idx],
         eas2tas=(flight.state[:, 0] / np.maximum(flight.eas, 1e-3))[air_idx],
     )
     return streams, np.concatenate([t[:, None], flight.state], axis=1)
+
+
+def _gps_velocity(t: np.ndarray, velocity: np.ndarray, sensors: SensorSuite, seed: int) -> np.ndarray:
+    """The receiver's ground velocity: lagged, then noisy, shape (k, 3)."""
+    out = lagged(t, velocity, sensors.gps_velocity_lag_s)
+    if sensors.gps_velocity_sigma_m_s > 0:
+        out = out + np.random.default_rng([seed, 2]).normal(0.0, sensors.gps_velocity_sigma_m_s, out.shape)
+    return out
 
 
 def write_triplex_tlog(path: str | Path, flight: TriplexFlight, imu_message: str = "HIGHRES_IMU") -> int:

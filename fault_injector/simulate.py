@@ -1,12 +1,17 @@
 """Whole flights with a known truth, simulated with JSBSim (the only module that imports it).
 
-The planet is flat and still: JSBSim is given a sphere a thousand times the Earth's radius that
-does not rotate, with GM set so that gravity equals WGS-84 normal gravity at the flight's latitude
-and altitude. That is the world of the paper's kinematics (eqs. 5-16, and of the RECOVER
-benchmark): Coriolis and transport-rate terms of a round, rotating Earth (about 0.03 m/s^2 for an
-airliner) are left out, so the truth satisfies equations 12-16 up to the integration error (a test
-checks it over 60 s). Specific force is the total non-gravitational force on the aircraft over its
-mass, at the centre of gravity, body FRD.
+By default (``FlightSpec.earth = "flat"``) the planet is flat and still: JSBSim is given a sphere a
+thousand times the Earth's radius that does not rotate, with GM set so that gravity equals WGS-84
+normal gravity at the flight's latitude and altitude. That is the world of the paper's kinematics
+(eqs. 5-16, and of the RECOVER benchmark): Coriolis and transport-rate terms of a round, rotating
+Earth (about 0.03 m/s^2 for an airliner) are left out, so the truth satisfies equations 12-16 up to
+the integration error (a test checks it over 60 s). Specific force is the total non-gravitational
+force on the aircraft over its mass, at the centre of gravity, body FRD.
+
+With ``earth = "wgs84"`` JSBSim's own rotating WGS-84 ellipsoid (J2 gravity) is flown instead: the
+truth then carries the Coriolis, centripetal and transport-rate terms the paper's model leaves out,
+and the body rates are inertial ones (what a gyro measures: ``velocities/pi-rad_sec``...), not the
+rates relative to the Earth.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ AIRCRAFT = {
 MANOEUVRES = ("cruise", "pitch", "roll-doublet", "turn", "climb")
 TURBULENCE = {"none": 0, "light": 3, "moderate": 4, "severe": 6}  # MIL-F-8785C exceedance index
 TURBULENCE_WIND_20FT_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
+EARTHS = ("flat", "wgs84")
 
 
 class SimulationError(RuntimeError):
@@ -71,6 +77,18 @@ class FlightSpec:
     settle_s : float
         Flown (and not recorded) before t = 0, after the wind comes on: the trim is for still air,
         so a wind switched on at t = 0 is a step gust; settling makes it a constant wind.
+    earth : str
+        ``flat`` (a still planet, the paper's world) or ``wgs84`` (JSBSim's rotating ellipsoid).
+    amplitude : float
+        Scales the manoeuvre: doublet sizes, the turn's bank and the climb's elevator (1: nominal).
+    heading_deg : float
+        True heading at the start.
+    turbulence_seed : int
+        JSBSim's random seed (``simulation/randomseed``): distinct turbulence realisations; 0 keeps
+        JSBSim's default seed.
+    gust_at_s : float or None
+        A gust front: the wind changes by ``gust_north_m_s``/``gust_east_m_s``/``gust_down_m_s``
+        linearly over ``gust_rise_s`` from this time (recorded clock, s) and stays; None: none.
     """
 
     aircraft: str = "B747"
@@ -86,6 +104,15 @@ class FlightSpec:
     tas_m_s: float | None = None
     manoeuvre_at_s: float = 10.0
     settle_s: float = 0.0
+    earth: str = "flat"
+    amplitude: float = 1.0
+    heading_deg: float = 90.0
+    turbulence_seed: int = 0
+    gust_at_s: float | None = None
+    gust_north_m_s: float = 0.0
+    gust_east_m_s: float = 0.0
+    gust_down_m_s: float = 0.0
+    gust_rise_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.manoeuvre not in MANOEUVRES:
@@ -94,6 +121,12 @@ class FlightSpec:
             raise SimulationError(f"unknown turbulence '{self.turbulence}' ({', '.join(TURBULENCE)})")
         if not 10.0 <= self.rate_hz <= 1000.0:
             raise SimulationError(f"rate_hz {self.rate_hz} outside 10-1000 Hz")
+        if self.earth not in EARTHS:
+            raise SimulationError(f"unknown earth '{self.earth}' ({', '.join(EARTHS)})")
+        if not 0.0 < self.amplitude <= 3.0:
+            raise SimulationError(f"manoeuvre amplitude {self.amplitude} outside (0, 3]")
+        if self.gust_rise_s <= 0.0:
+            raise SimulationError(f"gust_rise_s {self.gust_rise_s} must be > 0")
 
 
 @dataclass
@@ -112,7 +145,7 @@ class SimulatedFlight:
     imu : ndarray, shape (n, 6)
         Exact specific force (m/s^2) and body rates (rad/s).
     latitude, longitude : ndarray, shape (n,)
-        rad (nominal: the flat planet keeps the declared latitude).
+        rad (nominal on the flat planet, which keeps the declared latitude; flown on WGS-84).
     altitude : ndarray, shape (n,)
         m above sea level.
     ground_velocity : ndarray, shape (n, 3)
@@ -122,7 +155,9 @@ class SimulatedFlight:
     eas : ndarray, shape (n,)
         Equivalent airspeed, m/s.
     gravity : float
-        m/s^2.
+        m/s^2 (WGS-84 normal gravity at the start).
+    wind : ndarray, shape (n, 3)
+        The steady wind NED (m/s) at each step, gust front included (turbulence not).
     """
 
     spec: FlightSpec
@@ -138,6 +173,7 @@ class SimulatedFlight:
     temperature: np.ndarray
     eas: np.ndarray
     gravity: float
+    wind: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -191,23 +227,30 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     altitude = spec.altitude_m if spec.altitude_m is not None else alt0
     tas = spec.tas_m_s if spec.tas_m_s is not None else tas0
     g = float(normal_gravity(math.radians(spec.latitude_deg), altitude))
-    planet = _planet_file(g, altitude)
+    flat = spec.earth == "flat"
+    planet = _planet_file(g, altitude) if flat else None
     try:
         with _quiet_fd():
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)
-            fdm.load_planet(planet, False)
-            fdm["simulation/gravity-model"] = 0
+            if flat:
+                fdm.load_planet(planet, False)
+                fdm["simulation/gravity-model"] = 0
+            else:
+                fdm["simulation/gravity-model"] = 1  # WGS-84 with J2: JSBSim's default planet
             if not fdm.load_model(spec.aircraft):
                 raise SimulationError(f"JSBSim cannot load aircraft '{spec.aircraft}'")
     finally:
-        os.unlink(planet)
+        if planet is not None:
+            os.unlink(planet)
+    if spec.turbulence_seed:
+        fdm["simulation/randomseed"] = spec.turbulence_seed
     fdm.set_dt(1.0 / spec.rate_hz)
     fdm["ic/h-sl-ft"] = altitude / FT
     fdm["ic/vt-kts"] = tas / KT
     fdm["ic/lat-geod-deg"] = spec.latitude_deg
     fdm["ic/long-gc-deg"] = spec.longitude_deg
-    fdm["ic/psi-true-deg"] = 90.0
+    fdm["ic/psi-true-deg"] = spec.heading_deg
     fdm["ic/gamma-deg"] = 0.0
     fdm.run_ic()
     fdm["propulsion/set-running"] = -1
@@ -226,6 +269,8 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
             TURBULENCE_WIND_20FT_KT[spec.turbulence] * KT / FT
         )
         fdm["atmosphere/turbulence/milspec/severity"] = TURBULENCE[spec.turbulence]
+    wind0 = np.array([spec.wind_north_m_s, spec.wind_east_m_s, 0.0])
+    gust = np.array([spec.gust_north_m_s, spec.gust_east_m_s, spec.gust_down_m_s])
     elevator0 = fdm["fcs/elevator-cmd-norm"]
     throttle0 = fdm["fcs/throttle-cmd-norm"]
     n = int(round(spec.seconds * spec.rate_hz))
@@ -240,9 +285,10 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
         "forces/fby-total-lbs",
         "forces/fbz-total-lbs",
         "inertia/mass-slugs",
-        "velocities/p-rad_sec",
-        "velocities/q-rad_sec",
-        "velocities/r-rad_sec",
+        # A gyro measures inertial rates: on the rotating Earth they are not the Earth-relative p, q, r.
+        "velocities/p-rad_sec" if flat else "velocities/pi-rad_sec",
+        "velocities/q-rad_sec" if flat else "velocities/qi-rad_sec",
+        "velocities/r-rad_sec" if flat else "velocities/ri-rad_sec",
         "position/lat-geod-rad",
         "position/long-gc-rad",
         "position/h-sl-ft",
@@ -256,14 +302,22 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     props = [fdm.get_property_manager().get_node(name, False) for name in names]
     rows = np.empty((n, len(names)))
     t = np.empty(n)
+    wind = np.empty((n, 3))
     start = spec.manoeuvre_at_s
+    de, da = elev_size * spec.amplitude, ail_size * spec.amplitude
     for k in range(int(round(spec.settle_s * spec.rate_hz))):
-        _steer(fdm, "cruise", -1.0, elevator0, throttle0, elev_size, ail_size)
+        _steer(fdm, "cruise", -1.0, elevator0, throttle0, de, da, spec.amplitude)
         if not fdm.run():
             raise SimulationError(f"JSBSim stopped while settling, {k / spec.rate_hz:.2f} s in")
     for k in range(n):
         tk = k / spec.rate_hz
-        _steer(fdm, spec.manoeuvre, tk - start, elevator0, throttle0, elev_size, ail_size)
+        wind[k] = wind0
+        if spec.gust_at_s is not None:
+            wind[k] = wind0 + gust * float(np.clip((tk - spec.gust_at_s) / spec.gust_rise_s, 0.0, 1.0))
+            fdm["atmosphere/wind-north-fps"] = wind[k, 0] / FT
+            fdm["atmosphere/wind-east-fps"] = wind[k, 1] / FT
+            fdm["atmosphere/wind-down-fps"] = wind[k, 2] / FT
+        _steer(fdm, spec.manoeuvre, tk - start, elevator0, throttle0, de, da, spec.amplitude)
         if not fdm.run():
             raise SimulationError(f"JSBSim stopped at t = {tk:.2f} s")
         t[k] = fdm.get_sim_time()
@@ -281,21 +335,31 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
         state=state,
         psi=psi,
         imu=imu,
-        latitude=np.full(n, math.radians(spec.latitude_deg)),
-        longitude=np.full(n, math.radians(spec.longitude_deg)),
+        latitude=np.full(n, math.radians(spec.latitude_deg)) if flat else lat,
+        longitude=np.full(n, math.radians(spec.longitude_deg)) if flat else lon,
         altitude=h * FT,
         ground_velocity=np.stack([vn, ve, vd], axis=1) * FT,
         pressure=p_psf * 47.880259,
         temperature=t_r * 5.0 / 9.0,
         eas=veas * FT,
         gravity=g,
+        wind=wind,
     )
 
 
-def _steer(fdm, manoeuvre: str, tm: float, elevator0: float, throttle0: float, de: float, da: float) -> None:
+def _steer(
+    fdm,
+    manoeuvre: str,
+    tm: float,
+    elevator0: float,
+    throttle0: float,
+    de: float,
+    da: float,
+    amplitude: float = 1.0,
+) -> None:
     """A wings leveller (bank hold in the turn), open-loop doublets, altitude hold in the turn."""
     elevator, throttle = elevator0, throttle0
-    bank = math.radians(25.0) if manoeuvre == "turn" and 0 <= tm < 40 else 0.0
+    bank = math.radians(min(25.0 * amplitude, 45.0)) if manoeuvre == "turn" and 0 <= tm < 40 else 0.0
     aileron = float(
         np.clip(2.0 * (bank - fdm["attitude/phi-rad"]) - 1.0 * fdm["velocities/p-rad_sec"], -0.5, 0.5)
     )
@@ -309,7 +373,7 @@ def _steer(fdm, manoeuvre: str, tm: float, elevator0: float, throttle0: float, d
             climb_fps = -fdm["velocities/v-down-fps"]
             elevator += float(np.clip(0.005 * climb_fps, -0.2, 0.2)) - (0.03 if bank > 0 else 0.0)
         elif manoeuvre == "climb":
-            throttle = min(1.0, throttle0 + 0.3)
+            throttle = min(1.0, throttle0 + 0.3 * amplitude)
             elevator -= 0.4 * de
     fdm["fcs/elevator-cmd-norm"] = elevator
     fdm["fcs/aileron-cmd-norm"] = aileron
@@ -328,7 +392,7 @@ def _cache_key(spec: FlightSpec) -> str:
 
 
 #: Bump when SimulatedFlight or the simulation changes, so that old cache files are not reused.
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 def simulate_cached(spec: FlightSpec, cache_dir: str | Path | None) -> SimulatedFlight:

@@ -29,6 +29,11 @@ class TriplexConfig:
         Per-variable tuple of constant offsets, one per probe (SI); missing: none.
     lag_s : dict
         Per-variable tuple of first-order lag time constants, one per probe (s); missing: none.
+    probe_sigma : dict
+        Per-variable tuple of white-noise levels, one per probe (SI); where given it replaces
+        ``sigma`` (each probe its own noise, as real probes have).
+    scale_error : dict
+        Per-variable tuple of scale-factor errors, one per probe (0.01: reads 1 % high).
     """
 
     n_probes: int = 3
@@ -37,6 +42,13 @@ class TriplexConfig:
     )
     bias: dict = field(default_factory=dict)
     lag_s: dict = field(default_factory=dict)
+    probe_sigma: dict = field(default_factory=dict)
+    scale_error: dict = field(default_factory=dict)
+
+    def noise(self, variable: str, probe: int) -> float:
+        """White-noise level of probe ``probe`` (from 1) of ``variable``, SI."""
+        own = self.probe_sigma.get(variable, ())
+        return float(own[probe - 1]) if len(own) >= probe else float(self.sigma[variable])
 
     def __post_init__(self) -> None:
         if self.n_probes < 1:
@@ -92,10 +104,13 @@ class TriplexEmulator:
         present = np.empty((cfg.n_probes, len(t)), dtype=bool)
         for p in range(1, cfg.n_probes + 1):
             clean = self._lag(variable, p, t, source)
+            scale = cfg.scale_error.get(variable, ())
+            if len(scale) >= p:
+                clean = clean * (1.0 + scale[p - 1])
             bias = cfg.bias.get(variable, ())
             if len(bias) >= p:
                 clean = clean + bias[p - 1]
-            clean = clean + self._rng(variable, p).normal(0.0, cfg.sigma[variable], len(t))
+            clean = clean + self._rng(variable, p).normal(0.0, cfg.noise(variable, p), len(t))
             out[p - 1], present[p - 1] = self.corruptor.apply(variable, p, t, clean)
         return out, present
 

@@ -8,7 +8,14 @@ alarms, wrong isolations. Pure: a report's events and a manifest in, plain dicts
 - A *wrong isolation* is a false alarm while another probe of the same variable is faulty.
 - *Correct isolation* for a variable: the probes isolated during its faults are exactly the faulty ones.
 
-A common-mode fault (``probe: "all"``) is a fault on every probe of its variable.
+A common-mode fault (``probe: "all"``) is a fault on every probe of its variable. An ``isolated``
+event with no probe (absent, 0, None or ``"all"``; DESIGN.md's ``"detail": "common_mode"``) isolates
+every probe of its variable: it detects a common-mode fault, and is a false alarm on each probe
+where there is none.
+
+Not alarms (DESIGN.md, "The report"): ``model_mismatch``/``model_restored`` (every probe disagrees
+with the model, none is blamed; their share of the flight time is reported as ``model_mismatch_s``)
+and ``monitoring_started``/``monitoring_stopped`` (outside the monitored phase).
 """
 
 from __future__ import annotations
@@ -30,6 +37,40 @@ def expand_faults(manifest: Mapping, probes_per_variable: Mapping[str, int]) -> 
             t_end = fault.get("t_end")
             out.append({**fault, "probe": p, "t_end": math.inf if t_end is None else float(t_end)})
     return out
+
+
+def expand_isolations(events: Iterable[Mapping], probes_per_variable: Mapping[str, int]) -> list[dict]:
+    """The ``isolated`` events, one per probe: a variable-wide one (common mode) becomes one per probe."""
+    out = []
+    for e in events:
+        if e.get("kind") != "isolated":
+            continue
+        probe = e.get("probe")
+        if probe in (None, 0, "all"):
+            n = probes_per_variable.get(e.get("variable"), 3)
+            out += [{**e, "probe": p} for p in range(1, n + 1)]
+        else:
+            out.append(dict(e))
+    return out
+
+
+def model_mismatch_seconds(events: Iterable[Mapping], t_last: float) -> float:
+    """Flight time (s) with at least one variable in ``model_mismatch``: from each such event to its
+    variable's ``model_restored`` (or ``t_last``), the union over variables."""
+    spans, open_at = [], {}
+    for e in sorted(events, key=lambda e: e["t"]):
+        kind, variable = e.get("kind"), e.get("variable", "")
+        if kind == "model_mismatch" and variable not in open_at:
+            open_at[variable] = float(e["t"])
+        elif kind == "model_restored" and variable in open_at:
+            spans.append((open_at.pop(variable), float(e["t"])))
+    spans += [(t0, max(t0, t_last)) for t0 in open_at.values()]
+    total, reach = 0.0, -math.inf
+    for t0, t1 in sorted(spans):
+        if t1 > reach:
+            total += t1 - max(t0, reach)
+            reach = t1
+    return total
 
 
 def score(
@@ -55,10 +96,11 @@ def score(
     -------
     dict
         ``faults`` (each with ``detected`` and ``delay_s``), ``false_alarms``, ``wrong_isolations``,
-        ``missed``, ``correct_isolation`` (per faulty variable).
+        ``missed``, ``correct_isolation`` (per faulty variable), ``model_mismatch_s``.
     """
+    events = list(events)
     faults = expand_faults(manifest, probes_per_variable or {})
-    isolations = [e for e in events if e.get("kind") == "isolated"]
+    isolations = expand_isolations(events, probes_per_variable or {})
 
     def active(f: dict, t: float) -> bool:
         return f["t_start"] <= t < min(f["t_end"], t_last + 1e-9)
@@ -106,4 +148,5 @@ def score(
         "false_alarms": false_alarms,
         "wrong_isolations": wrong,
         "correct_isolation": correct,
+        "model_mismatch_s": model_mismatch_seconds(events, t_last),
     }
