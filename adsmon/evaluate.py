@@ -841,11 +841,15 @@ def real_run(campaign: Campaign, path: str, scenario_name: str, seed: int) -> _R
 
 def voter_threshold_needed(batch: StepBatch, layout: ProbeLayout, confirmation_s: float) -> np.ndarray:
     """Per variable, the lowest disagreement threshold at which the median voter raises no alarm on
-    ``batch`` (SI; NaN where the variable has no probe).
+    ``batch``, with all its probes in and with any one of them out (SI; NaN where the variable has
+    no probe).
 
-    The voter isolates a probe whose distance to the median of the fresh probes stays above the
+    The voter isolates a probe whose distance to the median of the probes in stays above the
     threshold at every fresh sample for ``confirmation_s``: the threshold needed is the largest,
-    over the probe's confirmation windows, of the smallest distance in the window.
+    over the probe's confirmation windows, of the smallest distance in the window. With all three
+    probes in, each healthy probe is the median now and then, so that alone would allow a threshold
+    near 0; once a faulty probe is out the median of the other two is their mean, which the
+    threshold must tolerate too (or the voter blames the healthy pair after every isolation).
 
     Returns
     -------
@@ -860,22 +864,31 @@ def voter_threshold_needed(batch: StepBatch, layout: ProbeLayout, confirmation_s
         z = np.where(batch.probes_fresh[:, cols], batch.probes[:, cols], np.nan)
         rows = np.isfinite(z).any(axis=1)
         z, t = z[rows], batch.t[rows]
-        distance = np.abs(z - np.nanmedian(z, axis=1, keepdims=True))
+        subsets = [list(range(len(cols)))]
+        if len(cols) >= 3:
+            subsets += [[j for j in range(len(cols)) if j != out] for out in range(len(cols))]
         need[v] = 0.0
-        for j in range(len(cols)):
-            ok = np.isfinite(distance[:, j])
-            d, tj = distance[ok, j], t[ok]
-            end = np.searchsorted(tj, tj + confirmation_s - 1e-9)  # first sample confirming from i
-            starts = np.flatnonzero(end < len(tj))
-            if not len(starts):
-                continue
-            # Smallest distance over samples i..end[i], by a running minimum over a fixed span.
-            span_n = int((end[starts] - starts).max()) + 1
-            padded = np.concatenate([d, np.full(span_n, np.inf)])
-            windows = np.lib.stride_tricks.sliding_window_view(padded, span_n)[starts]
-            mask = np.arange(span_n)[None, :] <= (end[starts] - starts)[:, None]
-            need[v] = max(need[v], float(np.where(mask, windows, np.inf).min(axis=1).max()))
+        for keep in subsets:
+            distance = np.abs(z[:, keep] - np.nanmedian(z[:, keep], axis=1, keepdims=True))
+            for j in range(len(keep)):
+                need[v] = max(need[v], _confirmed_distance(t, distance[:, j], confirmation_s))
     return need
+
+
+def _confirmed_distance(t: np.ndarray, distance: np.ndarray, confirmation_s: float) -> float:
+    """The largest, over windows of ``confirmation_s`` of fresh samples, of the smallest distance."""
+    ok = np.isfinite(distance)
+    d, t = distance[ok], t[ok]
+    end = np.searchsorted(t, t + confirmation_s - 1e-9)  # the first sample that confirms from i
+    starts = np.flatnonzero(end < len(t))
+    if not len(starts):
+        return 0.0
+    length = end[starts] - starts + 1
+    span = int(length.max())
+    padded = np.concatenate([d, np.full(span, np.inf)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, span)[starts]
+    inside = np.arange(span)[None, :] < length[:, None]
+    return float(np.where(inside, windows, np.inf).min(axis=1).max())
 
 
 def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None) -> dict:

@@ -12,7 +12,24 @@ import pytest
 from click.testing import CliRunner
 
 from adsmon.cli import main as cli
-from adsmon.evaluate import SCENARIOS, Campaign, flight_spec, run_campaign, simulated_run
+from adsmon.core.baselines import MedianVoter, VoterConfig
+from adsmon.core.config import EngineConfig
+from adsmon.evaluate import (
+    DEFAULT_SCENARIOS,
+    SCENARIOS,
+    VARIANTS_PER_AIRCRAFT,
+    WORLD_SCENARIOS,
+    Campaign,
+    flight_spec,
+    run_campaign,
+    simulated_run,
+    simulated_streams,
+    streams_batch,
+    tlog_batch,
+    voter_threshold_needed,
+    world_campaign,
+    world_draw,
+)
 
 from .conftest import SHARED_LOGS
 
@@ -162,3 +179,119 @@ def test_pitot_only_flights_run_the_wind_model(cache):
     assert "table1-1" not in rows  # an alpha fault: no vanes on this flight
     assert rows["bias-3pct"].detected == rows["bias-3pct"].faults == 2
     assert rows["clean-turbulence-moderate"].false_alarms == 0  # gusts pass for wind
+
+
+@pytest.mark.parametrize(("aircraft", "scenario"), [("B747", "world-none"), ("c172p:pitot", "world-gps-lag")])
+def test_the_production_path_gives_the_same_engine_steps_as_the_direct_one(cache, aircraft, scenario):
+    """The same flight and seed through a .tlog, read_log and assemble: the same steps, within the
+    log's quantisation (float32 fields, cm/s GPS velocity), so the two paths cannot drift apart."""
+    campaign = world_campaign(cache_dir=cache)
+    streams, truth, manifest, gravity = simulated_streams(campaign, aircraft, scenario, 25)
+    direct, layout = streams_batch(streams, gravity, aircraft.endswith(":pitot"))
+    assembly = tlog_batch(streams)
+    produced = assembly.batch
+    assert assembly.layout.counts == layout.counts
+    np.testing.assert_allclose(produced.t, direct.t, atol=1e-6)
+    np.testing.assert_allclose(produced.imu, direct.imu, atol=1e-5)
+    np.testing.assert_array_equal(produced.probes_fresh, direct.probes_fresh)
+    fresh = direct.probes_fresh
+    np.testing.assert_allclose(produced.probes[fresh], direct.probes[fresh], rtol=1e-6, atol=1e-7)
+    at = direct.attitude_fresh & produced.attitude_fresh
+    np.testing.assert_allclose(produced.attitude[at], direct.attitude[at], atol=1e-6)
+    np.testing.assert_allclose(produced.gravity, direct.gravity, atol=1e-3)
+    if direct.velocity is not None:
+        np.testing.assert_allclose(produced.velocity, direct.velocity, atol=0.006)
+    # The campaign takes that path for seeds that are multiples of tlog_every.
+    run = simulated_run(campaign, aircraft, scenario, 25)
+    assert run.manifest["path"] == "tlog" and len(run.truth) == len(produced)
+    assert "path" not in simulated_run(campaign, aircraft, scenario, 24).manifest
+
+
+def test_world_rows_draw_their_world_per_seed_and_never_tell_the_engine(cache):
+    campaign = world_campaign(cache_dir=cache)
+    assert campaign.config == EngineConfig() and not set(WORLD_SCENARIOS) & set(DEFAULT_SCENARIOS)
+    assert Campaign().scenarios == DEFAULT_SCENARIOS
+    world = SCENARIOS["world-none"]
+    specs = {flight_spec(campaign, "B747", world, seed) for seed in range(1, 51)}
+    assert len(specs) == VARIANTS_PER_AIRCRAFT  # bounded: the cache holds 12 trajectories
+    assert {s.manoeuvre for s in specs} == {"cruise", "pitch", "roll-doublet", "turn", "climb"}
+    assert all(s.earth == "wgs84" and s.settle_s == 30.0 for s in specs)
+    turbulent = {flight_spec(campaign, "B747", SCENARIOS["world-turb-light-none"], s) for s in range(1, 51)}
+    assert len(turbulent) == 50  # a distinct turbulence realisation per seed
+    sensors, triplex, drawn = world_draw("B747", world, 7)
+    assert 0.05 <= np.abs(sensors.accel_bias_m_s2).min() and np.abs(sensors.accel_bias_m_s2).max() <= 0.3
+    assert 3 * 0.01 <= sensors.accel_sigma_m_s2 <= 30 * 0.01
+    noise_x = np.array(triplex.probe_sigma["tas"]) / 0.1
+    assert noise_x.min() >= 0.3 and noise_x.max() <= 5.0 and len(set(noise_x)) == 3
+    assert drawn["accel_bias_m_s2"] == list(sensors.accel_bias_m_s2)
+    # The same seed: the same world in a fault row; the single-mismatch rows keep the rest default.
+    assert world_draw("B747", SCENARIOS["world-bias-3pct"], 7)[0] == sensors
+    only_bias, plain, _ = world_draw("B747", SCENARIOS["world-imu-bias"], 7)
+    assert only_bias.accel_bias_m_s2 == sensors.accel_bias_m_s2 and only_bias.accel_sigma_m_s2 == 0.01
+    assert not plain.probe_sigma and not plain.scale_error
+    assert world_draw("B747", world, 8)[0].accel_bias_m_s2 != sensors.accel_bias_m_s2
+
+
+def test_the_tuned_voter_threshold_is_the_lowest_without_an_alarm(cache):
+    """The voter's own rule: a distance confirmed for 1 s needs a threshold; a shorter one does not."""
+    from adsmon.core.types import ProbeLayout, StepBatch
+
+    t = np.arange(0.0, 20.0, 0.04)
+    tas = np.tile([50.0, 50.5, 51.0], (len(t), 1))
+    tas[(t >= 5.0) & (t < 6.2), 2] = 53.0  # 2.5 m/s from the median for 1.2 s: must be tolerated
+    tas[(t >= 10.0) & (t < 10.8), 0] = 45.0  # further, but for less than the confirmation time
+    n = len(t)
+    batch = StepBatch(t, np.zeros((n, 6)), np.zeros((n, 2)), np.ones(n, bool), tas, np.ones((n, 3), bool),
+                      np.full(n, 9.81))  # fmt: skip
+    layout = ProbeLayout((3, 0, 0))
+    need = voter_threshold_needed(batch, layout, 1.0)
+    assert need[0] == pytest.approx(2.5) and np.isnan(need[1:]).all()
+
+    def isolations(threshold):
+        events = MedianVoter(layout, VoterConfig(tas=threshold)).run(batch).events
+        return [(e.variable, e.probe) for e in events if e.kind == "isolated"]
+
+    assert isolations(need[0]) == []
+    assert isolations(need[0] - 0.01) == [("tas", 3)]
+    # On a world flight the tuned thresholds raise no alarm either (each probe its own noise).
+    run = simulated_run(world_campaign(cache_dir=cache), "c172p", "world-noise-high", 3)
+    need = voter_threshold_needed(run.batch, run.layout, 1.0)
+    assert np.all(need > 0) and need[0] < 5.0 and need[1] < np.radians(2.0)
+    exact = MedianVoter(run.layout, VoterConfig(*need)).run(run.batch)
+    assert not [e for e in exact.events if e.kind == "isolated"]
+
+
+def test_a_small_world_campaign_with_the_tuned_voter_and_the_production_path(cache):
+    result = CliRunner().invoke(
+        cli,
+        [
+            "evaluate",
+            "--world",
+            "--quick",
+            "--json",
+            "--cache-dir",
+            cache,
+            "--aircraft",
+            "c172p",
+            "--scenario",
+            "world-none",
+            "--scenario",
+            "world-bias-3pct",
+            "--method",
+            "median-voter",
+            "--method",
+            "median-voter-tuned",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    rows = {(r["method"], r["scenario"]): r for r in json.loads(result.output)}
+    tuned = rows[("median-voter-tuned", "world-none")]
+    assert tuned["false_alarms"] == 0 and tuned["flights"] == 2 and tuned["via_tlog"] == 1
+    thresholds = tuned["voter_thresholds"]
+    assert 0 < thresholds["tas"] < 5.0 and 0 < thresholds["alpha"] < np.radians(2.0)
+    assert rows[("median-voter-tuned", "world-bias-3pct")]["voter_thresholds"] == thresholds
+    assert rows[("median-voter", "world-none")]["voter_thresholds"] is None
+    assert all(r["model_mismatch_share"] == 0.0 for r in rows.values())  # the voter has no model
+    # A 3 % bias on alpha or beta (1.2 deg) is within the 2 deg voter's band; the tuned one finds it.
+    plain, sharp = rows[("median-voter", "world-bias-3pct")], rows[("median-voter-tuned", "world-bias-3pct")]
+    assert sharp["detected"] == sharp["faults"] == 2 and plain["detected"] <= sharp["detected"]

@@ -74,3 +74,38 @@ def test_samples_score_clean(name):
     s = score(manifest, report["events"], report["time"]["last"])
     assert s["missed"] == 0 and not s["false_alarms"]
     assert all(s["correct_isolation"].values())
+
+
+def test_a_common_mode_isolation_detects_a_fault_on_every_probe_and_is_three_alarms_without_one():
+    triple = {"faults": [{**fault("tas", "all", 30.0), "type": "runaway"}]}
+    common = {"t": 41.0, "kind": "isolated", "variable": "tas", "detail": "common_mode"}
+    s = score(triple, [common], t_last=60.0)
+    assert [f["detected"] for f in s["faults"]] == [True, True, True]
+    assert s["faults"][0]["delay_s"] == pytest.approx(11.0)
+    assert not s["false_alarms"] and s["correct_isolation"] == {"tas": True}
+    # The same event on a fault-free flight blames three healthy probes; probe 0 means the same.
+    s = score({"faults": []}, [common, {**common, "t": 50.0, "variable": "beta", "probe": 0}], 60.0)
+    assert [(a["variable"], a["probe"]) for a in s["false_alarms"]] == [
+        ("tas", 1),
+        ("tas", 2),
+        ("tas", 3),
+        ("beta", 1),
+        ("beta", 2),
+        ("beta", 3),
+    ]
+
+
+def test_model_mismatch_and_monitoring_events_are_not_alarms_and_mismatch_time_is_their_union():
+    events = [
+        {"t": 5.0, "kind": "monitoring_started", "reason": "airborne"},
+        {"t": 10.0, "kind": "model_mismatch", "variable": "tas", "detail": "imu_bias"},
+        {"t": 12.0, "kind": "model_mismatch", "variable": "alpha"},
+        {"t": 14.0, "kind": "model_restored", "variable": "tas"},
+        {"t": 15.0, "kind": "model_restored", "variable": "alpha"},
+        {"t": 40.0, "kind": "model_mismatch", "variable": "beta"},  # never restored: to the end
+        {"t": 55.0, "kind": "monitoring_stopped", "reason": "on the ground"},
+    ]
+    s = score({"faults": []}, events, t_last=60.0)
+    assert not s["false_alarms"] and not s["wrong_isolations"]
+    assert s["model_mismatch_s"] == pytest.approx(5.0 + 20.0)
+    assert score({"faults": []}, [], 60.0)["model_mismatch_s"] == 0.0

@@ -220,3 +220,75 @@ def test_proxy_adds_corrupted_probes_to_a_live_udp_link(shared_logs):
     }
     assert np.std(np.diff(tas["TAS1"])) > 3 * np.std(np.diff(tas["TAS3"]))  # probe 1 noisy, probe 3 not
     assert all(m.get_srcSystem() == 1 for m in got if m.get_type() == "NAMED_VALUE_FLOAT")
+
+
+def test_the_rotating_wgs84_earth_moves_the_aircraft_and_its_gyros_see_the_earth_turn():
+    """JSBSim's own planet: the longitude advances at V / (R cos lat) and the gyros read the
+    inertial rates (Earth rate 7.3e-5 rad/s plus transport rate), which the flat planet has not."""
+    flat = simulate(FlightSpec(aircraft="B747", seconds=20.0))
+    round_ = simulate(FlightSpec(aircraft="B747", seconds=20.0, earth="wgs84"))
+    assert np.ptp(flat.longitude) == 0.0
+    expected = 247.0 * 20.0 / (6.39e6 * np.cos(np.radians(52.0)))
+    assert np.ptp(round_.longitude) == pytest.approx(expected, rel=0.05)
+    assert np.linalg.norm(flat.imu[:, 3:], axis=1).mean() < 1e-5
+    assert 7e-5 < np.linalg.norm(round_.imu[:, 3:], axis=1).mean() < 5e-4
+    with pytest.raises(SimulationError, match="unknown earth"):
+        FlightSpec(earth="disc")
+
+
+def test_a_gust_front_steps_the_wind_by_5_m_s_over_1_s_and_moves_the_airspeed():
+    spec = FlightSpec(aircraft="c172p", seconds=16.0, heading_deg=0.0, gust_at_s=10.0, gust_north_m_s=5.0)
+    flight = simulate(spec)
+    before, during, after = np.searchsorted(flight.t, [9.9, 10.5, 11.2])
+    np.testing.assert_allclose(flight.wind[before], [0.0, 0.0, 0.0])
+    assert 1.0 < flight.wind[during, 0] < 4.0
+    np.testing.assert_allclose(flight.wind[after], [5.0, 0.0, 0.0])
+    # A tailwind of 5 m/s arriving within a second: the airspeed drops by nearly as much.
+    assert flight.state[before, 0] - flight.state[after, 0] > 3.5
+
+
+def test_turbulence_seeds_give_distinct_realisations_and_the_same_seed_the_same_one():
+    one = simulate(FlightSpec(aircraft="c172p", seconds=5.0, turbulence="light", turbulence_seed=1))
+    two = simulate(FlightSpec(aircraft="c172p", seconds=5.0, turbulence="light", turbulence_seed=2))
+    again = simulate(FlightSpec(aircraft="c172p", seconds=5.0, turbulence="light", turbulence_seed=1))
+    assert np.abs(one.state[:, 0] - two.state[:, 0]).max() > 0.2
+    np.testing.assert_array_equal(one.state, again.state)
+
+
+def test_imu_errors_bias_walk_vibration_scale_and_a_lagged_gps():
+    from fault_injector.flightlog import SensorSuite, imu_errors, lagged
+
+    t = np.arange(0.0, 60.0, 0.02)
+    sensors = SensorSuite(
+        accel_bias_m_s2=(0.2, -0.1, 0.05),
+        gyro_bias_rad_s=(0.001, 0.0, -0.002),
+        accel_scale_error=(0.01, 0.0, -0.02),
+        vibration_m_s2=(0.0, 0.3, 0.0),
+        vibration_hz=15.0,
+    )
+    additive, scale = imu_errors(t, sensors, np.random.default_rng(1))
+    np.testing.assert_allclose(additive[:, [0, 2, 3, 5]].mean(axis=0), [0.2, 0.05, 0.001, -0.002], atol=2e-3)
+    np.testing.assert_allclose(scale[:3], [1.01, 1.0, 0.98])
+    y = additive[:, 1] - additive[:, 1].mean()
+    assert np.std(y) == pytest.approx(0.3, rel=0.05)
+    spectrum = np.abs(np.fft.rfft(y)) ** 2
+    freq = np.fft.rfftfreq(len(y), 0.02)
+    assert abs(freq[np.argmax(spectrum)] - 15.0) < 1.0  # narrow-band, at its frequency
+    walked, _ = imu_errors(
+        t, SensorSuite(accel_bias_walk=0.005, accel_sigma_m_s2=0.0), np.random.default_rng(2)
+    )
+    assert np.std(walked[-500:, 0] - walked[:500, 0].mean()) > 0.002  # the bias wandered
+    step = lagged(t, (t >= 10.0).astype(float)[:, None], 0.4)[:, 0]
+    assert step[np.searchsorted(t, 10.4)] == pytest.approx(1 - np.exp(-1), abs=0.05)
+
+
+def test_each_probe_its_own_noise_and_scale_error():
+    from fault_injector.faults import Corruptor
+    from fault_injector.triplex import TriplexConfig, TriplexEmulator
+
+    config = TriplexConfig(probe_sigma={"tas": (0.03, 0.1, 0.5)}, scale_error={"tas": (0.0, 0.01, -0.005)})
+    t = np.arange(0.0, 100.0, 0.04)
+    values, _ = TriplexEmulator(config, Corruptor([]), seed=3).probes("tas", t, np.full(len(t), 200.0))
+    np.testing.assert_allclose(values.std(axis=1), [0.03, 0.1, 0.5], rtol=0.05)
+    np.testing.assert_allclose(values.mean(axis=1), [200.0, 202.0, 199.0], atol=0.03)
+    assert config.noise("alpha", 2) == config.sigma["alpha"]  # no probe noise given: the variable's
