@@ -141,7 +141,7 @@ WORLD_MISMATCHES = (
     "trajectory",  # one of VARIANTS_PER_AIRCRAFT flights: manoeuvre kind and size, speed, altitude
     "wind",  # a settled wind of 0-15 m/s from any direction
     "probe-noise",  # each probe its own noise, 0.3x-5x the configured sigma
-    "probe-scale",  # probe scale-factor errors up to 1 %
+    "probe-scale",  # probe scale-factor errors up to 0.05 % (more reads as a bias fault)
     "imu-bias",  # accel 0.05-0.3 m/s^2 and gyro 0.05-0.3 deg/s per axis, random signs, random walk
     "imu-noise",  # IMU white noise 3x-30x the defaults
     "vibration",  # narrow-band accelerometer noise, 0.05-0.5 m/s^2 RMS at 8-20 Hz
@@ -629,7 +629,7 @@ def world_draw(aircraft: str, scenario: Scenario, seed: int, pitot_only: bool = 
     gps_lag = float(rng.uniform(0.2, 0.5))
     lo, hi = scenario.probe_noise_x
     noise_x = np.exp(rng.uniform(math.log(lo), math.log(hi), (3, 3)))
-    probe_scale = rng.uniform(-0.01, 0.01, (3, 3))
+    probe_scale = rng.uniform(-0.0005, 0.0005, (3, 3))
     base = SensorSuite()
     triplex = TriplexConfig()
     sensors = {"gps_velocity_sigma_m_s": GPS_VELOCITY_SIGMA_M_S if pitot_only else 0.0}
