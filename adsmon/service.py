@@ -9,6 +9,7 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import gc
 import math
 import os
@@ -117,6 +118,14 @@ def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, inj
     )
 
 
+def with_log_parameters(config: EngineConfig, assembly: Assembly) -> EngineConfig:
+    """The configuration with the log's own minimum airspeed (ARSPD_FBW_MIN, FW_AIRSPD_MIN) where it
+    has one and the user did not set another."""
+    if assembly.min_airspeed_m_s is None or config.min_airspeed_m_s != EngineConfig().min_airspeed_m_s:
+        return config
+    return dataclasses.replace(config, min_airspeed_m_s=float(assembly.min_airspeed_m_s))
+
+
 def analyze_log(
     path: str | Path,
     config: EngineConfig | None = None,
@@ -130,6 +139,7 @@ def analyze_log(
     config = config or EngineConfig()
     rec = read_log(path)
     assembly = assemble(rec, config, options)
+    config = with_log_parameters(config, assembly)
     batch, layout = assembly.batch, assembly.layout
     injector, injected = None, None
     if injection is not None:

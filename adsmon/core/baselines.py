@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import kernel
+from . import monitor
 from .config import MONITORED
 from .engine import COUNT_NAMES, decode_events
 from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
@@ -31,22 +31,6 @@ class VoterConfig:
     beta: float = math.radians(2.0)
     confirmation_s: float = 1.0
     silent_after_s: float = 1.0
-
-
-@njit(cache=True)
-def _median(values, n):
-    # Insertion sort in place: a handful of probes, and no allocation per step.
-    s = values
-    for i in range(1, n):
-        key = s[i]
-        j = i - 1
-        while j >= 0 and s[j] > key:
-            s[j + 1] = s[j]
-            j -= 1
-        s[j + 1] = key
-    if n % 2 == 1:
-        return s[n // 2]
-    return 0.5 * (s[n // 2 - 1] + s[n // 2])
 
 
 @njit(cache=True)
@@ -108,14 +92,14 @@ def _vote_steps(
                         counts[1] += 1
                         continue
                     counts[6] += 1
-                    kernel.note_fresh(last_fresh, j, tk)
+                    monitor.note_fresh(last_fresh, j, tk)
                     if not isolated[j]:
                         buf[m] = z[k, j]
                         cols[m] = j
                         m += 1
             if m == 0:
                 continue
-            med[v] = _median(buf, m)
+            med[v] = monitor.median(buf, m)
             o_fused[k, v] = med[v]
             for i in range(m):
                 o_weight[k, cols[i]] = 1.0 / m
@@ -130,17 +114,17 @@ def _vote_steps(
                     if tk - since[j] >= confirm_s:
                         isolated[j] = disagrees
                         since[j] = np.nan
-                        kind = kernel.EV_ISOLATED if disagrees else kernel.EV_READMITTED
+                        kind = monitor.EV_ISOLATED if disagrees else monitor.EV_READMITTED
                         if _record(ev_t, ev_kind, ev_var, ev_col, ev_n, tk, kind, v, j):
                             return k + 1
                 else:
                     since[j] = np.nan
         for j in range(n_probes):
             # A silent probe (validity lost) is out at once; back after agreeing for confirm_s.
-            if not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
+            if not isolated[j] and monitor.is_silent(last_fresh, j, tk, silent_s):
                 isolated[j] = True
                 since[j] = np.nan
-                if _record(ev_t, ev_kind, ev_var, ev_col, ev_n, tk, kernel.EV_ISOLATED, var_of_probe[j], j):
+                if _record(ev_t, ev_kind, ev_var, ev_col, ev_n, tk, monitor.EV_ISOLATED, var_of_probe[j], j):
                     return k + 1
         for v in range(3):
             o_state[k, v] = med[v]
@@ -166,7 +150,7 @@ class MedianVoter:
         self._since = np.full(n, np.nan)
         self._last_fresh = np.full((n, 2), np.nan)
         self._last_att = np.full(2, np.nan)
-        self._counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
+        self._counts = np.zeros(monitor.N_COUNTS, dtype=np.int64)
         cap = 4096
         self._ev = (
             np.empty(cap),

@@ -89,13 +89,25 @@ class EngineConfig:
         Initial state standard deviations (m/s, rad x4): P0 = diag(initial_sigma**2).
     gust_sigma : tuple of 3 floats
         Random walk of V_TAS (m/s per sqrt(s)), alpha and beta (rad per sqrt(s)) added to the
-        prediction: what gusts do to the air-relative states that the IMU cannot see. 0 (default)
-        is the paper's model, exact in still air or a constant wind; turbulence needs more (see
-        ``adsmon evaluate``'s turbulence rows).
+        prediction: what gusts do to the air-relative states that the IMU cannot see. It is the
+        starting point of the adaptive process noise (the monitor raises it while the innovations
+        say so, and lowers it back); small by default, as the paper's still-air model.
+    accel_bias_sigma_m_s2, gyro_bias_sigma_rad_s : float
+        Initial uncertainty of the IMU bias states (m/s^2, rad/s).
+    accel_bias_walk_m_s2, gyro_bias_walk_rad_s : float
+        Random walk of the bias states, per sqrt(s): IMU biases drift slowly (temperature), faster
+        changes are not biases.
+    phase_hold_s : float
+        The monitored phase starts (or stops) once its condition has held this long.
+    settle_s : float
+        After monitoring starts, the filter settles this long (IMU biases and probe noise being
+        learnt) before any probe is judged.
     wind_sigma_m_s, ground_velocity_sigma_m_s, wind_initial_sigma_m_s, min_airspeed_m_s : float
         The pitot-only (wind) model, :mod:`adsmon.core.wind`: how fast the wind changes (m/s per
         sqrt(s)), the error of the held GPS ground velocity (m/s), the initial wind uncertainty
-        (m/s), and the ground speed below which nothing is monitored (on the ground, hovering; m/s).
+        (m/s), and the ground speed below which nothing is monitored (on the ground, hovering; m/s);
+        in the five-state model the consolidated airspeed below which nothing is monitored (a log's
+        ARSPD_FBW_MIN or FW_AIRSPD_MIN replaces it).
     v_min_m_s : float
         Airspeed floor of the kinematics (no division by zero near V = 0).
     silent_after_s : float
@@ -120,7 +132,13 @@ class EngineConfig:
         math.radians(2.0),
         math.radians(2.0),
     )
-    gust_sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_sigma: tuple[float, float, float] = (0.02, math.radians(0.005), math.radians(0.005))
+    accel_bias_sigma_m_s2: float = 0.3
+    gyro_bias_sigma_rad_s: float = math.radians(0.5)
+    accel_bias_walk_m_s2: float = 0.002
+    gyro_bias_walk_rad_s: float = math.radians(0.002)
+    phase_hold_s: float = 1.0
+    settle_s: float = 10.0
     wind_sigma_m_s: float = 0.5
     ground_velocity_sigma_m_s: float = 0.8
     wind_initial_sigma_m_s: float = 10.0
@@ -139,9 +157,15 @@ class EngineConfig:
             "v_min_m_s",
             "gap_s",
             "silent_after_s",
+            "accel_bias_sigma_m_s2",
+            "gyro_bias_sigma_rad_s",
+            "accel_bias_walk_m_s2",
+            "gyro_bias_walk_rad_s",
         ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        _check(self.settle_s >= 0, "settle_s", self.settle_s, "must be >= 0")
+        _check(self.phase_hold_s >= 0, "phase_hold_s", self.phase_hold_s, "must be >= 0")
         _check(self.min_airspeed_m_s >= 0, "min_airspeed_m_s", self.min_airspeed_m_s, "must be >= 0")
         _check(
             len(self.gust_sigma) == 3 and all(s >= 0 and math.isfinite(s) for s in self.gust_sigma),

@@ -15,13 +15,13 @@ Example
 
 from __future__ import annotations
 
-import math
 from typing import Protocol
 
 import numpy as np
 
-from . import kernel
+from . import kernel, monitor
 from .config import MONITORED, EngineConfig
+from .monitor import MonitorState
 from .types import EVENT_KINDS, Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
 
 COUNT_NAMES = (
@@ -34,29 +34,17 @@ COUNT_NAMES = (
     "air_used",
     "attitude_used",
     "air_without_ground_velocity",
+    "steps_not_monitored",
 )
-_EVENT_BUFFER = 4096
 #: ``detail`` of an isolation for silence (no reading for ``silent_after_s``): a dropout.
-SILENT_DETAIL = "silent"
-
-
-def event_buffers(capacity: int = _EVENT_BUFFER) -> tuple:
-    """The kernels' event buffers: t, kind, variable, probe column, MSE, threshold, and the count."""
-    return (
-        np.empty(capacity),
-        np.empty(capacity, dtype=np.int64),
-        np.empty(capacity, dtype=np.int64),
-        np.empty(capacity, dtype=np.int64),
-        np.empty(capacity),
-        np.empty(capacity),
-        np.zeros(1, dtype=np.int64),
-    )
+SILENT_DETAIL = monitor.DETAILS[monitor.D_SILENT]
+#: ``detail`` of an isolation of every probe of a variable for an error no motion explains.
+COMMON_MODE_DETAIL = monitor.DETAILS[monitor.D_COMMON_MODE]
 
 
 def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
-    """The events a kernel wrote into ``buffers`` (which are emptied); an isolation without an MSE
-    is one for silence."""
-    ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_n = buffers
+    """The events a kernel wrote into ``buffers`` (which are emptied)."""
+    ev_t, ev_kind, ev_var, ev_col, ev_mse, ev_thr, ev_detail, ev_n = buffers
     m = int(ev_n[0])
     decoded = decode_events(layout, ev_t[:m], ev_kind[:m], ev_var[:m], ev_col[:m])
     events = [
@@ -67,7 +55,7 @@ def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
             probe=probe,
             mse=float(ev_mse[i]),
             threshold=float(ev_thr[i]),
-            detail=SILENT_DETAIL if kind == "isolated" and math.isnan(ev_mse[i]) else "",
+            detail=monitor.DETAILS[int(ev_detail[i])],
         )
         for i, (t, kind, var, probe) in enumerate(decoded)
     ]
@@ -75,9 +63,10 @@ def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
     return events
 
 
-def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple[np.ndarray, ...]:
-    """Per probe column, in the kernels' order: R (sigma^2), window (samples), threshold multiple,
-    absolute threshold (0: none), hysteresis, re-admission hold (s); each shape (n_probes,)."""
+def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple:
+    """The monitor's parameters in its order: per probe column R (sigma^2, the prior and floor),
+    window (samples), threshold multiple, absolute threshold (0: none), hysteresis, re-admission hold
+    (s), each shape (n_probes,); then ``silent_after_s``."""
     per = [config.variable(MONITORED[v]) for v in layout.variable_index]
     return (
         np.array([c.sigma**2 for c in per]),
@@ -86,63 +75,25 @@ def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple[np.ndar
         np.array([c.threshold_absolute or 0.0 for c in per]),
         np.array([c.hysteresis for c in per]),
         np.array([c.readmit_hold_s for c in per]),
+        float(config.silent_after_s),
     )
 
 
-class MonitorState:
-    """What the windowed-MSE monitor keeps between calls, for either model's kernel.
-
-    ``windows()`` gives, in the kernels' order, the MSE rings (values, position, count, running
-    sum, pushes since the exact re-sum), ``isolated``, ``below_since`` and ``lost`` (per variable);
-    then ``last_att``, ``last_fresh`` (per probe: last reading's time, mean interval), ``counts``
-    (:data:`COUNT_NAMES`) and the event ``buffers``.
-    """
-
-    def __init__(self, n_probes: int, window_max: int) -> None:
-        self.ring = np.zeros((n_probes, window_max))
-        self.ring_pos = np.zeros(n_probes, dtype=np.int64)
-        self.ring_cnt = np.zeros(n_probes, dtype=np.int64)
-        self.ring_sum = np.zeros(n_probes)
-        self.ring_pushes = np.zeros(n_probes, dtype=np.int64)
-        self.isolated = np.zeros(n_probes, dtype=np.bool_)
-        self.below_since = np.full(n_probes, np.nan)
-        self.lost = np.zeros(3, dtype=np.bool_)
-        self.last_att = np.full(2, np.nan)
-        self.last_fresh = np.full((n_probes, 2), np.nan)
-        self.counts = np.zeros(kernel.N_COUNTS, dtype=np.int64)
-        self.buffers = event_buffers()
-
-    def windows(self) -> tuple[np.ndarray, ...]:
-        return (
-            self.ring,
-            self.ring_pos,
-            self.ring_cnt,
-            self.ring_sum,
-            self.ring_pushes,
-            self.isolated,
-            self.below_since,
-            self.lost,
-        )
-
-    def count_dict(self) -> dict[str, int]:
-        """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
-        return {name: int(c) for name, c in zip(COUNT_NAMES, self.counts)}
-
-
 def output_views(out: StepOutputs, start: int) -> tuple[np.ndarray, ...]:
-    """The output rows from ``start`` on, in the kernels' order."""
+    """The monitor's output rows from ``start`` on: fused, innovation, MSE, threshold, weight, noise,
+    median."""
     return (
-        out.state[start:],
         out.fused[start:],
         out.innovation[start:],
         out.mse[start:],
         out.threshold[start:],
         out.weight[start:],
-        out.isolated[start:],
+        out.noise[start:],
+        out.median[start:],
     )
 
 
-def run_in_chunks(batch: StepBatch, layout: ProbeLayout, monitor: MonitorState, advance) -> StepOutputs:
+def run_in_chunks(batch: StepBatch, layout: ProbeLayout, monitor_state: MonitorState, advance) -> StepOutputs:
     """Outputs of ``batch``: ``advance(out, start)`` runs a kernel from step ``start`` and returns the
     steps it did (it stops early when the event buffers are nearly full, and they are drained)."""
     if batch.probes.shape[1] != layout.n_probes:
@@ -151,7 +102,7 @@ def run_in_chunks(batch: StepBatch, layout: ProbeLayout, monitor: MonitorState, 
     start = 0
     while start < len(batch):
         start += advance(out, start)
-        out.events.extend(drain_events(layout, monitor.buffers))
+        out.events.extend(drain_events(layout, monitor_state.buffers))
     return out
 
 
@@ -175,13 +126,14 @@ def decode_events(layout: ProbeLayout, t, kind, var, col) -> list[tuple[float, s
     numbers = layout.probe_number
     for ti, ki, vi, ci in zip(t, kind, var, col):
         variable = MONITORED[vi] if vi >= 0 else ""
-        probe = int(numbers[ci]) if ci >= 0 and ki in (kernel.EV_ISOLATED, kernel.EV_READMITTED) else 0
+        probe = int(numbers[ci]) if ci >= 0 and ki in (monitor.EV_ISOLATED, monitor.EV_READMITTED) else 0
         out.append((float(ti), EVENT_KINDS[ki], variable, probe))
     return out
 
 
 class FdiEngine:
-    """Adaptive EKF of Van Eykeren & Chu (equations 12-30) for any number of probes per variable.
+    """Adaptive EKF of Van Eykeren & Chu (equations 12-30) for any number of probes per variable,
+    with IMU-bias states, self-calibrated noise, model-mismatch handling and flight phases.
 
     Parameters
     ----------
@@ -203,31 +155,41 @@ class FdiEngine:
         self._var_of_probe = layout.variable_index
         self._n_per_var = np.asarray(layout.counts, dtype=np.int64)
         self._probe_params = probe_parameters(layout, cfg)
-        self._r_att = np.full(2, cfg.attitude_sigma_rad**2)
-        self._q_diag = np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
-        self._p0_diag = np.asarray(cfg.initial_sigma, dtype=float) ** 2
-        self._q_air = np.asarray(cfg.gust_sigma, dtype=float) ** 2
+        self._filter_params = filter_parameters(cfg)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next step starts a new flight."""
         n = self.layout.n_probes
-        self.x = np.zeros(5)
-        self.P = np.diag(self._p0_diag)
-        self._u_prev = np.full(6, np.nan)
-        self._scal = np.array([np.nan, 0.0, -np.inf])
+        p0 = self._filter_params[4]
+        self.x = np.zeros(kernel.NX)
+        self.P = np.diag(p0)
+        self._state = (
+            self.x,
+            self.P,
+            np.full(6, np.nan),
+            np.array([np.nan, 0.0, -np.inf]),
+            np.array([0.0, np.nan, np.nan]),
+            np.zeros(6),
+            np.zeros(1, dtype=np.int64),
+        )
         self._monitor = MonitorState(n, int(self._probe_params[1].max(initial=2)))
         self.isolated = self._monitor.isolated
-        self._last_z = np.full(n, np.nan)
 
     @property
     def counts(self) -> dict[str, int]:
         """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
         return self._monitor.count_dict()
 
+    @property
+    def bias(self) -> np.ndarray:
+        """Estimated IMU biases ``[b_Ax, b_Ay, b_Az (m/s^2), b_p, b_q, b_r (rad/s)]``, shape (6,)."""
+        return self.x[5:].copy()
+
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (shape checks, then the compiled kernel)."""
-        m, cfg = self._monitor, self.config
+        m = self._monitor
+        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
 
         def advance(out: StepOutputs, start: int) -> int:
             return kernel.run_steps(
@@ -239,30 +201,45 @@ class FdiEngine:
                 batch.probes[start:],
                 batch.probes_fresh[start:],
                 batch.gravity[start:],
+                landed[start:],
                 self._var_of_probe,
                 self._n_per_var,
-                *self._probe_params,
-                self._r_att,
-                self._q_diag,
-                self._q_air,
-                self._p0_diag,
-                cfg.v_min_m_s,
-                cfg.gap_s,
-                cfg.silent_after_s,
-                self.x,
-                self.P,
-                self._u_prev,
-                self._scal,
-                *m.windows(),
-                self._last_z,
-                m.last_att,
-                m.last_fresh,
+                self._probe_params,
+                self._filter_params,
+                self._state,
+                m.arrays,
                 m.counts,
-                *output_views(out, start),
-                *m.buffers,
+                (
+                    out.state[start:],
+                    out.bias[start:],
+                    *output_views(out, start),
+                    out.isolated[start:],
+                    out.q_gain[start:],
+                ),
+                m.buffers,
             )
 
         return run_in_chunks(batch, self.layout, m, advance)
+
+
+def filter_parameters(cfg: EngineConfig) -> tuple:
+    """The five-state kernel's filter parameters: attitude R (2,), IMU noise Q (6,), base process
+    noise of V_TAS/alpha/beta per second (3,), bias random walks per second (6,), P0 (11,), and
+    ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s]``."""
+    return (
+        np.full(2, cfg.attitude_sigma_rad**2),
+        np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3),
+        np.asarray(cfg.gust_sigma, dtype=float) ** 2,
+        np.array([cfg.accel_bias_walk_m_s2**2] * 3 + [cfg.gyro_bias_walk_rad_s**2] * 3),
+        np.concatenate(
+            [
+                np.asarray(cfg.initial_sigma, dtype=float) ** 2,
+                [cfg.accel_bias_sigma_m_s2**2] * 3,
+                [cfg.gyro_bias_sigma_rad_s**2] * 3,
+            ]
+        ),
+        np.array([cfg.v_min_m_s, cfg.gap_s, cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s]),
+    )
 
 
 class PlainEkf(FdiEngine):

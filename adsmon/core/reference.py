@@ -2,9 +2,10 @@
 
 Like filterpy's kalman module, the filter mathematics are plain functions (:func:`predict`,
 :func:`update`) beside a class that holds the state (:class:`ReferenceEngine`). ``Phi`` and
-``Gamma`` come from one exact matrix exponential, ``expm([[F, G], [0, 0]] dt)`` (Van Loan), and the
-update is the batch Joseph form. It is slow (a Python loop per step) and exists to be read and to
-check the kernel: ``tests/test_kernel_vs_reference.py`` asserts agreement to 1e-9.
+``Gamma`` of the bias-augmented state come from one exact matrix exponential,
+``expm([[F, G], [0, 0]] dt)`` (Van Loan), and the update is the batch Joseph form. It is slow (a
+Python loop per step) and exists to be read and to check the kernel:
+``tests/test_kernel_vs_reference.py`` asserts agreement to 1e-9.
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from . import kernel
-from .config import MONITORED, EngineConfig
-from .engine import COUNT_NAMES, decode_events
+from . import kernel, monitor
+from .config import EngineConfig
+from .engine import drain_events, filter_parameters, output_views, probe_parameters
 from .kinematics import input_matrix, state_derivative, state_jacobian, wrap_angle
+from .monitor import MonitorState
 from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
 
 
@@ -50,39 +52,57 @@ def predict(
     g: float,
     Q: np.ndarray,
     v_min: float,
-    q_air: np.ndarray | None = None,
+    q_air: np.ndarray,
+    q_bias: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Time update, eqs. 17-22: RK4 with the input linear over the step; ``P = Phi P Phi' + Qd``.
+    """Time update, eqs. 17-22, of the state augmented with the IMU biases.
+
+    RK4 with the bias-corrected input linear over the step; ``P = Phi P Phi' + Gamma Q Gamma'``
+    with ``Phi`` and ``Gamma`` of the augmented system ``F = [[F_x, -G], [0, 0]]`` from one matrix
+    exponential, plus the random walks of the air states and the biases.
 
     Parameters
     ----------
-    x : ndarray, shape (5,)
-    P : ndarray, shape (5, 5)
+    x : ndarray, shape (11,)
+        ``[V_TAS, alpha, beta, phi, theta, b_Ax, b_Ay, b_Az, b_p, b_q, b_r]``.
+    P : ndarray, shape (11, 11)
     u_prev, u_now : ndarray, shape (6,)
-        Inputs at the start and end of the step.
+        Measured inputs at the start and end of the step.
     dt, g : float
         Step (s) and gravity (m/s^2).
     Q : ndarray, shape (6, 6)
         Input noise covariance.
     v_min : float
-    q_air : ndarray, shape (3,), optional
-        Random-walk intensity of V_TAS, alpha, beta (per second) that gusts add.
+    q_air : ndarray, shape (3,)
+        Random-walk intensity of V_TAS, alpha, beta (per second).
+    q_bias : ndarray, shape (6,)
+        Random-walk intensity of the biases (per second).
 
     Returns
     -------
-    x_pred : ndarray, shape (5,)
-    P_pred : ndarray, shape (5, 5)
+    x_pred : ndarray, shape (11,)
+    P_pred : ndarray, shape (11, 11)
     """
-    u_mid = 0.5 * (u_prev + u_now)
-    k1 = state_derivative(x, u_prev, g, v_min)
-    k2 = state_derivative(x + 0.5 * dt * k1, u_mid, g, v_min)
-    k3 = state_derivative(x + 0.5 * dt * k2, u_mid, g, v_min)
-    k4 = state_derivative(x + dt * k3, u_now, g, v_min)
-    x_pred = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    Phi, Gamma = discretise(state_jacobian(x, u_mid, g, v_min), input_matrix(x, v_min), dt)
+    b = x[5:]
+    u0, u1 = u_prev - b, u_now - b
+    u_mid = 0.5 * (u0 + u1)
+    xa = x[:5]
+    k1 = state_derivative(xa, u0, g, v_min)
+    k2 = state_derivative(xa + 0.5 * dt * k1, u_mid, g, v_min)
+    k3 = state_derivative(xa + 0.5 * dt * k2, u_mid, g, v_min)
+    k4 = state_derivative(xa + dt * k3, u1, g, v_min)
+    x_pred = x.copy()
+    x_pred[:5] = xa + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    G5 = input_matrix(xa, v_min)
+    F = np.zeros((11, 11))
+    F[:5, :5] = state_jacobian(xa, u_mid, g, v_min)
+    F[:5, 5:] = -G5
+    G = np.zeros((11, 6))
+    G[:5] = G5
+    Phi, Gamma = discretise(F, G, dt)
     P_pred = Phi @ P @ Phi.T + Gamma @ Q @ Gamma.T
-    if q_air is not None:
-        P_pred[:3, :3] += np.diag(q_air) * dt
+    P_pred[:3, :3] += np.diag(q_air) * dt
+    P_pred[5:, 5:] += np.diag(q_bias) * dt
     return x_pred, 0.5 * (P_pred + P_pred.T)
 
 
@@ -93,17 +113,17 @@ def update(
 
     Parameters
     ----------
-    x : ndarray, shape (5,)
-    P : ndarray, shape (5, 5)
-    H : ndarray, shape (m, 5)
+    x : ndarray, shape (n,)
+    P : ndarray, shape (n, n)
+    H : ndarray, shape (m, n)
     innovation : ndarray, shape (m,)
         ``z - h(x)``.
     R : ndarray, shape (m, m)
 
     Returns
     -------
-    x_post : ndarray, shape (5,)
-    P_post : ndarray, shape (5, 5)
+    x_post : ndarray, shape (n,)
+    P_post : ndarray, shape (n, n)
     """
     S = H @ P @ H.T + R
     K = np.linalg.solve(S, H @ P).T
@@ -113,7 +133,12 @@ def update(
 
 
 class ReferenceEngine:
-    """The adaptive (``plain=False``) or plain EKF, step by step in numpy; same interface as FdiEngine."""
+    """The adaptive (``plain=False``) or plain EKF, step by step in numpy; same interface as FdiEngine.
+
+    The filter mathematics are this module's numpy; the probe monitor, the flight phase and the IMU
+    noise estimate are the very functions the kernel calls (:mod:`adsmon.core.monitor`), so that the
+    comparison checks the filter and the monitor is written once.
+    """
 
     def __init__(self, layout: ProbeLayout, config: EngineConfig | None = None, plain: bool = False) -> None:
         self.layout = layout
@@ -121,188 +146,172 @@ class ReferenceEngine:
         self.name = "reference-plain-ekf" if plain else "reference-adaptive-ekf"
         self.plain = plain
         self.var = layout.variable_index
-        per = [cfg.variable(MONITORED[v]) for v in self.var]
-        self.R = np.array([c.sigma**2 for c in per])
-        self.vcfg = per
-        self.Q = np.diag([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3)
-        self.P0 = np.diag(np.asarray(cfg.initial_sigma) ** 2)
-        self.q_air = np.asarray(cfg.gust_sigma, dtype=float) ** 2
-        self.r_att = cfg.attitude_sigma_rad**2
+        self.n_per_var = np.asarray(layout.counts, dtype=np.int64)
+        self.prm = probe_parameters(layout, cfg)
+        r_att, q_cfg, self.q_air_base, self.q_bias, self.p0, scalars = filter_parameters(cfg)
+        self.r_att = float(r_att[0])
+        self.q_cfg = q_cfg
+        self.v_min, self.gap_s, self.min_airspeed, self.phase_hold_s, self.settle_s = (
+            float(v) for v in scalars
+        )
         n = layout.n_probes
-        self.x = np.zeros(5)
-        self.P = self.P0.copy()
-        self.windows: list[list[float]] = [[] for _ in range(n)]
-        self.isolated = np.zeros(n, dtype=bool)
-        self.below_since = np.full(n, np.nan)
-        self.lost = np.zeros(3, dtype=bool)
-        self.last_z = np.full(n, np.nan)
-        self.last_att = np.full(2, np.nan)
-        self.last_fresh = np.full((n, 2), np.nan)  # last reading's time, mean interval
-        self.t_prev = np.nan
+        self.mon = MonitorState(n, int(self.prm[1].max(initial=2)))
+        self.x = np.zeros(11)
+        self.P = np.diag(self.p0)
+        self.scal = np.array([np.nan, 0.0, -np.inf])
+        self.phase = np.array([0.0, np.nan, np.nan])
         self.u_prev = np.full(6, np.nan)
-        self.initialised = False
-        self.t_last_reject = -np.inf
-        self._counts = dict.fromkeys(COUNT_NAMES, 0)
+        self.imu_var = np.zeros(6)
+        self.imu_count = np.zeros(1, dtype=np.int64)
+        self.scratch = np.zeros(max(n * n, 4))
 
     @property
     def counts(self) -> dict[str, int]:
-        return dict(self._counts)
+        return self.mon.count_dict()
 
-    def _reinitialise(self) -> None:
-        for v in range(3):
-            cols = np.flatnonzero((self.var == v) & np.isfinite(self.last_z))
-            ok = cols[~self.isolated[cols]]
-            use = ok if len(ok) else cols
-            self.x[v] = self.last_z[use].mean() if len(use) else 0.0
-        self.x[3:5] = self.last_att
-        self.P = self.P0.copy()
+    def _reinitialise(self, keep_bias: bool) -> None:
+        m = self.mon.arrays
+        kernel.reinitialise(self.x, self.P, self.p0, m[7], m[23], self.var, m[5], keep_bias, self.scratch)
 
     def run(self, batch: StepBatch) -> StepOutputs:
         out = empty_outputs(batch.t, self.layout.n_probes)
-        raw_events: list[tuple[float, int, int, int, float, float]] = []
-        cfg = self.config
+        m, counts, evb = self.mon.arrays, self.mon.counts, self.mon.buffers
+        isolated, last_z, last_fresh, last_att, q_gain = m[5], m[7], m[8], m[23], m[21]
+        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=bool)
+        valid = np.zeros(self.layout.n_probes, dtype=bool)
+        events: list[Event] = []
+
+        def record(k: int) -> None:
+            out.state[k] = self.x[:5]
+            out.bias[k] = self.x[5:]
+            out.q_gain[k] = q_gain
+            out.isolated[k] = isolated
+
         for k in range(len(batch)):
+            if evb[7][0] > monitor.EVENT_BUFFER - 64:
+                events += drain_events(self.layout, evb)
             tk = batch.t[k]
-            u = batch.imu[k] if np.all(np.isfinite(batch.imu[k])) else self.u_prev
-            valid = batch.probes_fresh[k] & np.isfinite(batch.probes[k])
-            att_ok = batch.attitude_fresh[k] and np.all(np.isfinite(batch.attitude[k]))
-            rejected = (
-                not np.all(np.isfinite(batch.imu[k]))
-                or np.any(batch.probes_fresh[k] & ~valid)
-                or (batch.attitude_fresh[k] and not att_ok)
+            imu_ok = bool(np.all(np.isfinite(batch.imu[k])))
+            u = batch.imu[k].copy() if imu_ok else self.u_prev.copy()
+            if not imu_ok:
+                counts[monitor.C_REJECTED_IMU] += 1
+            n_valid, att_ok, air_rejected = monitor.take_air_and_attitude(
+                k,
+                tk,
+                batch.probes,
+                batch.probes_fresh,
+                batch.attitude,
+                batch.attitude_fresh,
+                valid,
+                last_fresh,
+                last_att,
+                last_z,
+                counts,
             )
-            if rejected and not tk - self.t_last_reject < kernel.REJECT_EVENT_SPACING_S:
-                raw_events.append((tk, kernel.EV_REJECTED_INPUT, -1, 0, np.nan, np.nan))
-                self.t_last_reject = tk
-            self._counts["air_used"] += int(valid.sum())
-            self._counts["attitude_used"] += int(att_ok)
-            self.last_z[valid] = batch.probes[k, valid]
-            for j in np.flatnonzero(valid):
-                kernel.note_fresh.py_func(self.last_fresh, j, tk)
-            if att_ok:
-                self.last_att = batch.attitude[k].copy()
-            if not self.initialised:
-                counts = self.layout.counts
-                ready = np.all(np.isfinite(self.last_att)) and all(
-                    counts[v] == 0 or np.isfinite(self.last_z[self.var == v]).any() for v in range(3)
-                )
-                if ready:
-                    self._reinitialise()
-                    self.initialised = True
-                    self.t_prev, self.u_prev = tk, u.copy()
-                    out.state[k] = self.x
-                    out.isolated[k] = self.isolated
+            if not imu_ok or air_rejected:
+                monitor.note_rejected(tk, self.scal, evb)
+            if imu_ok and np.isfinite(self.u_prev[0]):
+                monitor.imu_noise(u, self.u_prev, self.imu_var, self.imu_count)
+            if imu_ok and not np.isfinite(self.u_prev[0]):
+                self.u_prev = u.copy()
+            if self.scal[1] == 0.0:
+                if imu_ok and kernel._ready(last_z, last_att, self.var, self.n_per_var):
+                    self.scal[1] = 1.0
+                    self.scal[0] = tk
+                    self.u_prev = u.copy()
                 else:
-                    self._counts["steps_before_init"] += 1
+                    counts[monitor.C_UNINITIALISED] += 1
+                    continue
+            v_cons = kernel.consolidated(0, last_z, self.var, isolated, self.scratch)
+            ok = bool(not landed[k] and v_cons >= self.min_airspeed)
+            reason = monitor.D_LANDED if landed[k] else monitor.D_SLOW
+            change = monitor.update_phase(tk, ok, reason, self.phase, self.phase_hold_s, evb)
+            if change == 1:
+                self._reinitialise(True)
+                monitor.restart_windows(m, tk)
+                monitor.restart_calibration(m)
+                self.scal[0], self.u_prev = tk, u.copy()
+                record(k)
                 continue
-            dt = tk - self.t_prev
-            if not dt > 0 or dt > cfg.gap_s:
-                raw_events.append((tk, kernel.EV_DATA_GAP, -1, 0, np.nan, np.nan))
-                self._counts["gaps"] += 1
-                self._reinitialise()
-                self.windows = [[] for _ in self.windows]
-                self.below_since[:] = np.nan
-                self.last_fresh[np.isfinite(self.last_fresh[:, 0]), 0] = tk
-                self.t_prev, self.u_prev = tk, u.copy()
-                out.state[k] = self.x
-                out.isolated[k] = self.isolated
+            if self.phase[0] != 1.0:
+                counts[monitor.C_NOT_MONITORED] += 1
+                self.scal[0], self.u_prev = tk, u.copy()
                 continue
+            counts[monitor.C_AIR_USED] += n_valid
+            dt = tk - self.scal[0]
+            if not dt > 0 or dt > self.gap_s:
+                counts[monitor.C_GAPS] += 1
+                monitor.event(evb, tk, monitor.EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
+                self._reinitialise(True)
+                monitor.restart_windows(m, tk)
+                self.scal[0], self.u_prev = tk, u.copy()
+                record(k)
+                continue
+            qd = np.where(self.imu_count[0] >= 50, np.maximum(self.q_cfg, self.imu_var), self.q_cfg)
             x, P = predict(
-                self.x, self.P, self.u_prev, u, dt, batch.gravity[k], self.Q, cfg.v_min_m_s, self.q_air
+                self.x,
+                self.P,
+                self.u_prev,
+                u,
+                dt,
+                batch.gravity[k],
+                np.diag(qd),
+                self.v_min,
+                self.q_air_base * q_gain,
+                self.q_bias,
             )
-            innov = np.full(self.layout.n_probes, np.nan)
-            for j in range(self.layout.n_probes):
-                v, c = self.var[j], self.vcfg[j]
-                ve = P[v, v] + self.R[j]
-                thr = c.threshold_absolute if c.threshold_absolute else c.threshold_multiple * ve
-                out.threshold[k, j] = thr
-                if valid[j]:
-                    innov[j] = batch.probes[k, j] - x[v]
-                    w = self.windows[j]
-                    w.append(innov[j] ** 2)
-                    if len(w) > c.window:
-                        w.pop(0)
-                mse = float(np.mean(self.windows[j])) if self.windows[j] else np.nan
-                out.mse[k, j] = mse
-                if not self.plain and valid[j]:
-                    iso, bs, ev = kernel.next_health.py_func(
-                        bool(self.isolated[j]),
-                        float(self.below_since[j]),
-                        mse,
-                        thr,
-                        len(self.windows[j]) >= c.window,
-                        tk,
-                        c.hysteresis,
-                        c.readmit_hold_s,
-                    )
-                    self.isolated[j], self.below_since[j] = iso, bs
-                    if ev >= 0:
-                        raw_events.append((tk, ev, v, j, mse, thr))
-                elif (
-                    not self.plain
-                    and not self.isolated[j]
-                    and kernel.is_silent.py_func(self.last_fresh, j, tk, cfg.silent_after_s)
-                ):
-                    self.isolated[j], self.below_since[j] = True, np.nan  # silent: a dropout
-                    self.windows[j] = []
-                    raw_events.append((tk, kernel.EV_ISOLATED, v, j, np.nan, thr))
-            out.innovation[k] = innov
-            if not self.plain:
-                for v in range(3):
-                    if self.layout.counts[v] == 0:
-                        continue
-                    all_out = bool(np.all(self.isolated[self.var == v]))
-                    if all_out != self.lost[v]:
-                        self.lost[v] = all_out
-                        kind = kernel.EV_VARIABLE_LOST if all_out else kernel.EV_VARIABLE_RESTORED
-                        raw_events.append((tk, kind, v, -1, np.nan, np.nan))
-            rows, innovations, variances = [], [], []
+            rows = tuple(a[k] for a in output_views(out, 0))
+            results = []
+            decide = monitor.settled(tk, self.phase, self.settle_s)
             for v in range(3):
-                cols = np.flatnonzero((self.var == v) & valid)
-                if self.plain:
-                    for j in cols:
-                        rows.append(v)
-                        innovations.append(innov[j])
-                        variances.append(self.R[j])
-                    if len(cols):
-                        out.fused[k, v] = batch.probes[k, cols].mean()
-                        out.weight[k, cols] = 1.0 / len(cols)
-                    continue
-                cols = cols[~self.isolated[cols]]
-                if not len(cols):
-                    continue
-                basis = np.where(np.isfinite(out.mse[k, cols]), out.mse[k, cols], P[v, v] + self.R[cols])
-                w = 1.0 / np.maximum(basis, kernel.MSE_FLOOR_RATIO * self.R[cols])
-                out.weight[k, cols] = w / w.sum()
-                out.fused[k, v] = x[v] + np.dot(w, innov[cols]) / w.sum()  # eq. 30
-                rows.append(v)
-                innovations.append(out.fused[k, v] - x[v])
-                variances.append(np.dot(w**2, self.R[cols]) / w.sum() ** 2)
+                if self.n_per_var[v]:
+                    results.append(
+                        (
+                            v,
+                            *monitor.monitor_variable(
+                                v,
+                                k,
+                                tk,
+                                batch.probes[k],
+                                valid,
+                                x[v],
+                                P[v, v],
+                                self.var,
+                                self.n_per_var,
+                                self.prm,
+                                m,
+                                rows,
+                                evb,
+                                not self.plain,
+                                decide,
+                                self.scratch,
+                            ),
+                        )
+                    )
+            if not self.plain:
+                monitor.update_lost(self.var, self.n_per_var, m, tk, evb)
+            H_rows, innovations, variances = [], [], []
+            for v, innov, var, reinit, cons in results:
+                if reinit:
+                    kernel.restart_variable(x, P, v, cons, self.p0)
+                elif np.isfinite(innov):
+                    H_rows.append(v)
+                    innovations.append(innov)
+                    variances.append(var)
             if att_ok:
-                rows += [3, 4]
-                innovations += [
-                    wrap_angle(batch.attitude[k, 0] - x[3]),
-                    batch.attitude[k, 1] - x[4],
-                ]
+                H_rows += [3, 4]
+                innovations += [wrap_angle(batch.attitude[k, 0] - x[3]), batch.attitude[k, 1] - x[4]]
                 variances += [self.r_att, self.r_att]
-            if rows:
-                H = np.eye(5)[rows]
-                x, P = update(x, P, H, np.array(innovations), np.diag(variances))
+            if H_rows:
+                x, P = update(x, P, np.eye(11)[H_rows], np.array(innovations), np.diag(variances))
             x[3] = wrap_angle(x[3])
             if not (np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(P) > 0)):
-                raw_events.append((tk, kernel.EV_FILTER_RESET, -1, 0, np.nan, np.nan))
-                self._counts["filter_resets"] += 1
-                self._reinitialise()
+                counts[monitor.C_RESETS] += 1
+                monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
+                self._reinitialise(False)
             else:
                 self.x, self.P = x, P
-            self.t_prev, self.u_prev = tk, u.copy()
-            out.state[k] = self.x
-            out.isolated[k] = self.isolated
-        if raw_events:
-            ts, kinds, vs, cols, mses, thrs = zip(*raw_events)
-            decoded = decode_events(self.layout, ts, kinds, vs, cols)
-            out.events = [
-                Event(t, kind, var, probe, mse, thr)
-                for (t, kind, var, probe), mse, thr in zip(decoded, mses, thrs)
-            ]
+            self.scal[0], self.u_prev = tk, u.copy()
+            record(k)
+        out.events = events + drain_events(self.layout, evb)
         return out

@@ -21,6 +21,10 @@ EVENT_KINDS = (
     "data_gap",
     "rejected_input",
     "filter_reset",
+    "model_mismatch",
+    "model_restored",
+    "monitoring_started",
+    "monitoring_stopped",
 )
 #: Event kind -> integer code used by the compiled kernel.
 EVENT_CODE = {kind: code for code, kind in enumerate(EVENT_KINDS)}
@@ -198,6 +202,15 @@ class StepOutputs:
         Fusion weight (0 for isolated or absent probes; the weights of a variable add to 1).
     isolated : ndarray of bool, shape (n, n_probes)
     events : list of Event
+    noise : ndarray, shape (n, n_probes)
+        Each probe's noise standard deviation as estimated from the data (SI; NaN while unknown).
+    median : ndarray of bool, shape (n, 3)
+        True where no probe of the variable was healthy and ``fused`` is the median of its readings.
+    bias : ndarray, shape (n, 6)
+        Estimated IMU biases ``[b_Ax, b_Ay, b_Az (m/s^2), b_p, b_q, b_r (rad/s)]`` (NaN for models
+        without them).
+    q_gain : ndarray, shape (n, 3)
+        Gain of the adaptive process noise of tas, alpha, beta (1: as configured).
     """
 
     t: np.ndarray
@@ -209,6 +222,10 @@ class StepOutputs:
     weight: np.ndarray
     isolated: np.ndarray
     events: list[Event]
+    noise: np.ndarray
+    median: np.ndarray
+    bias: np.ndarray
+    q_gain: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
@@ -231,4 +248,8 @@ def empty_outputs(t: np.ndarray, n_probes: int) -> StepOutputs:
         weight=np.zeros((n, n_probes)),
         isolated=np.zeros((n, n_probes), dtype=np.bool_),
         events=[],
+        noise=nan(n, n_probes),
+        median=np.zeros((n, 3), dtype=np.bool_),
+        bias=nan(n, 6),
+        q_gain=nan(n, 3),
     )

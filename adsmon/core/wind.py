@@ -30,7 +30,27 @@ from numba import njit
 
 from . import kernel
 from .config import EngineConfig
-from .engine import MonitorState, output_views, probe_parameters, run_in_chunks
+from .engine import output_views, probe_parameters, run_in_chunks
+from .monitor import (
+    C_AIR_NO_VELOCITY,
+    C_AIR_USED,
+    C_GAPS,
+    C_NOT_MONITORED,
+    C_UNINITIALISED,
+    D_GROUND_SLOW,
+    D_LANDED,
+    EV_DATA_GAP,
+    MonitorState,
+    event,
+    monitor_variable,
+    note_rejected,
+    restart_calibration,
+    restart_windows,
+    settled,
+    take_air_and_attitude,
+    update_lost,
+    update_phase,
+)
 from .types import ProbeLayout, StepBatch, StepOutputs
 
 MODEL_NAME = "wind (GPS ground velocity and a wind estimate predict the pitots)"
@@ -81,82 +101,60 @@ def _update(x, P, H, innovation, r, K):
 
 
 @njit(cache=True)
+def _start_wind(x, P, v, mean, p0_wind):
+    """Wind along the track that explains the mean reading ``mean``: the cross component is not
+    observed yet (it barely changes the airspeed)."""
+    v_h = math.hypot(v[0], v[1])
+    z_h = math.sqrt(max(mean * mean - v[2] * v[2], 0.0))
+    scale = 1.0 - z_h / v_h if v_h > 1e-3 else 0.0
+    x[0] = v[0] * scale
+    x[1] = v[1] * scale
+    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
+
+
+@njit(cache=True)
 def run_wind_steps(
-    mode,
-    t,
-    att,
-    att_fresh,
-    z,
-    z_fresh,
-    vel,
-    r_probe,
-    window,
-    thr_mult,
-    thr_abs,
-    hysteresis,
-    hold_s,
-    q_wind,
-    r_vel,
-    p0_wind,
-    min_airspeed,
-    gap_s,
-    silent_s,
-    x,
-    P,
-    scal,
-    ring,
-    ring_pos,
-    ring_cnt,
-    ring_sum,
-    ring_fresh_pushes,
-    isolated,
-    below_since,
-    lost,
-    last_att,
-    last_fresh,
-    counts,
-    o_state,
-    o_fused,
-    o_innov,
-    o_mse,
-    o_thr,
-    o_weight,
-    o_isolated,
-    ev_t,
-    ev_kind,
-    ev_var,
-    ev_probe,
-    ev_mse,
-    ev_thr,
-    ev_n,
-):  # noqa: PLR0913 - the compiled kernel takes flat arrays only
+    mode, t, att, att_fresh, z, z_fresh, vel, landed, prm, fprm, x, P, scal, phase, mon, counts, outs, evb
+):
     """Run the pitot-only FDI over ``len(t)`` steps; state arrays are updated in place.
 
-    ``scal`` holds ``[t_prev, initialised, t_last_reject_event]``; every probe is an airspeed probe.
-    Returns the number of steps done (fewer when the event buffers are nearly full).
+    ``fprm = [q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s, settle_s]``; ``scal`` holds
+    ``[t_prev, initialised, t_last_reject_event]``, ``phase`` the monitored phase; every probe is an
+    airspeed probe. ``outs`` as the five-state kernel's. Returns the number of steps done (fewer
+    when the event buffers are nearly full).
     """
+    q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s = (
+        fprm[0],
+        fprm[1],
+        fprm[2],
+        fprm[3],
+        fprm[4],
+        fprm[5],
+    )
+    o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
+    isolated, last_z, last_fresh, last_att, q_gain = mon[5], mon[7], mon[8], mon[23], mon[21]
     n = t.shape[0]
-    n_probes = r_probe.shape[0]
-    cap = ev_t.shape[0]
-    per_step_events = n_probes + 4
+    n_probes = z.shape[1]
+    cap = evb[0].shape[0]
+    per_step_events = 2 * n_probes + 8
     var_of_probe = np.zeros(n_probes, dtype=np.int64)  # every probe an airspeed probe
     n_per_var = np.zeros(3, dtype=np.int64)
     n_per_var[0] = n_probes
     valid = np.zeros(n_probes, dtype=np.bool_)
-    innov = np.zeros(n_probes)
-    w = np.zeros(n_probes)
+    scratch = np.zeros(max(n_probes * n_probes, 4))
     H = np.zeros(2)
     K = np.zeros(2)
     v = np.zeros(3)
+    adaptive = mode == kernel.MODE_ADAPTIVE
     for k in range(n):
-        if ev_n[0] + per_step_events > cap:
+        if evb[7][0] + per_step_events > cap:
             return k
         tk = t[k]
-        n_valid, _, rejected = kernel.take_air_and_attitude(
-            k, tk, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, counts
+        n_valid, _, rejected = take_air_and_attitude(
+            k, tk, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, last_z, counts
         )
         if rejected:
-            kernel.note_rejected(tk, scal, ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n)
+            note_rejected(tk, scal, evb)
         vel_ok = math.isfinite(vel[k, 0]) and math.isfinite(vel[k, 1]) and math.isfinite(vel[k, 2])
         for i in range(3):
             v[i] = vel[k, i]
@@ -164,166 +162,81 @@ def run_wind_steps(
         o_state[k, 2] = np.nan
         o_state[k, 3] = last_att[0]
         o_state[k, 4] = last_att[1]
-        counts[kernel.C_AIR_USED if vel_ok else kernel.C_AIR_NO_VELOCITY] += n_valid
+        for i in range(3):
+            o_q[k, i] = q_gain[i]
+        for j in range(n_probes):
+            o_isolated[k, j] = isolated[j]
+        if not vel_ok:
+            counts[C_AIR_NO_VELOCITY] += n_valid
 
-        if scal[1] == 0.0:
-            if vel_ok and n_valid:
-                # Start with the wind along the track that explains the mean reading: the cross
-                # component is not observed yet (it barely changes the airspeed).
-                mean = 0.0
-                for j in range(n_probes):
-                    if valid[j]:
-                        mean += z[k, j]
-                mean /= n_valid
-                v_h = math.hypot(v[0], v[1])
-                z_h = math.sqrt(max(mean * mean - v[2] * v[2], 0.0))
-                scale = 1.0 - z_h / v_h if v_h > 1e-3 else 0.0
-                x[0] = v[0] * scale
-                x[1] = v[1] * scale
-                P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
-                scal[1] = 1.0
-                scal[0] = tk
-                o_state[k, 0] = airspeed(x, v)
-            else:
-                counts[kernel.C_UNINITIALISED] += 1
-                o_state[k, 0] = np.nan
-            for j in range(n_probes):
-                o_isolated[k, j] = isolated[j]
+        # Moving over the ground, not the predicted airspeed: a stuck-at-zero pitot on a flying
+        # aircraft must not switch its own monitoring off by making that prediction small, and on
+        # the ground or hovering a pitot reads gusts that no wind model follows.
+        ok = vel_ok and not landed[k] and math.hypot(v[0], v[1]) >= min_airspeed
+        change = update_phase(tk, ok, D_LANDED if landed[k] else D_GROUND_SLOW, phase, phase_hold_s, evb)
+        if phase[0] != 1.0 or not vel_ok:
+            counts[C_NOT_MONITORED] += 1
+            scal[0] = tk
+            o_state[k, 0] = airspeed(x, v) if vel_ok and scal[1] == 1.0 else np.nan
             continue
+        if change == 1 or scal[1] == 0.0:
+            mean = kernel.consolidated(0, last_z, var_of_probe, isolated, scratch)
+            if not math.isfinite(mean):
+                counts[C_UNINITIALISED] += 1
+                continue
+            _start_wind(x, P, v, mean, p0_wind)
+            restart_windows(mon, tk)
+            restart_calibration(mon)
+            scal[1] = 1.0
+            scal[0] = tk
+            o_state[k, 0] = airspeed(x, v)
+            continue
+        counts[C_AIR_USED] += n_valid
 
         dt = tk - scal[0]
         if not (dt > 0.0) or dt > gap_s:
-            counts[kernel.C_GAPS] += 1
-            kernel._event(
-                ev_t,
-                ev_kind,
-                ev_var,
-                ev_probe,
-                ev_mse,
-                ev_thr,
-                ev_n,
-                tk,
-                kernel.EV_DATA_GAP,
-                -1,
-                0,
-                np.nan,
-                np.nan,
-            )
-            kernel.restart_windows(
-                ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since, last_fresh, tk
-            )
+            counts[C_GAPS] += 1
+            event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
+            restart_windows(mon, tk)
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
                 P[1, 1] += q_wind * dt
             scal[0] = tk
-            o_state[k, 0] = airspeed(x, v) if vel_ok else np.nan
-            for j in range(n_probes):
-                o_isolated[k, j] = isolated[j]
+            o_state[k, 0] = airspeed(x, v)
             continue
         scal[0] = tk
-        P[0, 0] += q_wind * dt
-        P[1, 1] += q_wind * dt
+        q = q_wind * q_gain[0]
+        P[0, 0] += q * dt
+        P[1, 1] += q * dt
 
-        h = airspeed_jacobian(x, v, H) if vel_ok else np.nan
-        # Moving over the ground, not the predicted airspeed: a stuck-at-zero pitot on a flying
-        # aircraft must not switch its own monitoring off by making that prediction small, and on
-        # the ground or hovering a pitot reads gusts that no wind model follows.
-        monitored = vel_ok and math.hypot(v[0], v[1]) >= min_airspeed
+        h = airspeed_jacobian(x, v, H)
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
-        for j in range(n_probes):
-            ve = hph + r_probe[j] + r_vel
-            thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * ve
-            if monitored:
-                o_thr[k, j] = thr
-            if monitored and valid[j]:
-                innov[j] = z[k, j] - h
-                o_innov[k, j] = innov[j]
-                kernel._push(ring, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, window, j, innov[j] ** 2)
-            mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
-            o_mse[k, j] = mse
-            if mode != kernel.MODE_ADAPTIVE:
-                continue
-            if monitored and valid[j]:
-                iso, bs, ev = kernel.next_health(
-                    isolated[j],
-                    below_since[j],
-                    mse,
-                    thr,
-                    ring_cnt[j] >= window[j],
-                    tk,
-                    hysteresis[j],
-                    hold_s[j],
-                )
-                isolated[j] = iso
-                below_since[j] = bs
-                if ev >= 0:
-                    kernel._event(
-                        ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_n, tk, ev, 0, j, mse, thr
-                    )
-            elif not isolated[j] and kernel.is_silent(last_fresh, j, tk, silent_s):
-                isolated[j] = True
-                kernel.reset_window(j, ring_pos, ring_cnt, ring_sum, ring_fresh_pushes, below_since)
-                kernel._event(
-                    ev_t,
-                    ev_kind,
-                    ev_var,
-                    ev_probe,
-                    ev_mse,
-                    ev_thr,
-                    ev_n,
-                    tk,
-                    kernel.EV_ISOLATED,
-                    0,
-                    j,
-                    np.nan,
-                    thr,
-                )
-        if mode == kernel.MODE_ADAPTIVE:
-            kernel.update_lost(
-                var_of_probe,
-                n_per_var,
-                isolated,
-                lost,
-                tk,
-                ev_t,
-                ev_kind,
-                ev_var,
-                ev_probe,
-                ev_mse,
-                ev_thr,
-                ev_n,
-            )
-
-        if monitored:
-            if mode == kernel.MODE_ADAPTIVE:
-                sw, swi, sw2r = 0.0, 0.0, 0.0
-                for j in range(n_probes):
-                    if valid[j] and not isolated[j]:
-                        basis = o_mse[k, j] if ring_cnt[j] > 0 else hph + r_probe[j] + r_vel
-                        w[j] = 1.0 / max(basis, kernel.MSE_FLOOR_RATIO * r_probe[j])
-                        sw += w[j]
-                        swi += w[j] * innov[j]
-                        sw2r += w[j] * w[j] * r_probe[j]
-                if sw > 0.0:
-                    for j in range(n_probes):
-                        if valid[j] and not isolated[j]:
-                            o_weight[k, j] = w[j] / sw
-                    o_fused[k, 0] = h + swi / sw  # eq. 30
-                    _update(x, P, H, swi / sw, sw2r / (sw * sw) + r_vel, K)
-            else:
-                sz, nz = 0.0, 0
-                for j in range(n_probes):
-                    if valid[j]:
-                        sz += z[k, j]
-                        nz += 1
-                        h_j = airspeed_jacobian(x, v, H)
-                        _update(x, P, H, z[k, j] - h_j, r_probe[j] + r_vel, K)
-                if nz > 0:
-                    o_fused[k, 0] = sz / nz
-                    for j in range(n_probes):
-                        if valid[j]:
-                            o_weight[k, j] = 1.0 / nz
-        o_state[k, 0] = airspeed(x, v) if vel_ok else np.nan
+        rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
+        innov, var_f, reinit, cons = monitor_variable(
+            0,
+            k,
+            tk,
+            z[k],
+            valid,
+            h,
+            hph + r_vel,
+            var_of_probe,
+            n_per_var,
+            prm,
+            mon,
+            rows,
+            evb,
+            adaptive,
+            settled(tk, phase, settle_s),
+            scratch,
+        )
+        if adaptive:
+            update_lost(var_of_probe, n_per_var, mon, tk, evb)
+        if reinit:
+            _start_wind(x, P, v, cons, p0_wind)
+        elif math.isfinite(innov):
+            _update(x, P, H, innov, var_f + r_vel, K)
+        o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
     return n
@@ -361,6 +274,7 @@ class WindEkf:
         self.wind = np.zeros(2)
         self.P = np.diag(np.full(2, self.config.wind_initial_sigma_m_s**2))
         self._scal = np.array([np.nan, 0.0, -np.inf])
+        self._phase = np.array([0.0, np.nan, np.nan])
         self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
         self.isolated = self._monitor.isolated
 
@@ -372,6 +286,18 @@ class WindEkf:
         """Process the steps of ``batch`` (which must carry ``velocity``)."""
         m, cfg = self._monitor, self.config
         velocity = batch.velocity if batch.velocity is not None else np.full((len(batch), 3), np.nan)
+        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+        fprm = np.array(
+            [
+                cfg.wind_sigma_m_s**2,
+                cfg.ground_velocity_sigma_m_s**2,
+                cfg.wind_initial_sigma_m_s**2,
+                cfg.min_airspeed_m_s,
+                cfg.gap_s,
+                cfg.phase_hold_s,
+                cfg.settle_s,
+            ]
+        )
 
         def advance(out: StepOutputs, start: int) -> int:
             return run_wind_steps(
@@ -382,22 +308,23 @@ class WindEkf:
                 batch.probes[start:],
                 batch.probes_fresh[start:],
                 velocity[start:],
-                *self._probe_params,
-                cfg.wind_sigma_m_s**2,
-                cfg.ground_velocity_sigma_m_s**2,
-                cfg.wind_initial_sigma_m_s**2,
-                cfg.min_airspeed_m_s,
-                cfg.gap_s,
-                cfg.silent_after_s,
+                landed[start:],
+                self._probe_params,
+                fprm,
                 self.wind,
                 self.P,
                 self._scal,
-                *m.windows(),
-                m.last_att,
-                m.last_fresh,
+                self._phase,
+                m.arrays,
                 m.counts,
-                *output_views(out, start),
-                *m.buffers,
+                (
+                    out.state[start:],
+                    out.bias[start:],
+                    *output_views(out, start),
+                    out.isolated[start:],
+                    out.q_gain[start:],
+                ),
+                m.buffers,
             )
 
         return run_in_chunks(batch, self.layout, m, advance)

@@ -36,6 +36,16 @@ def isolation_intervals(events: list[Event], t_end: float) -> list[dict]:
     return sorted(out, key=lambda d: d["from"])
 
 
+def _latest(values: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """Per column, the last finite value of ``values`` (n, m), else ``previous``'s."""
+    latest = np.full(values.shape[1], np.nan) if previous is None else previous.copy()
+    for c in range(values.shape[1]):
+        ok = np.flatnonzero(np.isfinite(values[:, c]))
+        if len(ok):
+            latest[c] = values[ok[-1], c]
+    return latest
+
+
 class ReportSink:
     """Collects events and counts; writes the JSON report at close (if a path is given)."""
 
@@ -46,6 +56,8 @@ class ReportSink:
         self.t_last = math.nan
         self.steps = 0
         self.report: dict = {}
+        self.noise_sigma: np.ndarray | None = None  # the latest estimate per probe column, SI
+        self.imu_bias: np.ndarray | None = None
 
     def start(self, info: RunInfo) -> None:
         self.info = info
@@ -56,10 +68,32 @@ class ReportSink:
                 self.t_first = float(batch.t[0])
             self.t_last = float(batch.t[-1])
             self.steps += len(batch)
+            self.noise_sigma = _latest(out.noise, self.noise_sigma)
+            self.imu_bias = _latest(out.bias, self.imu_bias)
         self.events.extend(out.events)
 
     def event(self, event: Event) -> None:
         self.events.append(event)
+
+    def _estimated(self) -> dict:
+        """What the engine learnt from the data: each probe's noise (m/s, deg) and the IMU biases."""
+        lay = self.info.layout
+        out: dict = {"noise_sigma": {}}
+        for v, var in enumerate(MONITORED):
+            if not lay.counts[v]:
+                continue
+            scale = 1.0 if var == "tas" else math.degrees(1.0)
+            sig = self.noise_sigma if self.noise_sigma is not None else np.full(lay.n_probes, np.nan)
+            out["noise_sigma"][var] = [
+                round(float(sig[lay.column(var, p)] * scale), 6) for p in range(1, lay.counts[v] + 1)
+            ]
+        if self.imu_bias is not None and np.isfinite(self.imu_bias).any():
+            b = self.imu_bias
+            out["imu_bias"] = {
+                "accel_m_s2": [round(float(x), 6) for x in b[:3]],
+                "gyro_deg_s": [round(float(math.degrees(x)), 6) for x in b[3:]],
+            }
+        return out
 
     def close(self, counts: dict[str, int]) -> None:
         info = self.info
@@ -89,6 +123,7 @@ class ReportSink:
             },
             "time": {"first": self.t_first, "last": self.t_last, "steps": self.steps},
             "counts": counts,
+            "estimated": self._estimated(),
             "events": [e.as_dict() for e in self.events],
             "isolations": isolation_intervals(self.events, t_end),
         }

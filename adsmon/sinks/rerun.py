@@ -63,9 +63,21 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
                 row_shares=[3, 2, 1],
             )
         )
+    calibration = [
+        rrb.TimeSeriesView(origin=f"noise/{var}", name=f"{var}: estimated probe noise ({UNIT[var]})")
+        for var in info.layout.monitored
+    ]
+    if info.model.startswith("five-state"):
+        calibration += [
+            rrb.TimeSeriesView(origin="bias/accel", name="IMU accelerometer bias (m/s^2)"),
+            rrb.TimeSeriesView(origin="bias/gyro", name="IMU gyro bias (deg/s)"),
+        ]
     return rrb.Blueprint(
         rrb.Vertical(
-            rrb.Horizontal(*columns), rrb.TextLogView(origin="events", name="events"), row_shares=[5, 1]
+            rrb.Horizontal(*columns),
+            rrb.Horizontal(*calibration),
+            rrb.TextLogView(origin="events", name="events"),
+            row_shares=[5, 2, 1],
         ),
         collapse_panels=True,
     )
@@ -275,6 +287,15 @@ class RerunSink:
                 ratios.append(ratio)
             self._column(f"mse/{var}/threshold", t[[0, -1]], np.ones(2))
             self._bars(var, t, np.stack(ratios, axis=1))
+            for p in range(1, lay.counts[v] + 1):
+                noise = out.noise[:, lay.column(var, p)] * scale
+                ok = np.isfinite(noise)
+                self._column(f"noise/{var}/probe{p}", t[ok], noise[ok])
+        for i, axis in enumerate(("x", "y", "z")):
+            ok = np.isfinite(out.bias[:, i])
+            self._column(f"bias/accel/{axis}", t[ok], out.bias[ok, i])
+            ok = np.isfinite(out.bias[:, 3 + i])
+            self._column(f"bias/gyro/{'pqr'[i]}", t[ok], out.bias[ok, 3 + i] * deg)
 
     def _column(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
         if len(t):

@@ -1,0 +1,708 @@
+"""The probe monitor every model shares: windowed MSE, self-calibrated noise, health, silence, fusion.
+
+Written once and called by the five-state kernel (:mod:`adsmon.core.kernel`), the pitot-only wind
+kernel (:mod:`adsmon.core.wind`) and the readable reference (:mod:`adsmon.core.reference`). A model
+hands it, per variable and step, each probe's innovation against its prediction and the predicted
+output variance ``H P H'``; the monitor does the rest (eqs. 27-30 of the paper, and what the real world
+needs beyond them):
+
+- **Noise from the data.** With two or more probes the pairwise differences cancel the true value,
+  gusts and manoeuvres: ``var(z_i - z_j) = s_i^2 + s_j^2``, solved per probe (three or more probes:
+  the median over the pairs of the others, so one faulty probe does not spoil the rest). A single
+  probe learns from its own innovations. Pairs with an isolated probe are frozen; after the first
+  window the updates are clipped at 4 sigma, so a probe whose noise grows is caught before its
+  estimate follows it. The configured sigma is the prior and the floor.
+- **Model mismatch, not isolation.** When every healthy probe of a variable exceeds its threshold
+  while they agree with each other (their pairwise spread is what their noise explains), the model
+  is the first suspect (its noise, an IMU bias, a gust): a ``model_mismatch`` event, the variable's
+  state re-initialised from the probes and its process noise raised, no probe isolated. The last
+  healthy probe of a redundant variable is never isolated on the model's word alone either. A
+  mismatch that comes back within ``COMMON_MODE_WINDOW_S`` with the same sign is an error no motion
+  explains: every probe is isolated with ``detail: common_mode``.
+- **Process noise from the innovations.** The consolidated innovation's mean square over the
+  expected ``H P H' + R`` raises or lowers a gain on the variable's process noise (innovation
+  covariance matching), only while the probes agree with each other (a fault is differential and
+  must not teach the filter to follow it).
+- **Never a drifting output.** While no probe of a variable is healthy, the output is the median of
+  its readings (flagged in ``StepOutputs.median``), not the model coasting.
+
+Everything works on preallocated arrays (the compiled kernels' convention); the state lives in
+:class:`MonitorState`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Event codes (the order of adsmon.core.types.EVENT_KINDS).
+EV_ISOLATED = 0
+EV_READMITTED = 1
+EV_VARIABLE_LOST = 2
+EV_VARIABLE_RESTORED = 3
+EV_DATA_GAP = 4
+EV_REJECTED_INPUT = 5
+EV_FILTER_RESET = 6
+EV_MODEL_MISMATCH = 7
+EV_MODEL_RESTORED = 8
+EV_MONITORING_STARTED = 9
+EV_MONITORING_STOPPED = 10
+
+#: Event ``detail`` codes and their text.
+DETAILS = (
+    "",
+    "silent",
+    "common_mode",
+    "the probes agree with each other, not with the model",
+    "the last healthy probe disagrees with the model",
+    "airborne",
+    "airspeed below the minimum",
+    "on the ground (landed state)",
+    "ground speed below the minimum",
+)
+D_NONE = 0
+D_SILENT = 1
+D_COMMON_MODE = 2
+D_PROBES_AGREE = 3
+D_LAST_PROBE = 4
+D_AIRBORNE = 5
+D_SLOW = 6
+D_LANDED = 7
+D_GROUND_SLOW = 8
+
+# Counters (adsmon.core.engine.COUNT_NAMES).
+C_REJECTED_IMU = 0
+C_REJECTED_AIR = 1
+C_REJECTED_ATTITUDE = 2
+C_GAPS = 3
+C_RESETS = 4
+C_UNINITIALISED = 5
+C_AIR_USED = 6
+C_ATTITUDE_USED = 7
+C_AIR_NO_VELOCITY = 8
+C_NOT_MONITORED = 9
+N_COUNTS = 10
+
+#: Fusion weights use max(MSE, MSE_FLOOR_RATIO * R): a noise-free probe does not get an infinite weight.
+MSE_FLOOR_RATIO = 1e-9
+#: At most one rejected_input event per this many seconds (the counters hold every rejection).
+REJECT_EVENT_SPACING_S = 1.0
+#: A probe is silent after max(silent_after_s, SILENT_INTERVALS x its usual interval) without a reading.
+SILENT_INTERVALS = 5.0
+#: Pair statistics learn as a running mean up to this many samples, then as an average over as many.
+NOISE_SAMPLES = 500
+#: After the first window, one pair difference moves the noise estimate by at most this many sigma.
+NOISE_CLIP_SIGMA = 4.0
+#: The probes of a variable agree while their mean normalised pairwise spread is below this.
+AGREE_SPREAD = 3.0
+#: Smoothing of the spread and of the innovation ratio, per air-data sample.
+SPREAD_GAIN = 0.05
+RATIO_GAIN = 0.02
+#: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
+Q_ADAPT_EXPONENT = 0.05
+Q_GAIN_MAX = 1e6
+#: A second mismatch of the same sign this soon after the first is a common-mode fault.
+COMMON_MODE_WINDOW_S = 15.0
+#: A mismatch raises the process-noise gain by this factor.
+MISMATCH_Q_BOOST = 10.0
+
+
+@njit(cache=True)
+def event(evb, t, kind, var, probe_col, mse, thr, detail):
+    """Append an event to the buffers ``evb`` = (t, kind, variable, probe column, MSE, threshold,
+    detail code, count)."""
+    ev_t, ev_kind, ev_var, ev_probe, ev_mse, ev_thr, ev_detail, ev_n = evb
+    i = ev_n[0]
+    ev_t[i] = t
+    ev_kind[i] = kind
+    ev_var[i] = var
+    ev_probe[i] = probe_col
+    ev_mse[i] = mse
+    ev_thr[i] = thr
+    ev_detail[i] = detail
+    ev_n[0] = i + 1
+
+
+@njit(cache=True)
+def note_fresh(last_fresh, j, t):
+    """Probe j read at ``t``: ``last_fresh[j] = [t, mean interval]`` (an exponential average)."""
+    prev = last_fresh[j, 0]
+    if math.isfinite(prev):
+        d = t - prev
+        interval = last_fresh[j, 1]
+        last_fresh[j, 1] = d if math.isnan(interval) else 0.9 * interval + 0.1 * d
+    last_fresh[j, 0] = t
+
+
+@njit(cache=True)
+def is_silent(last_fresh, j, t, silent_s):
+    """No reading of probe j for ``silent_s`` or five of its usual intervals, whichever is longer
+    (a 1 Hz airspeed topic is not silent after a second); five times ``silent_s`` while its rate
+    is not known yet (one reading so far)."""
+    interval = last_fresh[j, 1]
+    if interval != interval:
+        limit = SILENT_INTERVALS * silent_s
+    else:
+        limit = max(silent_s, SILENT_INTERVALS * interval)
+    return t - last_fresh[j, 0] > limit
+
+
+@njit(cache=True)
+def take_air_and_attitude(k, t, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, last_z, counts):
+    """The readings of step ``k``: ``valid[j]`` for each fresh, finite probe (noted fresh, kept in
+    ``last_z``), the attitude taken into ``last_att`` if fresh and finite; non-finite ones counted
+    as rejected. Returns ``(n_valid, att_ok, rejected)``."""
+    rejected = False
+    n_valid = 0
+    for j in range(valid.shape[0]):
+        valid[j] = False
+        if z_fresh[k, j]:
+            if math.isfinite(z[k, j]):
+                valid[j] = True
+                n_valid += 1
+                last_z[j] = z[k, j]
+                note_fresh(last_fresh, j, t)
+            else:
+                counts[C_REJECTED_AIR] += 1
+                rejected = True
+    att_ok = False
+    if att_fresh[k]:
+        if math.isfinite(att[k, 0]) and math.isfinite(att[k, 1]):
+            att_ok = True
+            last_att[0] = att[k, 0]
+            last_att[1] = att[k, 1]
+            counts[C_ATTITUDE_USED] += 1
+        else:
+            counts[C_REJECTED_ATTITUDE] += 1
+            rejected = True
+    return n_valid, att_ok, rejected
+
+
+@njit(cache=True)
+def note_rejected(t, scal, evb):
+    """A ``rejected_input`` event, at most one per ``REJECT_EVENT_SPACING_S`` (``scal[2]``: the last)."""
+    if not (t - scal[2] < REJECT_EVENT_SPACING_S):
+        event(evb, t, EV_REJECTED_INPUT, -1, 0, np.nan, np.nan, D_NONE)
+        scal[2] = t
+
+
+@njit(cache=True)
+def reset_window(mon, j):
+    """Empty probe j's MSE window (a decision then needs a full window of new readings)."""
+    ring_pos, ring_cnt, ring_sum, ring_pushes, below_since = mon[1], mon[2], mon[3], mon[4], mon[6]
+    ring_cnt[j] = 0
+    ring_pos[j] = 0
+    ring_sum[j] = 0.0
+    ring_pushes[j] = 0
+    below_since[j] = np.nan
+
+
+@njit(cache=True)
+def restart_windows(mon, t):
+    """After a data gap or a new monitored phase: every window empty, silence counted from ``t``."""
+    last_fresh = mon[8]
+    for j in range(mon[2].shape[0]):
+        reset_window(mon, j)
+        if math.isfinite(last_fresh[j, 0]):
+            last_fresh[j, 0] = t
+
+
+@njit(cache=True)
+def restart_calibration(mon):
+    """Forget the pair statistics and single-probe noise (a new monitored phase: on the ground the
+    probes' noise is not the noise in flight)."""
+    pair_n, e2_n = mon[12], mon[11]
+    pair_n[:, :] = 0
+    e2_n[:] = 0
+
+
+@njit(cache=True)
+def push(mon, window, j, value):
+    """Add one squared innovation to probe j's window, O(1); exact re-sum once per window length."""
+    ring, ring_pos, ring_cnt, ring_sum, ring_pushes = mon[0], mon[1], mon[2], mon[3], mon[4]
+    w = window[j]
+    pos = ring_pos[j]
+    if ring_cnt[j] < w:
+        ring_cnt[j] += 1
+        ring_sum[j] += value
+    else:
+        ring_sum[j] += value - ring[j, pos]
+    ring[j, pos] = value
+    ring_pos[j] = (pos + 1) % w
+    ring_pushes[j] += 1
+    if ring_pushes[j] >= w:
+        # Subtracting old values drifts; re-adding the window bounds the error.
+        s = 0.0
+        for i in range(ring_cnt[j]):
+            s += ring[j, i]
+        ring_sum[j] = s
+        ring_pushes[j] = 0
+    if ring_sum[j] < 0.0:
+        ring_sum[j] = 0.0
+
+
+@njit(cache=True)
+def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresis, hold_s):
+    """Isolation / re-admission decision for one probe (eq. 29 against T, with hysteresis).
+
+    Returns ``(isolated, below_since, event)`` with event -1 (none), ``EV_ISOLATED`` or
+    ``EV_READMITTED``. Decisions are made only on a full window.
+    """
+    if not window_full:
+        return isolated, below_since, -1
+    if not isolated:
+        if mse > threshold:
+            return True, np.nan, EV_ISOLATED
+        return False, np.nan, -1
+    if mse < hysteresis * threshold:
+        if math.isnan(below_since):
+            below_since = t
+        if t - below_since >= hold_s:
+            return False, np.nan, EV_READMITTED
+        return True, below_since, -1
+    return True, np.nan, -1
+
+
+@njit(cache=True)
+def update_lost(var_of_probe, n_per_var, mon, t, evb):
+    """``variable_lost`` when every probe of a variable is out, ``variable_restored`` when one is back."""
+    isolated, lost = mon[5], mon[15]
+    for v in range(3):
+        if n_per_var[v] == 0:
+            continue
+        all_out = True
+        for j in range(var_of_probe.shape[0]):
+            if var_of_probe[j] == v and not isolated[j]:
+                all_out = False
+        if all_out != lost[v]:
+            lost[v] = all_out
+            kind = EV_VARIABLE_LOST if all_out else EV_VARIABLE_RESTORED
+            event(evb, t, kind, v, -1, np.nan, np.nan, D_NONE)
+
+
+@njit(cache=True)
+def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
+    """Pair statistics of variable v's probes read together this step; returns the normalised spread
+    (mean over healthy pairs of the squared deviation from the pair's usual offset over the sum of
+    the two noise variances; NaN when no healthy pair was read)."""
+    isolated, pair_n, pair_m, pair_v = mon[5], mon[12], mon[13], mon[14]
+    n = var_of_probe.shape[0]
+    spread, n_spread = 0.0, 0
+    for i in range(n):
+        if var_of_probe[i] != v or not valid[i] or isolated[i]:
+            continue
+        for j in range(i + 1, n):
+            if var_of_probe[j] != v or not valid[j] or isolated[j]:
+                continue
+            d = z_k[i] - z_k[j]
+            c = pair_n[i, j]
+            if c == 0:
+                pair_m[i, j] = d
+                pair_v[i, j] = 0.0
+                pair_n[i, j] = 1
+                continue
+            dev = d - pair_m[i, j]
+            scale = r_eff[i] + r_eff[j]
+            spread += dev * dev / scale
+            n_spread += 1
+            c += 1
+            pair_n[i, j] = c
+            if c <= window[i]:
+                a = 1.0 / c
+            else:
+                a = 1.0 / min(c, NOISE_SAMPLES)
+                limit = NOISE_CLIP_SIGMA * math.sqrt(max(pair_v[i, j], scale * 1e-4))
+                if dev > limit:
+                    dev = limit
+                elif dev < -limit:
+                    dev = -limit
+            incr = a * dev
+            pair_m[i, j] += incr
+            pair_v[i, j] = (1.0 - a) * (pair_v[i, j] + dev * incr)
+    return spread / n_spread if n_spread > 0 else np.nan
+
+
+@njit(cache=True)
+def _pair_var(pair_n, pair_v, i, j):
+    """Variance of z_i - z_j (NaN while fewer than 2 samples)."""
+    a, b = (i, j) if i < j else (j, i)
+    return pair_v[a, b] if pair_n[a, b] >= 2 else np.nan
+
+
+@njit(cache=True)
+def _noise_estimate(v, j, n_v, var_of_probe, mon, scratch):
+    """Probe j's noise variance from the pair statistics (NaN while not known)."""
+    pair_n, pair_v = mon[12], mon[14]
+    n = var_of_probe.shape[0]
+    if n_v == 2:
+        for i in range(n):
+            if i != j and var_of_probe[i] == v:
+                return 0.5 * _pair_var(pair_n, pair_v, i, j)
+        return np.nan
+    m = 0
+    for a in range(n):
+        if a == j or var_of_probe[a] != v:
+            continue
+        for b in range(a + 1, n):
+            if b == j or var_of_probe[b] != v:
+                continue
+            s = 0.5 * (_pair_var(pair_n, pair_v, j, a) + _pair_var(pair_n, pair_v, j, b) - pair_v[a, b])
+            if pair_n[a, b] >= 2 and math.isfinite(s):
+                scratch[m] = s
+                m += 1
+    if m == 0:
+        return np.nan
+    return median(scratch, m)
+
+
+@njit(cache=True)
+def median(values, n):
+    """Median of ``values[:n]``, sorted in place (insertion sort: a handful of probes, no allocation)."""
+    s = values
+    for i in range(1, n):
+        key = s[i]
+        j = i - 1
+        while j >= 0 and s[j] > key:
+            s[j + 1] = s[j]
+            j -= 1
+        s[j + 1] = key
+    if n % 2 == 1:
+        return s[n // 2]
+    return 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
+@njit(cache=True)
+def monitor_variable(
+    v, k, tk, z_k, valid, pred, pvar, var_of_probe, n_per_var, prm, mon, outs, evb, adaptive, decide, scratch
+):
+    """Monitor variable ``v``'s probes at step ``k`` and form its consolidated measurement.
+
+    Parameters
+    ----------
+    v : int
+        0 tas, 1 alpha, 2 beta.
+    z_k : ndarray, shape (n_probes,)
+        This step's readings (read only where ``valid``).
+    pred, pvar : float
+        The model's predicted output and its variance ``H P H'`` (plus any error of the model's own
+        inputs, e.g. the wind model's ground velocity).
+    prm : tuple
+        ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s)``, per probe but the last.
+    mon, outs, evb : tuple
+        :class:`MonitorState` arrays, output rows (see :func:`output_views`), event buffers.
+    adaptive : bool
+        False: the plain EKF (every valid probe fused with equal weight, nothing judged).
+    decide : bool
+        False while the filter settles after monitoring starts (biases and noise still being
+        learnt): everything is computed, nothing is judged.
+
+    Returns
+    -------
+    innovation, variance : float
+        The consolidated measurement minus ``pred`` and its noise variance, for the model's update
+        (NaN: no update this step).
+    reinit : bool
+        A model mismatch: the model should restart this variable's state from ``consolidated``.
+    consolidated : float
+        Mean of the healthy probes read this step (NaN if none).
+    """
+    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s = prm
+    isolated, below_since = mon[5], mon[6]
+    last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
+    mism, mism_t, mism_sign, spread_v, ratio_v, q_gain = mon[16], mon[17], mon[18], mon[19], mon[20], mon[21]
+    r_eff = mon[22]
+    o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median = outs
+    ring_cnt, ring_sum = mon[2], mon[3]
+    n = var_of_probe.shape[0]
+    n_v = n_per_var[v]
+
+    # Noise: pairs first (they need this step's readings), then each probe's estimate.
+    spread = _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff)
+    if math.isfinite(spread):
+        spread_v[v] += SPREAD_GAIN * (spread - spread_v[v]) if math.isfinite(spread_v[v]) else spread
+    for j in range(n):
+        if var_of_probe[j] != v:
+            continue
+        est = noise_var[j]
+        if n_v >= 2:
+            s = _noise_estimate(v, j, n_v, var_of_probe, mon, scratch)
+            if math.isfinite(s):
+                est = max(s, 0.0)
+        elif valid[j] and not isolated[j] and not mism[v]:
+            e = z_k[j] - pred
+            c = e2_n[j] + 1
+            e2_n[j] = c
+            a = 1.0 / min(c, NOISE_SAMPLES)
+            e2_single[j] += a * (e * e - pvar - e2_single[j]) if c > 1 else e * e - pvar - e2_single[j]
+            if c >= window[j]:
+                est = max(e2_single[j], 0.0)
+        noise_var[j] = est
+        r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
+        o_noise[j] = math.sqrt(est) if math.isfinite(est) else np.nan
+
+    # Windowed MSE and thresholds (eqs. 27-29).
+    n_healthy, n_full, n_exceed = 0, 0, 0
+    for j in range(n):
+        if var_of_probe[j] != v:
+            continue
+        thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
+        o_thr[j] = thr
+        if valid[j]:
+            e = z_k[j] - pred
+            o_innov[j] = e
+            push(mon, window, j, e * e)
+        mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+        o_mse[j] = mse
+        if not isolated[j]:
+            n_healthy += 1
+            if valid[j] and ring_cnt[j] >= window[j]:
+                n_full += 1
+                if mse > thr:
+                    n_exceed += 1
+
+    reinit = False
+    if adaptive and decide:
+        agree = n_v >= 2 and (not math.isfinite(spread_v[v]) or spread_v[v] < AGREE_SPREAD)
+        model_suspect = n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and (agree or n_healthy == 1)
+        if model_suspect:
+            # Consolidated innovation's sign: the direction in which the model is off.
+            s_e, n_e = 0.0, 0
+            for j in range(n):
+                if var_of_probe[j] == v and valid[j] and not isolated[j]:
+                    s_e += z_k[j] - pred
+                    n_e += 1
+            sign = 1.0 if s_e >= 0.0 else -1.0
+            if mism_t[v] == mism_t[v] and tk - mism_t[v] < COMMON_MODE_WINDOW_S and sign == mism_sign[v]:
+                for j in range(n):
+                    if var_of_probe[j] == v and not isolated[j]:
+                        isolated[j] = True
+                        below_since[j] = np.nan
+                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
+                mism_t[v] = np.nan
+            else:
+                detail = D_LAST_PROBE if n_healthy == 1 else D_PROBES_AGREE
+                if not mism[v]:
+                    event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, detail)
+                mism[v] = True
+                mism_t[v] = tk
+                mism_sign[v] = sign
+                q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
+                reinit = True
+                for j in range(n):
+                    if var_of_probe[j] == v:
+                        reset_window(mon, j)
+        else:
+            keep = -1
+            if n_exceed > 0 and n_exceed == n_healthy and n_v >= 2:
+                # Every healthy probe off the model while they disagree: keep the closest.
+                best = np.inf
+                for j in range(n):
+                    if var_of_probe[j] == v and not isolated[j] and valid[j] and o_thr[j] > 0.0:
+                        ratio = o_mse[j] / o_thr[j]
+                        if ratio < best:
+                            best, keep = ratio, j
+            for j in range(n):
+                if var_of_probe[j] != v or j == keep:
+                    continue
+                if valid[j]:
+                    iso, bs, ev = next_health(
+                        isolated[j],
+                        below_since[j],
+                        o_mse[j],
+                        o_thr[j],
+                        ring_cnt[j] >= window[j],
+                        tk,
+                        hysteresis[j],
+                        hold_s[j],
+                    )
+                    isolated[j] = iso
+                    below_since[j] = bs
+                    if ev >= 0:
+                        event(evb, tk, ev, v, j, o_mse[j], o_thr[j], D_NONE)
+                elif not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
+                    # A silent probe (dropout) is out; re-admission needs a full window of new readings.
+                    isolated[j] = True
+                    reset_window(mon, j)
+                    event(evb, tk, EV_ISOLATED, v, j, np.nan, o_thr[j], D_SILENT)
+            if mism[v] and n_exceed == 0 and n_full == n_healthy and n_full > 0:
+                all_low = True
+                for j in range(n):
+                    if var_of_probe[j] == v and not isolated[j] and o_mse[j] >= hysteresis[j] * o_thr[j]:
+                        all_low = False
+                if all_low:
+                    mism[v] = False
+                    event(evb, tk, EV_MODEL_RESTORED, v, -1, np.nan, np.nan, D_NONE)
+
+    # Fusion (eq. 30) over the healthy probes; the median of all readings when none is healthy.
+    sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
+    for j in range(n):
+        if var_of_probe[j] != v or not valid[j]:
+            continue
+        scratch[n_read] = z_k[j]
+        n_read += 1
+        if adaptive and isolated[j]:
+            continue
+        if adaptive:
+            basis = o_mse[j] if ring_cnt[j] > 0 else pvar + r_eff[j]
+            w = 1.0 / max(basis, MSE_FLOOR_RATIO * r_eff[j])
+        else:
+            w = 1.0
+        o_weight[j] = w
+        sw += w
+        swe += w * (z_k[j] - pred)
+        sw2r += w * w * r_eff[j]
+        s_ok += z_k[j]
+        n_ok += 1
+    innovation, variance, consolidated = np.nan, np.nan, np.nan
+    if sw > 0.0:
+        for j in range(n):
+            if var_of_probe[j] == v and valid[j] and not (adaptive and isolated[j]):
+                o_weight[j] /= sw
+        innovation = swe / sw
+        variance = sw2r / (sw * sw)
+        consolidated = s_ok / n_ok
+        o_fused[v] = pred + innovation
+        if adaptive and not reinit:
+            # Innovation covariance matching, only while the probes agree (a fault is differential).
+            expected = pvar + variance
+            r = innovation * innovation / expected if expected > 0.0 else 1.0
+            ratio_v[v] += RATIO_GAIN * (r - ratio_v[v])
+            if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < AGREE_SPREAD):
+                g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
+                q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
+    elif n_read > 0:
+        o_fused[v] = median(scratch, n_read)
+        o_median[v] = True
+    return innovation, variance, reinit, consolidated
+
+
+@njit(cache=True)
+def update_phase(t, ok, reason, scal_phase, hold_s, evb):
+    """Monitored-phase switch with a hold: ``scal_phase = [monitoring, t_condition_changed,
+    t_monitoring_started]``.
+
+    ``ok`` says whether this step's conditions allow monitoring; ``reason`` the detail code when not.
+    Returns +1 when monitoring starts this step, -1 when it stops, 0 otherwise.
+    """
+    monitoring = scal_phase[0] == 1.0
+    if ok == monitoring:
+        scal_phase[1] = np.nan
+        return 0
+    if scal_phase[1] != scal_phase[1]:
+        scal_phase[1] = t
+    if t - scal_phase[1] < hold_s:
+        return 0
+    scal_phase[1] = np.nan
+    if ok:
+        scal_phase[0] = 1.0
+        scal_phase[2] = t
+        event(evb, t, EV_MONITORING_STARTED, -1, 0, np.nan, np.nan, D_AIRBORNE)
+        return 1
+    scal_phase[0] = 0.0
+    event(evb, t, EV_MONITORING_STOPPED, -1, 0, np.nan, np.nan, reason)
+    return -1
+
+
+@njit(cache=True)
+def settled(t, scal_phase, settle_s):
+    """True once monitoring has run ``settle_s`` since it started: decisions may be taken."""
+    return scal_phase[0] == 1.0 and t - scal_phase[2] >= settle_s
+
+
+@njit(cache=True)
+def imu_noise(u, u_prev, est, count):
+    """Per-axis IMU white-noise variance from successive differences, ``var(u_k - u_k-1) / 2``.
+
+    An upper bound (real motion between samples counts too, vibration is noise to the model);
+    ``est`` (6,) and ``count`` (1,) are updated in place.
+    """
+    c = count[0] + 1
+    count[0] = c
+    a = 1.0 / min(c, 2000)
+    for i in range(6):
+        d = u[i] - u_prev[i]
+        est[i] += a * (0.5 * d * d - est[i])
+
+
+class MonitorState:
+    """What the monitor keeps between calls, for any model's kernel.
+
+    ``arrays`` is the tuple the compiled code takes, in this order: the MSE rings (0 values (n, w),
+    1 position, 2 count, 3 running sum, 4 pushes since the exact re-sum), 5 ``isolated``,
+    6 ``below_since``, 7 ``last_z``, 8 ``last_fresh`` (n, 2: last reading's time, mean interval),
+    9 noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count,
+    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 time and
+    18 sign of the last mismatch, 19 spread, 20 innovation ratio, 21 process-noise gain; 22 the
+    effective R per probe; 23 the latest attitude (2,).
+    """
+
+    def __init__(self, n_probes: int, window_max: int) -> None:
+        n = n_probes
+        self.counts = np.zeros(N_COUNTS, dtype=np.int64)
+        self.arrays = (
+            np.zeros((n, window_max)),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.bool_),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+            np.full((n, 2), np.nan),
+            np.full(n, np.nan),
+            np.zeros(n),
+            np.zeros(n, dtype=np.int64),
+            np.zeros((n, n), dtype=np.int64),
+            np.zeros((n, n)),
+            np.zeros((n, n)),
+            np.zeros(3, dtype=np.bool_),
+            np.zeros(3, dtype=np.bool_),
+            np.full(3, np.nan),
+            np.zeros(3),
+            np.full(3, np.nan),
+            np.ones(3),
+            np.ones(3),
+            np.zeros(n),
+            np.full(2, np.nan),
+        )
+        self.buffers = event_buffers()
+
+    @property
+    def isolated(self) -> np.ndarray:
+        return self.arrays[5]
+
+    @property
+    def noise_sigma(self) -> np.ndarray:
+        """Each probe's estimated noise standard deviation (NaN while not known)."""
+        return np.sqrt(self.arrays[9])
+
+    def count_dict(self) -> dict[str, int]:
+        """Samples used and rejected so far, by :data:`adsmon.core.engine.COUNT_NAMES`."""
+        from .engine import COUNT_NAMES
+
+        return {name: int(c) for name, c in zip(COUNT_NAMES, self.counts)}
+
+    @property
+    def q_gain(self) -> np.ndarray:
+        """Process-noise gain per variable (1: as configured)."""
+        return self.arrays[21]
+
+
+#: Capacity of the event buffers (a kernel stops early and is called again when they fill).
+EVENT_BUFFER = 4096
+
+
+def event_buffers(capacity: int = EVENT_BUFFER) -> tuple:
+    """The kernels' event buffers: t, kind, variable, probe column, MSE, threshold, detail, count."""
+    return (
+        np.empty(capacity),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity, dtype=np.int64),
+        np.empty(capacity),
+        np.empty(capacity),
+        np.empty(capacity, dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+    )
