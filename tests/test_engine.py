@@ -22,6 +22,11 @@ def kinds(events, kind):
     return [(e.variable, e.probe) for e in events if e.kind == kind]
 
 
+def alarms(events):
+    """Every event but the start of the monitored phase."""
+    return [e for e in events if e.kind != "monitoring_started"]
+
+
 def runaway(t, t_start, rate, hold):
     """Ramp from 0 at t_start with `rate` (SI/s) up to `hold`, then constant."""
     return np.clip((t - t_start) * rate, 0.0, hold)
@@ -31,11 +36,11 @@ def test_noise_free_run_has_vanishing_innovations():
     quiet = SensorNoise(accel=0, gyro=0, tas=0, angle=0, attitude=0)
     batch, x_true = flight_batch(pitch_manoeuvre(), 60.0, noise=quiet)
     out = FdiEngine(LAYOUT).run(batch)
-    assert not out.events
+    assert not alarms(out.events)
     # Only the discretisation error is left: under 1/1000 of the probes' noise sigma.
     assert np.nanmax(np.abs(out.innovation[:, :3])) < 1e-3 * 0.1  # m/s
     assert np.nanmax(np.abs(out.innovation[:, 3:])) < 1e-3 * np.radians(0.1)  # rad
-    assert np.max(np.abs(out.state - x_true)) < 1e-4
+    assert np.nanmax(np.abs(out.state - x_true)) < 1e-4
 
 
 @pytest.mark.parametrize("manoeuvre", [pitch_manoeuvre(), coordinated_turn()], ids=["pitch", "turn"])
@@ -68,14 +73,14 @@ def test_fig3_plain_ekf_lies_between_the_probes():
     after = batch.t > 25.0
     offset = (out.state[after, 1] - x_true[after, 1]) / fault[after]
     assert 0.4 < offset.mean() < 0.9  # pulled about 2/3 of the way to the faulty pair
-    assert not out.events
+    assert not alarms(out.events)
 
 
 def test_fig3_adaptive_ekf_isolates_the_faulty_pair_and_follows_probe_3():
     batch, x_true, _ = fig3_batch()
     out = FdiEngine(LAYOUT).run(batch)
     assert sorted(kinds(out.events, "isolated")) == [("alpha", 1), ("alpha", 2)]
-    first = min(e.t for e in out.events)
+    first = min(e.t for e in out.events if e.kind == "isolated")
     assert 20.0 < first < 21.0
     after = batch.t > 22.0
     assert np.max(np.abs(out.state[after, 1] - x_true[after, 1])) < np.radians(0.1)
@@ -180,10 +185,12 @@ def test_non_finite_inputs_are_rejected_and_counted_not_propagated():
     batch.attitude[1800, 1] = -np.inf
     engine = FdiEngine(LAYOUT)
     out = engine.run(batch)
-    assert np.all(np.isfinite(out.state[1:]))
+    started = [e.t for e in out.events if e.kind == "monitoring_started"]
+    assert started == [pytest.approx(1.0)]  # airborne, after the phase's 1 s hold
+    assert np.all(np.isfinite(out.state[batch.t >= started[0]]))
     c = engine.counts
     assert (c["rejected_imu"], c["rejected_air"], c["rejected_attitude"]) == (2, 1, 1)
-    assert c["air_used"] == len(batch) * LAYOUT.n_probes - 1
+    assert c["air_used"] + c["air_not_monitored"] == len(batch) * LAYOUT.n_probes - 1
     assert len([e for e in out.events if e.kind == "rejected_input"]) == 2  # at most one a second
 
 
@@ -218,7 +225,7 @@ def test_chunked_runs_equal_one_run():
     engine = FdiEngine(LAYOUT)
     parts = [engine.run(batch.slice(a, min(a + 777, len(batch)))) for a in range(0, len(batch), 777)]
     np.testing.assert_array_equal(np.concatenate([p.state for p in parts]), whole.state)
-    assert [e for p in parts for e in p.events] == whole.events
+    assert [e.as_dict() for p in parts for e in p.events] == [e.as_dict() for e in whole.events]
 
 
 @settings(max_examples=40, deadline=None)

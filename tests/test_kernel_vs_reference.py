@@ -23,7 +23,7 @@ def faulty_batch():
     ramp = np.clip((t - 8.0) * 0.05, 0, 0.1) * (t < 16.0)
     batch.probes[:, a1] += ramp
     batch.probes[:, a2] += ramp
-    batch.probes[(t > 5) & (t < 9), LAYOUT.column("tas", 3)] += 2.0
+    batch.probes[(t > 12) & (t < 16), LAYOUT.column("tas", 3)] += 2.0
     batch.probes[1200, 0] = np.nan
     batch.probes_fresh[(t > 12) & (t < 15), LAYOUT.column("beta", 2)] = False  # a dropout
     return batch

@@ -68,7 +68,9 @@ def test_fault_free_turn_no_isolation_and_the_wind_is_found(flight):
     batch = pitot_batch(flight)
     out = engine.run(batch)
     assert not [e for e in out.events if e.kind == "isolated"]
-    assert engine.counts["air_used"] == batch.probes_fresh.sum()  # every reading had a ground velocity
+    counts = engine.counts  # every reading had a ground velocity: used, or before the phase's 1 s hold
+    assert counts["air_used"] + counts["air_not_monitored"] == batch.probes_fresh.sum()
+    assert counts["air_not_monitored"] < 0.05 * batch.probes_fresh.sum()
     assert engine.counts["air_without_ground_velocity"] == 0
     assert np.hypot(*(engine.wind - WIND)) < 1.0  # the turn makes both components observable
     late = flight.t > 30.0
@@ -91,15 +93,17 @@ def test_a_biased_pitot_is_isolated_and_the_others_carry_on(flight):
     assert np.sqrt(np.mean((fused[ok] - flight.state[after, 0][ok]) ** 2)) < 0.3
 
 
-def test_a_sudden_common_mode_error_is_caught(flight):
-    """Every pitot 8 m/s low from 15 s (iced together): more than the wind can change, at once."""
+def test_a_sudden_common_step_is_a_model_mismatch_not_three_isolations(flight):
+    """Every pitot 8 m/s low from 15 s: at that instant the same as a gust front. The probes agree
+    with each other, so the model is suspected first (DESIGN.md), not every probe."""
 
     def low(t):
         return np.where(t[:, None] >= 15.0, -8.0, 0.0) * np.ones((1, 3))
 
     out = WindEkf(LAYOUT).run(pitot_batch(flight, seed=3, offsets=low))
-    lost = [e.t for e in out.events if e.kind == "variable_lost"]
-    assert lost and 15.0 <= lost[0] < 16.0
+    mismatch = [e for e in out.events if e.kind == "model_mismatch"]
+    assert mismatch and 15.0 <= mismatch[0].t < 16.0 and mismatch[0].variable == "tas"
+    assert not [e for e in out.events if e.kind == "isolated" and e.detail != "common_mode"]
 
 
 def test_plain_baseline_never_isolates(flight):
@@ -109,7 +113,7 @@ def test_plain_baseline_never_isolates(flight):
         return off
 
     out = PlainWindEkf(LAYOUT).run(pitot_batch(flight, offsets=bias))
-    assert not out.events
+    assert [e.kind for e in out.events] == ["monitoring_started"]
 
 
 def test_the_model_is_chosen_from_what_the_source_carries():

@@ -110,6 +110,9 @@ class Assembly:
     unused_channels: list[str] = field(default_factory=list)
     plan: AssemblyPlan | None = None
     velocity_label: str | None = None
+    min_airspeed_m_s: float | None = None
+    min_airspeed_label: str | None = None
+    not_probes: dict[str, str] = field(default_factory=dict)
 
 
 def isa_troposphere(altitude_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

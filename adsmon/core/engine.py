@@ -34,7 +34,7 @@ COUNT_NAMES = (
     "air_used",
     "attitude_used",
     "air_without_ground_velocity",
-    "steps_not_monitored",
+    "air_not_monitored",
 )
 #: ``detail`` of an isolation for silence (no reading for ``silent_after_s``): a dropout.
 SILENT_DETAIL = monitor.DETAILS[monitor.D_SILENT]

@@ -512,6 +512,7 @@ def run_steps(
                     u_prev[i] = uk[i]
             else:
                 counts[C_UNINITIALISED] += 1
+                counts[C_NOT_MONITORED] += n_valid
                 continue
 
         # Flight phase: monitored only while airborne (the source's landed state, if any, and the
@@ -520,6 +521,7 @@ def run_steps(
         ok = not landed[k] and v_cons >= min_airspeed
         change = mon_.update_phase(tk, ok, D_LANDED if landed[k] else D_SLOW, phase, phase_hold_s, evb)
         if change == 1:
+            counts[C_AIR_USED] += n_valid
             reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, True, scratch)
             mon_.restart_windows(mon, tk)
             mon_.restart_calibration(mon)
@@ -529,7 +531,7 @@ def run_steps(
             _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
             continue
         if phase[0] != 1.0:
-            counts[C_NOT_MONITORED] += 1
+            counts[C_NOT_MONITORED] += n_valid
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]

@@ -16,7 +16,9 @@ needs beyond them):
   while they agree with each other (their pairwise spread is what their noise explains), the model
   is the first suspect (its noise, an IMU bias, a gust): a ``model_mismatch`` event, the variable's
   state re-initialised from the probes and its process noise raised, no probe isolated. The last
-  healthy probe of a redundant variable is never isolated on the model's word alone either. A
+  healthy probe of a redundant variable is never isolated on the model's word alone either (the
+  others were found faulty against it); probes that disagree with each other and with the model
+  are isolated as in the paper. A
   mismatch that comes back within ``COMMON_MODE_WINDOW_S`` with the same sign is an error no motion
   explains: every probe is isolated with ``detail: common_mode``.
 - **Process noise from the innovations.** The consolidated innovation's mean square over the
@@ -66,7 +68,6 @@ D_NONE = 0
 D_SILENT = 1
 D_COMMON_MODE = 2
 D_PROBES_AGREE = 3
-D_LAST_PROBE = 4
 D_AIRBORNE = 5
 D_SLOW = 6
 D_LANDED = 7
@@ -95,10 +96,10 @@ SILENT_INTERVALS = 5.0
 NOISE_SAMPLES = 500
 #: After the first window, one pair difference moves the noise estimate by at most this many sigma.
 NOISE_CLIP_SIGMA = 4.0
-#: The probes of a variable agree while their mean normalised pairwise spread is below this.
-AGREE_SPREAD = 3.0
-#: Smoothing of the spread and of the innovation ratio, per air-data sample.
-SPREAD_GAIN = 0.05
+#: Two probes disagree when their windowed normalised squared deviation (about 1 when they agree:
+#: each one's noise explains their difference) exceeds this.
+DISAGREE = 4.0
+#: Smoothing of the innovation ratio, per air-data sample.
 RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
 Q_ADAPT_EXPONENT = 0.05
@@ -284,10 +285,11 @@ def update_lost(var_of_probe, n_per_var, mon, t, evb):
 
 @njit(cache=True)
 def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
-    """Pair statistics of variable v's probes read together this step; returns the normalised spread
-    (mean over healthy pairs of the squared deviation from the pair's usual offset over the sum of
-    the two noise variances; NaN when no healthy pair was read)."""
-    isolated, pair_n, pair_m, pair_v = mon[5], mon[12], mon[13], mon[14]
+    """Pair statistics of variable v's probes read together this step, and each healthy pair's
+    disagreement ``pair_dis``: the squared deviation from the pair's usual offset over the sum of the
+    two noise variances, averaged over a window (about 1 when they agree). Returns the largest
+    disagreement among the healthy pairs read (NaN when none was)."""
+    isolated, pair_n, pair_m, pair_v, pair_dis = mon[5], mon[12], mon[13], mon[14], mon[24]
     n = var_of_probe.shape[0]
     spread, n_spread = 0.0, 0
     for i in range(n):
@@ -301,14 +303,17 @@ def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
             if c == 0:
                 pair_m[i, j] = d
                 pair_v[i, j] = 0.0
+                pair_dis[i, j] = 1.0
                 pair_n[i, j] = 1
                 continue
             dev = d - pair_m[i, j]
             scale = r_eff[i] + r_eff[j]
-            spread += dev * dev / scale
-            n_spread += 1
             c += 1
             pair_n[i, j] = c
+            g = 1.0 / min(c, window[i])
+            pair_dis[i, j] += g * (dev * dev / scale - pair_dis[i, j])
+            spread = max(spread, pair_dis[i, j])
+            n_spread += 1
             if c <= window[i]:
                 a = 1.0 / c
             else:
@@ -414,14 +419,15 @@ def monitor_variable(
     mism, mism_t, mism_sign, spread_v, ratio_v, q_gain = mon[16], mon[17], mon[18], mon[19], mon[20], mon[21]
     r_eff = mon[22]
     o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median = outs
-    ring_cnt, ring_sum = mon[2], mon[3]
+    ring_cnt, ring_sum, pair_n = mon[2], mon[3], mon[12]
+    flag = mon[25]
     n = var_of_probe.shape[0]
     n_v = n_per_var[v]
 
     # Noise: pairs first (they need this step's readings), then each probe's estimate.
     spread = _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff)
     if math.isfinite(spread):
-        spread_v[v] += SPREAD_GAIN * (spread - spread_v[v]) if math.isfinite(spread_v[v]) else spread
+        spread_v[v] = spread
     for j in range(n):
         if var_of_probe[j] != v:
             continue
@@ -464,15 +470,32 @@ def monitor_variable(
 
     reinit = False
     if adaptive and decide:
-        agree = n_v >= 2 and (not math.isfinite(spread_v[v]) or spread_v[v] < AGREE_SPREAD)
-        model_suspect = n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and (agree or n_healthy == 1)
-        if model_suspect:
+        pair_dis = mon[24]
+        # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
+        # has none left to compare with). Every healthy probe off the model while they agree with
+        # each other is a model mismatch.
+        all_agree = n_healthy >= 2
+        for j in range(n):
+            flag[j] = False
+            if var_of_probe[j] != v or isolated[j]:
+                continue
+            partners = 0
+            for i in range(n):
+                if i != j and var_of_probe[i] == v and not isolated[i] and valid[i]:
+                    partners += 1
+                    a, b = (i, j) if i < j else (j, i)
+                    if pair_n[a, b] >= window[j] and pair_dis[a, b] > DISAGREE:
+                        flag[j] = True
+            if partners == 0:
+                flag[j] = True
+            if flag[j]:
+                all_agree = False
+        if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
             # Consolidated innovation's sign: the direction in which the model is off.
-            s_e, n_e = 0.0, 0
+            s_e = 0.0
             for j in range(n):
                 if var_of_probe[j] == v and valid[j] and not isolated[j]:
                     s_e += z_k[j] - pred
-                    n_e += 1
             sign = 1.0 if s_e >= 0.0 else -1.0
             if mism_t[v] == mism_t[v] and tk - mism_t[v] < COMMON_MODE_WINDOW_S and sign == mism_sign[v]:
                 for j in range(n):
@@ -482,9 +505,8 @@ def monitor_variable(
                         event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
                 mism_t[v] = np.nan
             else:
-                detail = D_LAST_PROBE if n_healthy == 1 else D_PROBES_AGREE
                 if not mism[v]:
-                    event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, detail)
+                    event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
                 mism[v] = True
                 mism_t[v] = tk
                 mism_sign[v] = sign
@@ -494,19 +516,12 @@ def monitor_variable(
                     if var_of_probe[j] == v:
                         reset_window(mon, j)
         else:
-            keep = -1
-            if n_exceed > 0 and n_exceed == n_healthy and n_v >= 2:
-                # Every healthy probe off the model while they disagree: keep the closest.
-                best = np.inf
-                for j in range(n):
-                    if var_of_probe[j] == v and not isolated[j] and valid[j] and o_thr[j] > 0.0:
-                        ratio = o_mse[j] / o_thr[j]
-                        if ratio < best:
-                            best, keep = ratio, j
             for j in range(n):
-                if var_of_probe[j] != v or j == keep:
+                if var_of_probe[j] != v:
                     continue
                 if valid[j]:
+                    if not isolated[j] and n_v >= 2 and not flag[j]:
+                        continue  # off the model, but with the others: not this probe's fault
                     iso, bs, ev = next_health(
                         isolated[j],
                         below_since[j],
@@ -569,7 +584,7 @@ def monitor_variable(
             expected = pvar + variance
             r = innovation * innovation / expected if expected > 0.0 else 1.0
             ratio_v[v] += RATIO_GAIN * (r - ratio_v[v])
-            if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < AGREE_SPREAD):
+            if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
                 g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
                 q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
     elif n_read > 0:
@@ -635,7 +650,8 @@ class MonitorState:
     9 noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count,
     mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 time and
     18 sign of the last mismatch, 19 spread, 20 innovation ratio, 21 process-noise gain; 22 the
-    effective R per probe; 23 the latest attitude (2,).
+    effective R per probe; 23 the latest attitude (2,); 24 each pair's windowed disagreement (n, n);
+    25 scratch flags (n,).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -666,6 +682,8 @@ class MonitorState:
             np.ones(3),
             np.zeros(n),
             np.full(2, np.nan),
+            np.zeros((n, n)),
+            np.zeros(n, dtype=np.bool_),
         )
         self.buffers = event_buffers()
 

@@ -221,12 +221,14 @@ class ReferenceEngine:
                     self.u_prev = u.copy()
                 else:
                     counts[monitor.C_UNINITIALISED] += 1
+                    counts[monitor.C_NOT_MONITORED] += n_valid
                     continue
             v_cons = kernel.consolidated(0, last_z, self.var, isolated, self.scratch)
             ok = bool(not landed[k] and v_cons >= self.min_airspeed)
             reason = monitor.D_LANDED if landed[k] else monitor.D_SLOW
             change = monitor.update_phase(tk, ok, reason, self.phase, self.phase_hold_s, evb)
             if change == 1:
+                counts[monitor.C_AIR_USED] += n_valid
                 self._reinitialise(True)
                 monitor.restart_windows(m, tk)
                 monitor.restart_calibration(m)
@@ -234,7 +236,7 @@ class ReferenceEngine:
                 record(k)
                 continue
             if self.phase[0] != 1.0:
-                counts[monitor.C_NOT_MONITORED] += 1
+                counts[monitor.C_NOT_MONITORED] += n_valid
                 self.scal[0], self.u_prev = tk, u.copy()
                 continue
             counts[monitor.C_AIR_USED] += n_valid

@@ -123,14 +123,8 @@ def run_wind_steps(
     airspeed probe. ``outs`` as the five-state kernel's. Returns the number of steps done (fewer
     when the event buffers are nearly full).
     """
-    q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s = (
-        fprm[0],
-        fprm[1],
-        fprm[2],
-        fprm[3],
-        fprm[4],
-        fprm[5],
-    )
+    q_wind, r_vel, p0_wind, min_airspeed = fprm[0], fprm[1], fprm[2], fprm[3]
+    gap_s, phase_hold_s, settle_s = fprm[4], fprm[5], fprm[6]
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
     isolated, last_z, last_fresh, last_att, q_gain = mon[5], mon[7], mon[8], mon[23], mon[21]
     n = t.shape[0]
@@ -175,7 +169,8 @@ def run_wind_steps(
         ok = vel_ok and not landed[k] and math.hypot(v[0], v[1]) >= min_airspeed
         change = update_phase(tk, ok, D_LANDED if landed[k] else D_GROUND_SLOW, phase, phase_hold_s, evb)
         if phase[0] != 1.0 or not vel_ok:
-            counts[C_NOT_MONITORED] += 1
+            if vel_ok:  # without a ground velocity the samples are counted as such above
+                counts[C_NOT_MONITORED] += n_valid
             scal[0] = tk
             o_state[k, 0] = airspeed(x, v) if vel_ok and scal[1] == 1.0 else np.nan
             continue
@@ -183,7 +178,9 @@ def run_wind_steps(
             mean = kernel.consolidated(0, last_z, var_of_probe, isolated, scratch)
             if not math.isfinite(mean):
                 counts[C_UNINITIALISED] += 1
+                counts[C_NOT_MONITORED] += n_valid
                 continue
+            counts[C_AIR_USED] += n_valid
             _start_wind(x, P, v, mean, p0_wind)
             restart_windows(mon, tk)
             restart_calibration(mon)
