@@ -215,9 +215,36 @@ def summary_lines(report: dict) -> list[str]:
             f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s, {until} "
             f"({iso['seconds']:.1f} s)"
         )
+    said = (
+        "variable_lost",
+        "variable_restored",
+        "filter_reset",
+        "data_gap",
+        "model_mismatch",
+        "model_restored",
+    )
     for e in report["events"]:
-        if e["kind"] in ("variable_lost", "variable_restored", "filter_reset", "data_gap"):
+        if e["kind"] in said:
             lines.append(f"  {e['kind']} {e.get('variable', '')} at {e['t']:.2f} s".replace("  at", " at"))
+        elif e["kind"] in ("monitoring_started", "monitoring_stopped"):
+            lines.append(f"  {e['kind'].replace('_', ' ')} at {e['t']:.2f} s ({e.get('detail', '')})")
+    lines += _estimated_lines(report.get("estimated", {}))
+    return lines
+
+
+def _estimated_lines(estimated: dict) -> list[str]:
+    """What the engine learnt from the data: probe noise and the IMU biases."""
+    units = {"tas": "m/s", "alpha": "deg", "beta": "deg"}
+    noise = [
+        f"{v} {' '.join(f'{s:.3g}' for s in sig)} {units[v]}"
+        for v, sig in estimated.get("noise_sigma", {}).items()
+    ]
+    lines = [f"  estimated probe noise: {'; '.join(noise)}"] if noise else []
+    bias = estimated.get("imu_bias")
+    if bias:
+        accel = " ".join(f"{b:+.3f}" for b in bias["accel_m_s2"])
+        gyro = " ".join(f"{b:+.3f}" for b in bias["gyro_deg_s"])
+        lines.append(f"  estimated IMU bias: accel {accel} m/s^2, gyro {gyro} deg/s")
     return lines
 
 

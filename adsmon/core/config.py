@@ -99,6 +99,10 @@ class EngineConfig:
         changes are not biases.
     phase_hold_s : float
         The monitored phase starts (or stops) once its condition has held this long.
+    stuck_after_s : float
+        A probe whose reading has not changed at all for this long, while another probe of its
+        variable moves, is isolated as stuck (0: never). Sensors quantised coarsely enough to
+        repeat their reading for that long in steady flight need a longer time or 0.
     settle_s : float
         After monitoring starts, the filter settles this long (IMU biases and probe noise being
         learnt) before any probe is judged.
@@ -139,6 +143,7 @@ class EngineConfig:
     gyro_bias_walk_rad_s: float = math.radians(0.002)
     phase_hold_s: float = 1.0
     settle_s: float = 10.0
+    stuck_after_s: float = 2.0
     wind_sigma_m_s: float = 0.5
     ground_velocity_sigma_m_s: float = 0.8
     wind_initial_sigma_m_s: float = 10.0
@@ -164,6 +169,7 @@ class EngineConfig:
         ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        _check(self.stuck_after_s >= 0, "stuck_after_s", self.stuck_after_s, "must be >= 0")
         _check(self.settle_s >= 0, "settle_s", self.settle_s, "must be >= 0")
         _check(self.phase_hold_s >= 0, "phase_hold_s", self.phase_hold_s, "must be >= 0")
         _check(self.min_airspeed_m_s >= 0, "min_airspeed_m_s", self.min_airspeed_m_s, "must be >= 0")

@@ -63,6 +63,7 @@ DETAILS = (
     "airspeed below the minimum",
     "on the ground (landed state)",
     "ground speed below the minimum",
+    "stuck",
 )
 D_NONE = 0
 D_SILENT = 1
@@ -72,6 +73,7 @@ D_AIRBORNE = 5
 D_SLOW = 6
 D_LANDED = 7
 D_GROUND_SLOW = 8
+D_STUCK = 9
 
 # Counters (adsmon.core.engine.COUNT_NAMES).
 C_REJECTED_IMU = 0
@@ -104,6 +106,9 @@ RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
 Q_ADAPT_EXPONENT = 0.05
 Q_GAIN_MAX = 1e6
+#: A reading that has not changed by more than this fraction of itself is the same reading (a frozen
+#: vane repeats its value; a float32 log keeps it exactly, arithmetic within an ulp).
+STUCK_TOLERANCE = 1e-6
 #: A second mismatch of the same sign this soon after the first is a common-mode fault.
 COMMON_MODE_WINDOW_S = 15.0
 #: A mismatch raises the process-noise gain by this factor.
@@ -394,7 +399,8 @@ def monitor_variable(
         The model's predicted output and its variance ``H P H'`` (plus any error of the model's own
         inputs, e.g. the wind model's ground velocity).
     prm : tuple
-        ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s)``, per probe but the last.
+        ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s)``, per probe but
+        the last two.
     mon, outs, evb : tuple
         :class:`MonitorState` arrays, output rows (see :func:`output_views`), event buffers.
     adaptive : bool
@@ -413,7 +419,8 @@ def monitor_variable(
     consolidated : float
         Mean of the healthy probes read this step (NaN if none).
     """
-    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s = prm
+    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm
+    run_value, run_since, stuck = mon[26], mon[27], mon[28]
     isolated, below_since = mon[5], mon[6]
     last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
     mism, mism_t, mism_sign, spread_v, ratio_v, q_gain = mon[16], mon[17], mon[18], mon[19], mon[20], mon[21]
@@ -459,6 +466,10 @@ def monitor_variable(
             e = z_k[j] - pred
             o_innov[j] = e
             push(mon, window, j, e * e)
+            if not abs(z_k[j] - run_value[j]) <= STUCK_TOLERANCE * abs(z_k[j]) + 1e-12:
+                run_value[j] = z_k[j]
+                run_since[j] = tk
+                stuck[j] = False
         mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
         o_mse[j] = mse
         if not isolated[j]:
@@ -471,6 +482,33 @@ def monitor_variable(
     reinit = False
     if adaptive and decide:
         pair_dis = mon[24]
+        if stuck_s > 0.0 and n_v >= 2:
+            # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
+            # (a vane that no longer follows the flow), seen even in steady flight.
+            moving = False
+            for i in range(n):
+                if var_of_probe[i] == v and not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
+                    moving = True
+            for j in range(n):
+                if (
+                    var_of_probe[j] == v
+                    and valid[j]
+                    and not isolated[j]
+                    and tk - run_since[j] >= stuck_s
+                    and moving
+                ):
+                    isolated[j] = True
+                    stuck[j] = True
+                    below_since[j] = np.nan
+                    event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_STUCK)
+            n_healthy, n_full, n_exceed = 0, 0, 0
+            for j in range(n):
+                if var_of_probe[j] == v and not isolated[j]:
+                    n_healthy += 1
+                    if valid[j] and ring_cnt[j] >= window[j]:
+                        n_full += 1
+                        if o_mse[j] > o_thr[j]:
+                            n_exceed += 1
         # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
         # has none left to compare with). Every healthy probe off the model while they agree with
         # each other is a model mismatch.
@@ -522,6 +560,8 @@ def monitor_variable(
                 if valid[j]:
                     if not isolated[j] and n_v >= 2 and not flag[j]:
                         continue  # off the model, but with the others: not this probe's fault
+                    if isolated[j] and stuck[j]:
+                        continue  # a stuck probe comes back once its reading moves again
                     iso, bs, ev = next_health(
                         isolated[j],
                         below_since[j],
@@ -651,7 +691,8 @@ class MonitorState:
     mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 time and
     18 sign of the last mismatch, 19 spread, 20 innovation ratio, 21 process-noise gain; 22 the
     effective R per probe; 23 the latest attitude (2,); 24 each pair's windowed disagreement (n, n);
-    25 scratch flags (n,).
+    25 scratch flags (n,); 26/27 each probe's unchanged reading and since when, 28 isolated as
+    stuck (n,).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -683,6 +724,9 @@ class MonitorState:
             np.zeros(n),
             np.full(2, np.nan),
             np.zeros((n, n)),
+            np.zeros(n, dtype=np.bool_),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
             np.zeros(n, dtype=np.bool_),
         )
         self.buffers = event_buffers()
