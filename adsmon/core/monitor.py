@@ -12,15 +12,17 @@ needs beyond them):
   probe learns from its own innovations. Pairs with an isolated probe are frozen; after the first
   window the updates are clipped at 4 sigma, so a probe whose noise grows is caught before its
   estimate follows it. The configured sigma is the prior and the floor.
-- **Model mismatch, not isolation.** When every healthy probe of a variable exceeds its threshold
-  while they agree with each other (their pairwise spread is what their noise explains), the model
-  is the first suspect (its noise, an IMU bias, a gust): a ``model_mismatch`` event, the variable's
-  state re-initialised from the probes and its process noise raised, no probe isolated. The last
-  healthy probe of a redundant variable is never isolated on the model's word alone either (the
-  others were found faulty against it); probes that disagree with each other and with the model
-  are isolated as in the paper. A
-  mismatch that comes back within ``COMMON_MODE_WINDOW_S`` with the same sign is an error no motion
-  explains: every probe is isolated with ``detail: common_mode``.
+- **Model mismatch, not isolation.** A probe off the model is isolated only if it also disagrees
+  with another healthy probe (their windowed difference beyond what their noise explains), or has
+  none left to compare with. When every healthy probe of a variable exceeds its threshold while they
+  agree with each other, the model is the first suspect (its noise, an IMU bias, a gust): a
+  ``model_mismatch`` event, the variable's state re-initialised from the probes and its process
+  noise raised, no probe isolated. A mismatch that comes back within ``COMMON_MODE_WINDOW_S`` with
+  the same sign is an error no motion explains: every probe is isolated with ``detail:
+  common_mode``.
+- **Stuck.** A reading that has not changed for ``stuck_after_s`` while another probe of the
+  variable moves is isolated with ``detail: stuck`` (a frozen vane, even in steady flight), and comes
+  back once it moves.
 - **Process noise from the innovations.** The consolidated innovation's mean square over the
   expected ``H P H' + R`` raises or lowers a gain on the variable's process noise (innovation
   covariance matching), only while the probes agree with each other (a fault is differential and
@@ -58,7 +60,7 @@ DETAILS = (
     "silent",
     "common_mode",
     "the probes agree with each other, not with the model",
-    "the last healthy probe disagrees with the model",
+    "",
     "airborne",
     "airspeed below the minimum",
     "on the ground (landed state)",
