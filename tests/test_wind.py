@@ -118,7 +118,7 @@ def test_plain_baseline_never_isolates(flight):
 
 def test_the_model_is_chosen_from_what_the_source_carries():
     assert isinstance(engine_for(ProbeLayout((3, 0, 0)), True), WindEkf)
-    assert isinstance(engine_for(ProbeLayout((3, 0, 0)), False), FdiEngine)  # no GPS: five-state
+    assert not isinstance(engine_for(ProbeLayout((3, 0, 0)), False), (FdiEngine, WindEkf))  # no GPS
     assert isinstance(engine_for(ProbeLayout((3, 3, 0)), True), FdiEngine)  # vanes: five-state
     assert model_name(ProbeLayout((1, 0, 0)), True) == MODEL_NAME
 

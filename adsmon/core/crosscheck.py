@@ -1,0 +1,209 @@
+"""Pitots compared with each other only: the case of an airspeed-only source with no ground velocity.
+
+Without a ground velocity (and without vanes) no kinematic model predicts the airspeed: the five-state
+model could not observe alpha and beta, and the wind model needs GPS. Pretending would isolate a lone
+pitot at its first full window (seen on a real ALFA flight with its GPS removed). What can still be
+done honestly is a cross-check: each pitot against the median of the readings, through the shared
+monitor (:mod:`adsmon.core.monitor`): windowed MSE, noise from the pairwise differences, isolation only
+of a probe that disagrees with another, silence and stuck readings. Two pitots failing the same way
+outvote the third here, as in any vote: only a model can tell them apart. A single pitot is read and
+counted, never judged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .config import EngineConfig
+from .engine import output_views, probe_parameters, run_in_chunks
+from .kernel import MODE_ADAPTIVE, MODE_PLAIN, consolidated
+from .monitor import (
+    C_AIR_USED,
+    C_NOT_MONITORED,
+    D_LANDED,
+    D_SLOW,
+    MonitorState,
+    median,
+    monitor_variable,
+    note_rejected,
+    restart_calibration,
+    restart_windows,
+    settled,
+    take_air_and_attitude,
+    update_lost,
+    update_phase,
+)
+from .types import ProbeLayout, StepBatch, StepOutputs
+
+MODEL_NAME = "cross-check (airspeed probes against each other: no ground velocity, no model)"
+
+
+@njit(cache=True)
+def run_crosscheck_steps(
+    mode, t, att, att_fresh, z, z_fresh, landed, prm, fprm, scal, phase, mon, counts, outs, evb
+):
+    """The cross-check over ``len(t)`` steps; ``fprm = [min_airspeed, phase_hold_s, settle_s]``.
+
+    Returns the number of steps done (fewer when the event buffers are nearly full).
+    """
+    min_airspeed, phase_hold_s, settle_s = fprm[0], fprm[1], fprm[2]
+    o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
+    isolated, last_z, last_fresh, last_att, r_eff = mon[5], mon[7], mon[8], mon[23], mon[22]
+    n = t.shape[0]
+    n_probes = z.shape[1]
+    cap = evb[0].shape[0]
+    per_step_events = 2 * n_probes + 8
+    var_of_probe = np.zeros(n_probes, dtype=np.int64)
+    n_per_var = np.zeros(3, dtype=np.int64)
+    n_per_var[0] = n_probes
+    valid = np.zeros(n_probes, dtype=np.bool_)
+    scratch = np.zeros(max(n_probes * n_probes, 4))
+    adaptive = mode == MODE_ADAPTIVE and n_probes >= 2
+    for k in range(n):
+        if evb[7][0] + per_step_events > cap:
+            return k
+        tk = t[k]
+        n_valid, _, rejected = take_air_and_attitude(
+            k, tk, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, last_z, counts
+        )
+        if rejected:
+            note_rejected(tk, scal, evb)
+        for j in range(n_probes):
+            o_isolated[k, j] = isolated[j]
+        v_cons = consolidated(0, last_z, var_of_probe, isolated, scratch)
+        ok = not landed[k] and v_cons >= min_airspeed
+        change = update_phase(tk, ok, D_LANDED if landed[k] else D_SLOW, phase, phase_hold_s, evb)
+        if phase[0] != 1.0:
+            counts[C_NOT_MONITORED] += n_valid
+            continue
+        if change == 1:
+            restart_windows(mon, tk)
+            restart_calibration(mon)
+        counts[C_AIR_USED] += n_valid
+        if n_valid == 0 and not adaptive:
+            continue
+        # The prediction is the median of this step's readings; its own noise is about a probe's.
+        m = 0
+        for j in range(n_probes):
+            if valid[j] and not isolated[j]:
+                scratch[m] = z[k, j]
+                m += 1
+        if m == 0:
+            for j in range(n_probes):
+                if valid[j]:
+                    scratch[m] = z[k, j]
+                    m += 1
+        pred = median(scratch, m) if m > 0 else np.nan
+        r_mean, n_r = 0.0, 0
+        for j in range(n_probes):
+            if math.isfinite(r_eff[j]) and r_eff[j] > 0.0:
+                r_mean += r_eff[j]
+                n_r += 1
+        pvar = r_mean / n_r if n_r > 0 else prm[0][0]
+        rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
+        monitor_variable(
+            0,
+            k,
+            tk,
+            z[k],
+            valid,
+            pred,
+            pvar,
+            var_of_probe,
+            n_per_var,
+            prm,
+            mon,
+            rows,
+            evb,
+            adaptive,
+            settled(tk, phase, settle_s),
+            scratch,
+        )
+        if adaptive:
+            update_lost(var_of_probe, n_per_var, mon, tk, evb)
+        o_state[k, 0] = o_fused[k, 0]
+        for j in range(n_probes):
+            o_isolated[k, j] = isolated[j]
+    return n
+
+
+class CrossCheck:
+    """Airspeed probes judged against each other (no model); see the module docstring.
+
+    Parameters
+    ----------
+    layout : ProbeLayout
+        Airspeed probes only (``counts = (n, 0, 0)``); with one probe nothing is judged.
+    config : EngineConfig
+        ``tas`` (noise prior, window, threshold), ``min_airspeed_m_s``, ``silent_after_s``,
+        ``stuck_after_s``, ``phase_hold_s``, ``settle_s``.
+
+    Outputs: ``state[:, 0]`` and ``fused[:, 0]`` are the consolidated airspeed; alpha, beta and the
+    attitude are NaN.
+    """
+
+    name = "adaptive-ekf"
+    model = MODEL_NAME
+    _mode = MODE_ADAPTIVE
+
+    def __init__(self, layout: ProbeLayout, config: EngineConfig | None = None) -> None:
+        if layout.counts[0] < 1 or layout.counts[1] or layout.counts[2]:
+            raise ValueError("the cross-check takes airspeed probes only")
+        self.layout = layout
+        self.config = config or EngineConfig()
+        self._probe_params = probe_parameters(layout, self.config)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next step starts a new flight."""
+        self._scal = np.array([np.nan, 0.0, -np.inf])
+        self._phase = np.array([0.0, np.nan, np.nan])
+        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
+        self.isolated = self._monitor.isolated
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self._monitor.count_dict()
+
+    def run(self, batch: StepBatch) -> StepOutputs:
+        """Process the steps of ``batch``."""
+        m, cfg = self._monitor, self.config
+        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+        fprm = np.array([cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s])
+
+        def advance(out: StepOutputs, start: int) -> int:
+            return run_crosscheck_steps(
+                self._mode,
+                batch.t[start:],
+                batch.attitude[start:],
+                batch.attitude_fresh[start:],
+                batch.probes[start:],
+                batch.probes_fresh[start:],
+                landed[start:],
+                self._probe_params,
+                fprm,
+                self._scal,
+                self._phase,
+                m.arrays,
+                m.counts,
+                (
+                    out.state[start:],
+                    out.bias[start:],
+                    *output_views(out, start),
+                    out.isolated[start:],
+                    out.q_gain[start:],
+                ),
+                m.buffers,
+            )
+
+        return run_in_chunks(batch, self.layout, m, advance)
+
+
+class PlainCrossCheck(CrossCheck):
+    """The cross-check's plain baseline: the mean of every pitot, nothing judged."""
+
+    name = "plain-ekf"
+    _mode = MODE_PLAIN
