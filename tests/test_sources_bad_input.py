@@ -115,16 +115,16 @@ def test_fuzzed_real_logs_never_escape_or_hang(shared_logs, tmp_path, name, suff
     for i, data in enumerate(_mutants(source, rng, count)):
         path = tmp_path / f"mutant{i}{suffix}"
         path.write_bytes(data)
-        start = time.perf_counter()
+        start = time.process_time()  # CPU, not wall time: the machine may be busy
         try:
             assemble(read_log(path))
             outcomes["read"] += 1
         except EXPECTED as exc:
             assert "\n" not in str(exc)
             outcomes["refused"] += 1
-        worst = max(worst, time.perf_counter() - start)
+        worst = max(worst, time.process_time() - start)
         path.unlink()
-    assert worst < 10.0, f"slowest mutant took {worst:.1f} s"
+    assert worst < 10.0, f"slowest mutant took {worst:.1f} s of CPU"
     assert outcomes["read"] > 0
 
 

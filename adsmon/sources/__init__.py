@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import threading
 from pathlib import Path
 
 from ..core.recording import Recording
 from .errors import SourceError
+from .progress import ParserStalled, ProgressCallback, ReadProgress, stall_guard
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
@@ -50,66 +48,48 @@ def detect_format(path: str | Path) -> str:
     raise SourceError(f"{path}: not a log adsmon can read (tlog, dataflash .bin/.log, ULog .ulg)")
 
 
-#: Parsing budget: a parser stuck on a corrupt file (seen with pyulog on bit-flipped headers) is
-#: stopped after this many seconds plus SECONDS_PER_MB per megabyte of file.
-BASE_SECONDS = 5.0
-SECONDS_PER_MB = 2.0
-
-
-class _Timeout(BaseException):  # not an Exception: parsers that catch those must not swallow it
-    pass
-
-
-@contextlib.contextmanager
-def _deadline(seconds: float):
-    """Raise _Timeout in the main thread after ``seconds`` (elsewhere: no limit, no signals)."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        yield
-        return
-
-    def expire(signum, frame):
-        raise _Timeout
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-
-
-def read_log(path: str | Path) -> Recording:
+def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Recording:
     """Read any supported log file into a :class:`~adsmon.core.recording.Recording`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log (.tlog, dataflash .bin/.log, .ulg: chosen by content).
+    progress : callable, optional
+        ``progress(bytes_read, total_bytes)`` as reading goes (for a progress bar).
 
     Raises
     ------
     SourceError
-        One line: the file cannot be read, or its parser did not finish in the time budget.
+        One line: the file cannot be read, or its parser stopped advancing through it (see
+        :mod:`adsmon.sources.progress`: a slow parser is never stopped, only a stuck one).
     """
     fmt = detect_format(path)
-    budget = BASE_SECONDS + SECONDS_PER_MB * Path(path).stat().st_size / 1e6
+    tracker = ReadProgress(Path(path).stat().st_size, progress)
     try:
-        with _deadline(budget):
-            return _read(path, fmt)
-    except _Timeout:
+        with stall_guard(tracker):
+            recording = _read(path, fmt, tracker)
+    except ParserStalled:
         raise SourceError(
-            f"{path}: the {fmt} parser did not finish in {budget:.0f} s (corrupt file?)"
+            f"{path}: the {fmt} parser stopped advancing at byte {tracker.furthest} of "
+            f"{tracker.total_bytes} (corrupt file?)"
         ) from None
+    tracker.done()
+    return recording
 
 
-def _read(path: str | Path, fmt: str) -> Recording:
+def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:
     if fmt == "ulog":
         from .ulog import read_ulog
 
-        return read_ulog(path)
+        return read_ulog(path, tracker)
     if fmt.startswith("dataflash"):
         from .dataflash import read_dataflash
 
-        return read_dataflash(path, text=fmt == "dataflash-text")
+        return read_dataflash(path, text=fmt == "dataflash-text", tracker=tracker)
     from .mavlink import read_tlog
 
-    return read_tlog(path)
+    return read_tlog(path, tracker)
 
 
 __all__ = ["SourceError", "detect_format", "read_log", "Recording"]

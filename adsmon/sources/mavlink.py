@@ -20,6 +20,7 @@ from pymavlink import mavutil
 from ..core.recording import ChannelCollector, Recording
 from .adapter import MAVLINK_TYPES, MavlinkAdapter
 from .errors import SourceError
+from .progress import ReadProgress, TrackedFile
 
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
@@ -27,8 +28,11 @@ READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
 RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
-def read_tlog(path: str | Path) -> Recording:
-    """Read a MAVLink telemetry log into channels (only the message types the adapter needs)."""
+def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
+    """Read a MAVLink telemetry log into channels (only the message types the adapter needs).
+
+    ``tracker`` is told the file offset as reading goes (progress bar, stall guard).
+    """
     path = Path(path)
     counts: dict[str, int] = {}
     collector = ChannelCollector()
@@ -37,6 +41,9 @@ def read_tlog(path: str | Path) -> Recording:
         log = mavutil.mavlogfile(str(path), robust_parsing=True)
     except OSError as exc:
         raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    if tracker is not None:
+        # recv_match skips the types not asked for internally: follow the file, not the messages.
+        log.f = TrackedFile(log.f, tracker)
     errors = 0
     types = set(READ_TYPES)
     try:
@@ -56,6 +63,8 @@ def read_tlog(path: str | Path) -> Recording:
                 adapter.feed(msg)
     finally:
         log.close()
+    if tracker is not None:
+        tracker.parsed = True
     notes = []
     if counts.get("bad_data"):
         notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")

@@ -11,17 +11,27 @@ from pyulog import ULog
 from ..core.recording import Recording
 from .adapter import ULOG_TOPICS, ulog_channels
 from .errors import SourceError
+from .progress import ReadProgress, TrackedFile
 
 
-def read_ulog(path: str | Path) -> Recording:
-    """Read a ULog file into channels."""
+def read_ulog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
+    """Read a ULog file into channels; ``tracker`` follows the file offset (progress, stall guard)."""
     path = Path(path)
     chatter = io.StringIO()
     try:
+        raw = path.open("rb")
+    except OSError as exc:
+        raise SourceError(f"{path}: cannot read: {exc.strerror}") from None
+    source = TrackedFile(raw, tracker) if tracker is not None else raw
+    try:
         with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            ulog = ULog(str(path), message_name_filter_list=list(ULOG_TOPICS), disable_str_exceptions=True)
+            ulog = ULog(source, message_name_filter_list=list(ULOG_TOPICS), disable_str_exceptions=True)
     except Exception as exc:  # noqa: BLE001 - pyulog fails in many ways on corrupt files
         raise SourceError(f"{path}: not a readable ULog file ({type(exc).__name__}: {exc})") from None
+    finally:
+        raw.close()
+    if tracker is not None:
+        tracker.parsed = True
     topics = [(d.name, d.multi_id, d.data) for d in ulog.data_list]
     counts = {"messages": int(sum(len(d.get("timestamp", ())) for _, _, d in topics))}
     notes = []

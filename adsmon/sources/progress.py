@@ -1,0 +1,120 @@
+"""Where a reader is in its file: the stall guard and the reading progress a user sees.
+
+A parser stuck on a corrupt file (seen with pyulog on bit-flipped headers) is recognised by its
+lack of progress, not by the wall clock: the furthest file offset it has reached stops growing
+while the reading thread keeps burning CPU. A busy machine or a slow companion computer slows a
+parser down but never stops its offset, so a valid log is never called corrupt for being slow.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+#: CPU seconds the reading thread may spend without reaching a new file offset before the parser
+#: is declared stuck. A byte-by-byte resync over pyulog's largest message (64 KiB) takes < 1 s;
+#: a bit-flipped ULog whose definitions seek back before themselves loops for ever.
+STALL_CPU_S = 5.0
+#: How often the guard looks (wall clock; the decision itself counts CPU time only).
+CHECK_EVERY_S = 0.5
+#: A progress callback is told at most this many times over a file (1/200 of it at a time).
+REPORT_STEPS = 200
+
+ProgressCallback = Callable[[int, int], None]
+"""``callback(bytes_read, total_bytes)``: reading progress, for a progress bar."""
+
+
+class ParserStalled(BaseException):  # not an Exception: parsers that catch those must not swallow it
+    """Raised in the reading thread when the parser stopped advancing through the file."""
+
+
+class ReadProgress:
+    """The furthest offset a reader has reached in a file of ``total_bytes`` bytes.
+
+    Readers call :meth:`at` with their current offset as they go (it only ever moves the mark
+    forward); the optional ``callback`` is told ``(bytes, total_bytes)`` every 1/200 of the file.
+    """
+
+    def __init__(self, total_bytes: int, callback: ProgressCallback | None = None) -> None:
+        self.total_bytes = max(int(total_bytes), 0)
+        self.furthest = 0
+        #: Set by the reader once its parser is through the file (what follows cannot loop).
+        self.parsed = False
+        self._callback = callback
+        self._step = max(self.total_bytes // REPORT_STEPS, 1)
+        self._next_report = 0
+
+    def at(self, offset: int) -> None:
+        """The reader is at byte ``offset`` of the file."""
+        if offset > self.furthest:
+            self.furthest = offset
+            if self._callback is not None and offset >= self._next_report:
+                self._next_report = offset + self._step
+                self._callback(min(offset, self.total_bytes), self.total_bytes)
+
+    def done(self) -> None:
+        """The whole file was read (the bar ends full)."""
+        if self._callback is not None:
+            self._callback(self.total_bytes, self.total_bytes)
+
+
+class TrackedFile:
+    """A binary file object that tells a :class:`ReadProgress` its offset after every read.
+
+    For parsers that take a file object (pyulog); only what they use is forwarded.
+    """
+
+    def __init__(self, raw, progress: ReadProgress) -> None:
+        self._raw = raw
+        self._progress = progress
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._raw.read(size)
+        self._progress.at(self._raw.tell())
+        return data
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def close(self) -> None:
+        self._raw.close()
+
+    def __getattr__(self, name: str):
+        return getattr(self._raw, name)
+
+
+@contextlib.contextmanager
+def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Iterator[None]:
+    """Raise :class:`ParserStalled` in this thread if ``progress.furthest`` stops growing.
+
+    Stuck means: no new offset while this thread used ``stall_cpu_s`` seconds of CPU (its CPU
+    time, not the wall clock, so a loaded machine never trips it). Only in the main thread,
+    where signals can interrupt a parser; elsewhere no guard.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        yield
+        return
+    last = {"offset": progress.furthest, "cpu": time.thread_time()}
+
+    def check(signum, frame):
+        cpu = time.thread_time()  # the handler runs in the main thread: the reader's own CPU time
+        if progress.parsed:
+            return
+        if progress.furthest != last["offset"]:
+            last["offset"], last["cpu"] = progress.furthest, cpu
+        elif cpu - last["cpu"] > stall_cpu_s:
+            raise ParserStalled
+
+    previous = signal.signal(signal.SIGALRM, check)
+    signal.setitimer(signal.ITIMER_REAL, CHECK_EVERY_S, CHECK_EVERY_S)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)

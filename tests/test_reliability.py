@@ -1,0 +1,129 @@
+"""Reliability on a busy machine and on first use: no valid log called corrupt, no stuck parser."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from adsmon.sources import read_log
+from adsmon.sources.progress import ParserStalled, ReadProgress, stall_guard
+
+from .conftest import ROOT
+
+SAMPLE = ROOT / "logs" / "b747_perpignan_pitch.tlog"
+
+
+def test_a_valid_log_read_by_a_starved_process_is_not_called_corrupt():
+    """The reader is stopped (SIGSTOP) for 9 s mid-read: longer than the old 5 s + 2 s/MB budget."""
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from adsmon.sources import read_log\n"
+            "print('reading', flush=True)\n"
+            "start = time.monotonic()\n"
+            f"rec = read_log({str(SAMPLE)!r})\n"
+            "print(f'read {len(rec.channels)} {time.monotonic() - start:.1f}', flush=True)\n",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert child.stdout.readline().strip() == "reading"
+    os.kill(child.pid, signal.SIGSTOP)
+    time.sleep(9.0)
+    os.kill(child.pid, signal.SIGCONT)
+    out, err = child.communicate(timeout=300)
+    assert child.returncode == 0, err
+    _, n_channels, seconds = out.split()
+    assert int(n_channels) > 0
+    assert float(seconds) >= 9.0  # the stop did fall inside the read
+
+
+def test_the_guard_stops_a_parser_that_burns_cpu_without_advancing():
+    progress = ReadProgress(1000)
+    progress.at(10)
+    with pytest.raises(ParserStalled), stall_guard(progress, stall_cpu_s=0.3):
+        while True:  # a stuck parser: busy, never reaching a new offset
+            pass
+    assert progress.furthest == 10
+
+
+def test_the_guard_leaves_a_slow_or_waiting_parser_alone():
+    progress = ReadProgress(10**9)
+    with stall_guard(progress, stall_cpu_s=0.3):
+        time.sleep(1.5)  # the machine is busy elsewhere: no CPU used, no progress, no verdict
+        start = time.thread_time()
+        offset = 0
+        while time.thread_time() - start < 1.0:  # slow but advancing: never stopped
+            offset += 1
+            progress.at(offset)
+    assert progress.furthest == offset
+
+
+def test_reading_reports_progress_in_bytes_to_the_end():
+    seen = []
+    read_log(SAMPLE, progress=lambda done, total: seen.append((done, total)))
+    size = SAMPLE.stat().st_size
+    assert len(seen) > 50 and all(total == size for _, total in seen)
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen) and seen[-1] == (size, size)
+
+
+def test_without_the_shared_logs_their_tests_skip_with_the_reason(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "CI"}
+    env["ADSMON_SHARED_LOGS"] = str(tmp_path / "absent")
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-rs",
+            "-p",
+            "no:cacheprovider",
+            "tests/test_sources_real_logs.py",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stdout[-2000:]  # an ERROR or a failure would make it 1
+    assert run.stdout.count("SKIPPED") >= 5 and "needs the real flight logs" in run.stdout
+    env["CI"] = "1"  # in CI they must be there: an error, not a skip
+    ci = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_sources_real_logs.py"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert ci.returncode != 0
+
+
+def test_a_ulog_parser_looping_for_ever_is_stopped_in_one_line(shared_logs, tmp_path):
+    """A bit-flipped copy of a real ULog on which pyulog seeks back before itself, for ever."""
+    import zlib
+
+    import numpy as np
+
+    from adsmon.sources import SourceError
+
+    from .test_sources_bad_input import _mutants
+
+    name = "px4_vtol_cubeorange_ground_airspeed.ulg"
+    source = (shared_logs / name).read_bytes()
+    mutants = list(_mutants(source, np.random.default_rng(zlib.crc32(name.encode())), 46))
+    path = tmp_path / "looping.ulg"
+    path.write_bytes(mutants[45])
+    with pytest.raises(SourceError, match="parser stopped advancing") as info:
+        read_log(path)
+    assert "\n" not in str(info.value) and str(path) in str(info.value)
