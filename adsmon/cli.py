@@ -52,9 +52,10 @@ def inject_options(f):
     )(f)
     f = click.option(
         "--fault-at",
-        type=float,
+        type=click.FloatRange(min=0.0),
         default=None,
-        help="Onset of --inject's faults, s after the first IMU sample.",
+        help="Onset of --inject's faults, s after the first IMU sample [default: a third of the log; "
+        "live: 60 s].",
     )(f)
     f = click.option(
         "--seed", type=int, default=1, show_default=True, help="Seed of the injected noise and faults."
@@ -144,40 +145,55 @@ def analyze(
 
     Example: adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
     """
+    from .outputs import OutputError, Outputs
     from .service import analyze_log, analyze_many, find_logs
 
+    outputs = Outputs()
     try:
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
-    except user_errors() as exc:
-        fail(str(exc))
-    paths = find_logs(logs)
-    if len(paths) != 1 or Path(logs[0]).is_dir():
-        if save or csv_path or spawn:
+        paths = find_logs(logs)
+        fleet = len(paths) != 1 or Path(logs[0]).is_dir()
+        if fleet and (save or csv_path or spawn):
             raise click.UsageError("--save, --csv and --spawn take one log")
-        results = analyze_many(paths, config, options, injection, report_dir=report)
+        if fleet:
+            report_dir = outputs.folder(report, "--report")
+        else:
+            report_file = outputs.file(report, "--report")
+            save_file = outputs.file(save, "--save")
+            csv_file = outputs.file(csv_path, "--csv")
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
+        fail(str(exc))
+    except BaseException:
+        outputs.discard()
+        raise
+    if fleet:
+        results = analyze_many(paths, config, options, injection, report_dir=report_dir)
         _fleet_summary(results)
         bad = any(err for _, _, err in results)
         faulty = any(rep and rep["isolations"] for _, rep, _ in results)
-        sys.exit(2 if bad and not any(rep for _, rep, _ in results) else 1 if fail_on_fault and faulty else 0)
+        sys.exit(2 if bad else 1 if fail_on_fault and faulty else 0)
     sinks = []
-    if save or spawn:
-        from .sinks.rerun import RerunSink
+    with outputs:  # renamed into place only if the whole analysis went through
+        if save_file or spawn:
+            from .sinks.rerun import RerunSink
 
-        sinks.append(RerunSink(save=save, spawn=spawn))
-    if csv_path:
-        from .sinks.report import CsvSink
+            sinks.append(RerunSink(save=save_file, spawn=spawn))
+        if csv_file:
+            from .sinks.report import CsvSink
 
-        sinks.append(CsvSink(csv_path))
-    progress = _progress() if sys.stderr.isatty() else None
-    try:
-        result = analyze_log(
-            paths[0], config, options, injection, sinks, report_path=report, progress=progress
-        )
-    except user_errors() as exc:
-        fail(str(exc))
-    finally:
-        if progress is not None:
-            click.echo("", err=True)
+            sinks.append(CsvSink(csv_file))
+        progress = PhaseProgress() if sys.stderr.isatty() else None
+        try:
+            result = analyze_log(
+                paths[0], config, options, injection, sinks, report_path=report_file, progress=progress
+            )
+        except user_errors() as exc:
+            outputs.discard()
+            fail(str(exc))
+        finally:
+            if progress is not None:
+                progress.close()
     if as_json:
         click.echo(json.dumps(result, indent=1, default=str))
     else:
@@ -187,11 +203,54 @@ def analyze(
         sys.exit(1)
 
 
+class PhaseProgress:
+    """Progress on the terminal, one click progress bar per phase (``progress(phase, done, total)``).
+
+    Written to a copy of the terminal's stderr, so that it still shows while a reader captures
+    the process's own stderr (pymavlink's compiled dataflash indexer prints there).
+    """
+
+    def __init__(self, unit: str = "") -> None:
+        import os
+
+        self._file = os.fdopen(os.dup(sys.stderr.fileno()), "w", buffering=1)
+        self._bar = None
+        self._phase = None
+        self._done = 0
+        self._unit = unit
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if phase != self._phase:
+            self._finish_bar()
+            self._phase, self._done = phase, 0
+            self._bar = click.progressbar(
+                length=max(total, 1), label=f"{phase:<10}", file=self._file, show_pos=phase != "reading"
+            )
+            self._bar.__enter__()
+        if done > self._done:
+            self._bar.update(done - self._done)
+            self._done = done
+
+    def _finish_bar(self) -> None:
+        if self._bar is not None:
+            self._bar.render_finish()
+            self._bar = None
+
+    def close(self) -> None:
+        """End the last bar and release the terminal copy (safe to call twice)."""
+        if self._file is not None:
+            self._finish_bar()
+            self._file.close()
+            self._file = None
+
+
 def _progress(unit: str = "steps"):
+    bar = PhaseProgress()
+
     def show(done: int, total: int) -> None:
-        width = 30
-        filled = int(width * done / max(total, 1))
-        click.echo(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {unit}", err=True, nl=False)
+        bar(unit, done, total)
+        if done >= total:
+            bar.close()
 
     return show
 
@@ -279,11 +338,18 @@ def run(
     """
     import time
 
+    from .outputs import OutputError, Outputs
     from .service import run_live
+    from .sources.mavlink import check_connection
 
+    outputs = Outputs()
     try:
+        check_connection(connection)
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
-    except user_errors() as exc:
+        report = outputs.file(report, "--report")
+        save = outputs.file(save, "--save")
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
         fail(str(exc))
     stop = threading.Event()
     deadline = None if seconds is None else time.monotonic() + seconds
@@ -297,19 +363,20 @@ def run(
             RerunSink(save=save, spawn=spawn, connect=connect_url, serve_web=serve_web, bind=bind, live=True)
         )
     try:
-        result = run_live(
-            connection,
-            config,
-            options,
-            injection,
-            sinks,
-            report_path=report,
-            should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
-            alert=alert,
-            quiet_s=quiet_after,
-            baud=baud,
-            on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
-        )
+        with outputs:  # the files (temporary until now) are renamed into place when the run ends
+            result = run_live(
+                connection,
+                config,
+                options,
+                injection,
+                sinks,
+                report_path=report,
+                should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
+                alert=alert,
+                quiet_s=quiet_after,
+                baud=baud,
+                on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
+            )
     except user_errors() as exc:
         fail(str(exc))
     for line in summary_lines(result):

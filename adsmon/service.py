@@ -29,6 +29,8 @@ from .sources import SourceError, read_log
 
 #: Steps per engine call offline (bounded memory for long logs).
 CHUNK_STEPS = 65536
+#: Smallest chunk when a progress bar is shown (about 100 updates over a log).
+PROGRESS_CHUNK_STEPS = 2048
 LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg")
 
 
@@ -46,14 +48,21 @@ class Injection:
     probes: int = 3
 
 
-def _injector(injection: Injection, assembly: Assembly, t0: float, duration: float):
+def _injector(
+    injection: Injection, assembly: Assembly, t0: float, duration: float, t_last: float | None = None
+):
+    """The injector and its manifest; offline (``t_last``: the log's last IMU time) the faults are
+    checked against the log (a manifest must not list faults that were never applied)."""
     from fault_injector.flightlog import manifest
     from fault_injector.inject import BatchInjector
-    from fault_injector.scenarios import load_scenario
+    from fault_injector.scenarios import check_fits, load_scenario
     from fault_injector.triplex import TriplexConfig
 
     onset = t0 + (injection.fault_at_s if injection.fault_at_s is not None else duration)
     name, faults = load_scenario(injection.scenario, onset)
+    if t_last is not None:
+        probes = {v: injection.probes if ls else 0 for v, ls in assembly.probe_labels.items()}
+        check_fits(faults, probes, t0, t_last, name)
     injector = BatchInjector(
         assembly.layout, faults, injection.seed, TriplexConfig(n_probes=injection.probes)
     )
@@ -124,33 +133,45 @@ def analyze_log(
     injection: Injection | None = None,
     sinks: Iterable[Sink] = (),
     report_path: str | Path | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict:
-    """Analyse one log; returns the report (also written to ``report_path`` if given)."""
+    """Analyse one log; returns the report (also written to ``report_path`` if given).
+
+    ``progress(phase, done, total)`` is told how far each phase is: ``reading`` (bytes of the
+    file), ``compiling`` (the filter's kernels, compiled on first use and cached; 0 then 1),
+    ``filtering`` (engine steps).
+    """
     config = config or EngineConfig()
-    rec = read_log(path)
+    rec = read_log(path, None if progress is None else lambda done, total: progress("reading", done, total))
     assembly = assemble(rec, config, options)
     batch, layout = assembly.batch, assembly.layout
     injector, injected = None, None
     if injection is not None:
         duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
-        injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
+        t0, t_last = (float(batch.t[0]), float(batch.t[-1])) if len(batch) else (0.0, 0.0)
+        injector, injected = _injector(injection, assembly, t0, duration / 3, t_last)
         layout = injector.layout
     engine = engine_for(layout, batch.velocity is not None, config)
+    chunk_steps = CHUNK_STEPS
+    if progress is not None:
+        progress("compiling", 0, 1)
+        warm_up()  # a first run compiles for tens of seconds: said, not silent
+        progress("compiling", 1, 1)
+        chunk_steps = min(CHUNK_STEPS, max(PROGRESS_CHUNK_STEPS, len(batch) // 100))
     report = ReportSink(report_path)
     all_sinks = [report, *sinks]
     info = _run_info(str(path), assembly, layout, config, injected)
     for s in all_sinks:
         s.start(info)
-    for start in range(0, len(batch), CHUNK_STEPS):
-        chunk = batch.slice(start, min(start + CHUNK_STEPS, len(batch)))
+    for start in range(0, len(batch), chunk_steps):
+        chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
         if injector is not None:
             chunk = injector(chunk)
         out = engine.run(chunk)
         for s in all_sinks:
             s.write(chunk, out)
         if progress is not None:
-            progress(min(start + CHUNK_STEPS, len(batch)), len(batch))
+            progress("filtering", min(start + chunk_steps, len(batch)), len(batch))
     counts = _counts(assembly.counts, rec.counts, engine.counts)
     for s in all_sinks:
         s.close(counts)
@@ -158,14 +179,31 @@ def analyze_log(
 
 
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
-    """Files as given, folders expanded to the logs they hold (by suffix), sorted."""
+    """Files as given, folders expanded to the logs they hold (by suffix), sorted.
+
+    Raises
+    ------
+    SourceError
+        A folder holds no log (an empty table would say nothing).
+    """
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
-            out += sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+            if not found:
+                raise SourceError(f"{p}: no logs in this folder ({', '.join(LOG_SUFFIXES)})")
+            out += found
         else:
             out.append(p)
     return out
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    from fault_injector.scenarios import ScenarioError
+
+    from .core.config import ConfigError
+
+    return (SourceError, NotMonitorableError, ScenarioError, ConfigError)
 
 
 def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
@@ -173,7 +211,7 @@ def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
     report_path = Path(report_dir) / f"{Path(path).stem}.report.json" if report_dir else None
     try:
         return str(path), analyze_log(path, config, options, injection, report_path=report_path), None
-    except (SourceError, NotMonitorableError, ValueError) as exc:
+    except _user_errors() as exc:  # anything else is a bug: it must show, not pass for bad input
         return str(path), None, str(exc)
 
 

@@ -28,6 +28,7 @@ A TOML scenario file lists faults::
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -100,16 +101,65 @@ def faults_from_mapping(table: dict, where: str) -> list[Fault]:
         bad = set(params) - names
         if bad:
             raise ScenarioError(f"{at}: '{entry['type']}' has no parameter '{sorted(bad)[0]}'")
-        try:
-            t_start = float(entry["t_start"])
-            t_end = None if entry.get("t_end") is None else float(entry["t_end"])
-            amplitude = float(entry.get("amplitude", 0.0))
-        except (TypeError, ValueError):
-            raise ScenarioError(f"{at}: t_start, t_end and amplitude must be numbers") from None
+        t_start = _number(entry["t_start"], at, "t_start")
+        t_end = None if entry.get("t_end") is None else _number(entry["t_end"], at, "t_end")
+        amplitude = _number(entry.get("amplitude", 0.0), at, "amplitude")
         if t_end is not None and t_end <= t_start:
             raise ScenarioError(f"{at}: t_end must be after t_start")
+        if amplitude < 0 and entry["type"] in UNSIGNED_AMPLITUDE:
+            raise ScenarioError(
+                f"{at}: amplitude {amplitude:g} is negative; a {entry['type']}'s size has no sign"
+            )
+        for key, value in params.items():
+            if _number(value, at, f"params.{key}") <= 0 and key in POSITIVE_PARAMS:
+                raise ScenarioError(f"{at}: params.{key} must be > 0, not {value!r}")
         faults.append(cls(entry["variable"], probe, t_start, t_end, amplitude, **params))
     return faults
+
+
+#: Fault types whose amplitude is a size (a sign would mean nothing); others' sign is a direction.
+UNSIGNED_AMPLITUDE = ("oscillation", "noise", "spikes")
+POSITIVE_PARAMS = ("frequency_hz", "ramp_s", "over_s", "rate_hz")
+
+
+def _number(value, at: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ScenarioError(f"{at}: {key} must be a finite number, not {value!r}")
+    return float(value)
+
+
+def check_fits(
+    faults: list[Fault], probes: dict[str, int], t_first: float, t_last: float, scenario: str
+) -> None:
+    """Refuse faults the flight cannot carry, so that no manifest lists a fault never applied.
+
+    Parameters
+    ----------
+    faults : list of Fault
+    probes : dict
+        Probes per variable after emulation (0 or absent: the log has none of that variable).
+    t_first, t_last : float
+        The log's first and last IMU times, s, on its own clock.
+    scenario : str
+        Its name or file, for the message.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the scenario, the fault and what does not fit.
+    """
+    for i, f in enumerate(faults):
+        at = f"scenario {scenario}: fault {i + 1} ({f.variable})"
+        count = probes.get(f.variable, 0)
+        if count == 0:
+            raise ScenarioError(f"{at}: the log has no {f.variable} probe to corrupt")
+        if f.probe is not None and f.probe > count:
+            raise ScenarioError(f"{at}: probe {f.probe}, but there are {count} {f.variable} probes")
+        if not t_first <= f.t_start < t_last:
+            raise ScenarioError(
+                f"{at}: starts at {f.t_start:.2f} s, outside the log ({t_first:.2f} to {t_last:.2f} s "
+                "on its own clock)"
+            )
 
 
 def load_scenario(spec: str, t_fault: float) -> tuple[str, list[Fault]]:

@@ -134,7 +134,7 @@ def test_fleet_analysis_in_parallel_one_bad_log_reported(shared_logs, tmp_path):
         text=True,
         timeout=300,
     )
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == 2, result.stderr  # the others are analysed, but a log was not
     lines = result.stdout.splitlines()
     assert "b747_table1-2.tlog" in result.stdout and "beta1 beta2" in result.stdout
     assert any("px4_quad_fmuv6c_flight.ulg" in line and "no airspeed data" in line for line in lines)

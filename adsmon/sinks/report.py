@@ -97,8 +97,12 @@ class ReportSink:
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_suffix(self.path.suffix + ".part")
-            tmp.write_text(json.dumps(_finite(self.report), indent=1) + "\n")
-            os.replace(tmp, self.path)
+            try:
+                tmp.write_text(json.dumps(_finite(self.report), indent=1) + "\n")
+                os.replace(tmp, self.path)
+            except BaseException:
+                tmp.unlink(missing_ok=True)  # never a partial report left behind
+                raise
 
 
 def _finite(obj):

@@ -28,6 +28,34 @@ READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
 RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
+#: pymavlink's network link types, each ``TYPE:HOST:PORT``; anything without a type is a serial device.
+NETWORK_LINKS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+
+def check_connection(connection: str, what: str = "CONNECTION") -> str:
+    """Check a connection string's form before opening it; returns it unchanged.
+
+    Raises
+    ------
+    SourceError
+        One line naming ``what`` and the problem (unknown link type, no port, a bad port).
+    """
+    kind, sep, rest = connection.partition(":")
+    if not sep or "/" in kind or "\\" in kind or (len(kind) == 1 and rest.startswith("\\")):
+        return connection  # a serial device: /dev/ttyUSB0, COM3, ...
+    if kind not in NETWORK_LINKS:
+        raise SourceError(
+            f"{what} {connection}: unknown link type '{kind}' "
+            f"({', '.join(NETWORK_LINKS)}, or a serial device)"
+        )
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise SourceError(f"{what} {connection}: expected {kind}:HOST:PORT")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise SourceError(f"{what} {connection}: port '{port}' is not a number from 1 to 65535")
+    return connection
+
+
 def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
     """Read a MAVLink telemetry log into channels (only the message types the adapter needs).
 
