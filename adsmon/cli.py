@@ -416,6 +416,17 @@ def inspect(log, as_json):
         click.echo(f"  note: {n}")
 
 
+def _require_jsbsim(command: str) -> None:
+    """One line instead of an ImportError deep in a worker: JSBSim is the ``sim`` extra."""
+    import importlib.util
+
+    if importlib.util.find_spec("jsbsim") is None:
+        fail(
+            f"{command} flies simulated flights with JSBSim, which is not installed: "
+            "pip install 'adsmon[sim]'"
+        )
+
+
 def _default_cache_dir() -> str:
     import os
 
@@ -425,7 +436,13 @@ def _default_cache_dir() -> str:
 
 @main.command()
 @click.option("--quick", is_flag=True, help="Table 1, Perpignan and a fault-free pitch on the B747, 2 seeds.")
-@click.option("--seeds", default=50, show_default=True, help="Seeds per scenario and flight.")
+@click.option(
+    "--seeds",
+    default=50,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Seeds per scenario and flight.",
+)
 @click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
 @click.option(
     "--aircraft",
@@ -441,7 +458,7 @@ def _default_cache_dir() -> str:
     type=click.Path(exists=True, dir_okay=False),
     help="Add rows for a real log, its airspeed (and vanes) triplex-emulated (repeatable).",
 )
-@click.option("--workers", default=2, show_default=True, help="Processes.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Processes.")
 @click.option(
     "--cache-dir",
     type=click.Path(file_okay=False),
@@ -489,9 +506,33 @@ def evaluate(
     Example: adsmon evaluate --quick
     """
     from .config import load_config
-    from .evaluate import Campaign, markdown_table, quick_campaign, run_campaign, summary_table
+    from .evaluate import (
+        METHODS,
+        SCENARIOS,
+        Campaign,
+        markdown_table,
+        quick_campaign,
+        run_campaign,
+        summary_table,
+    )
+    from .outputs import OutputError, Outputs
 
+    _require_jsbsim("adsmon evaluate")
+    for option, given, known in (("--scenario", scenarios, SCENARIOS), ("--method", methods, METHODS)):
+        unknown = [g for g in given if g not in known]
+        if unknown:
+            fail(f"{option} {unknown[0]}: unknown (known: {', '.join(known)})")
+    for name in aircraft:
+        if (
+            name.split(":")[0] not in ("B747", "c172p")
+            or name.count(":") > 1
+            or name.endswith(":")
+            or (":" in name and not name.endswith(":pitot"))
+        ):
+            fail(f"--aircraft {name}: unknown (B747, c172p, or NAME:pitot)")
+    outputs = Outputs()
     try:
+        save = outputs.file(save, "--save")
         chosen = {"seeds": (1, 2) if quick else tuple(range(1, seeds + 1))}
         if scenarios:
             chosen["scenarios"] = scenarios
@@ -507,17 +548,18 @@ def evaluate(
         )
         campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
         progress = _progress("tasks") if sys.stderr.isatty() else None
-        rows = run_campaign(campaign, progress)
-        if progress is not None:
-            click.echo("", err=True)
-    except ValueError as exc:
+        rows = run_campaign(campaign, progress)  # a ValueError in here is a bug: it must show
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
         fail(str(exc))
-    except user_errors() as exc:
-        fail(str(exc))
-    if save:
-        from .sinks.rerun import save_campaign
+    except BaseException:
+        outputs.discard()
+        raise
+    with outputs:
+        if save:
+            from .sinks.rerun import save_campaign
 
-        save_campaign(save, rows, summary_table(rows), markdown_table(rows))
+            save_campaign(save, rows, summary_table(rows), markdown_table(rows))
     if as_json:
         click.echo(json.dumps([r.summary() for r in rows], indent=1))
     else:

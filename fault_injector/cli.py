@@ -139,8 +139,12 @@ def simulate(
 
     Example: fault-injector simulate --aircraft B747 --scenario table1-2 --seconds 120 --out s2.tlog
     """
+    import importlib.util
+
     from adsmon.outputs import OutputError, Outputs
 
+    if importlib.util.find_spec("jsbsim") is None:
+        fail("simulate flies the aircraft with JSBSim, which is not installed: pip install 'adsmon[sim]'")
     from .flightlog import SensorSuite, simulated_flight_streams, spec_dict, write_outputs
     from .simulate import FlightSpec, SimulationError
     from .simulate import simulate as fly

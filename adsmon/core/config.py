@@ -57,10 +57,10 @@ class VariableConfig:
     def __post_init__(self) -> None:
         _check(self.sigma > 0 and math.isfinite(self.sigma), "sigma", self.sigma, "must be > 0")
         _check(
-            int(self.window) == self.window and self.window >= 2,
+            _is_number(self.window) and int(self.window) == self.window and 2 <= self.window <= MAX_WINDOW,
             "window",
             self.window,
-            "must be an integer >= 2",
+            f"must be an integer from 2 to {MAX_WINDOW}",
         )
         _check(self.threshold_multiple > 0, "threshold_multiple", self.threshold_multiple, "must be > 0")
         _check(
@@ -142,7 +142,18 @@ class EngineConfig:
         ):
             value = getattr(self, name)
             _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
-        _check(self.min_airspeed_m_s >= 0, "min_airspeed_m_s", self.min_airspeed_m_s, "must be >= 0")
+        for name in ("ground_velocity_sigma_m_s", "wind_initial_sigma_m_s"):
+            value = getattr(self, name)
+            _check(value > 0 and math.isfinite(value), name, value, "must be > 0")
+        for name in ("min_airspeed_m_s", "wind_sigma_m_s"):
+            value = getattr(self, name)
+            _check(value >= 0 and math.isfinite(value), name, value, "must be >= 0")
+        _check(
+            -500.0 <= self.default_altitude_m <= 50_000.0,
+            "default_altitude_m",
+            self.default_altitude_m,
+            "must be from -500 to 50000 m",
+        )
         _check(
             len(self.gust_sigma) == 3 and all(s >= 0 and math.isfinite(s) for s in self.gust_sigma),
             "gust_sigma",
@@ -150,7 +161,7 @@ class EngineConfig:
             "must be 3 values >= 0",
         )
         _check(
-            len(self.initial_sigma) == 5 and all(s > 0 for s in self.initial_sigma),
+            len(self.initial_sigma) == 5 and all(s > 0 and math.isfinite(s) for s in self.initial_sigma),
             "initial_sigma",
             self.initial_sigma,
             "must be 5 values > 0",
@@ -176,6 +187,41 @@ def _check(ok: bool, key: str, value: object, why: str) -> None:
         raise ConfigError(f"invalid value for '{key}': {value!r} {why}")
 
 
+#: Samples in an MSE window at most: 100 s of a 1 kHz probe (memory and a decision within a flight).
+MAX_WINDOW = 100_000
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _typed(key: str, value: object, hint: str) -> object:
+    """``value`` as the field's annotated type (float, int, float | None, tuple[float, ...]).
+
+    Checked before the dataclass sees it, so a string or a table where a number belongs is named
+    by its key instead of failing inside a comparison.
+    """
+    hint = hint.replace(" ", "")
+    if hint.startswith("tuple["):
+        n = hint.count(",") + 1
+        if not isinstance(value, list | tuple) or len(value) != n or not all(map(_is_number, value)):
+            raise ConfigError(f"invalid value for '{key}': {value!r} must be a list of {n} numbers")
+        return tuple(float(v) for v in value)
+    if hint in ("float", "float|None"):
+        if not _is_number(value) or not math.isfinite(value):
+            raise ConfigError(f"invalid value for '{key}': {value!r} must be a number")
+        return float(value)
+    if hint == "int":
+        if not _is_number(value) or not math.isfinite(value) or int(value) != value:
+            raise ConfigError(f"invalid value for '{key}': {value!r} must be an integer")
+        return int(value)
+    if hint in ("bool", "str") and type(value).__name__ != hint:
+        raise ConfigError(
+            f"invalid value for '{key}': {value!r} must be a {'boolean' if hint == 'bool' else 'string'}"
+        )
+    return value
+
+
 def config_from_mapping(table: Mapping[str, Any], base: EngineConfig | None = None) -> EngineConfig:
     """Build an :class:`EngineConfig` from a parsed TOML table, on top of ``base`` (the defaults).
 
@@ -185,8 +231,8 @@ def config_from_mapping(table: Mapping[str, Any], base: EngineConfig | None = No
         On an unknown key or an invalid value, naming the key (``alpha.window``).
     """
     base = base or EngineConfig()
-    engine_fields = {f.name for f in dataclasses.fields(EngineConfig)}
-    var_fields = {f.name for f in dataclasses.fields(VariableConfig)}
+    engine_fields = {f.name: str(f.type) for f in dataclasses.fields(EngineConfig)}
+    var_fields = {f.name: str(f.type) for f in dataclasses.fields(VariableConfig)}
     changes: dict[str, Any] = {}
     for key, value in table.items():
         if key not in engine_fields:
@@ -197,14 +243,15 @@ def config_from_mapping(table: Mapping[str, Any], base: EngineConfig | None = No
             for sub in value:
                 if sub not in var_fields:
                     raise ConfigError(f"unknown configuration key '{key}.{sub}'")
+            typed = {sub: _typed(f"{key}.{sub}", v, var_fields[sub]) for sub, v in value.items()}
             try:
-                changes[key] = dataclasses.replace(getattr(base, key), **dict(value))
+                changes[key] = dataclasses.replace(getattr(base, key), **typed)
             except ConfigError as exc:
                 raise ConfigError(str(exc).replace("'", f"'{key}.", 1)) from None
             except TypeError as exc:
                 raise ConfigError(f"invalid value in '{key}': {exc}") from None
         else:
-            changes[key] = tuple(value) if key in ("initial_sigma", "gust_sigma") else value
+            changes[key] = _typed(key, value, engine_fields[key])
     try:
         return dataclasses.replace(base, **changes)
     except TypeError as exc:
