@@ -77,18 +77,15 @@ def config_options(f):
     return f
 
 
-def output_options(f):
-    f = click.option(
-        "--save", type=click.Path(dir_okay=False), default=None, help="Write a Rerun recording (.rrd)."
-    )(f)
-    f = click.option(
-        "--report",
-        type=click.Path(),
-        default=None,
-        help="Write the JSON report (with several logs: a folder, one report per log).",
-    )(f)
-    f = click.option("--spawn", is_flag=True, help="Open Rerun's native viewer.")(f)
-    return f
+def output_options(report_help: str):
+    def add(f):
+        f = click.option(
+            "--save", type=click.Path(dir_okay=False), default=None, help="Write a Rerun recording (.rrd)."
+        )(f)
+        f = click.option("--report", type=click.Path(), default=None, help=report_help)(f)
+        return click.option("--spawn", is_flag=True, help="Open Rerun's native viewer.")(f)
+
+    return add
 
 
 def _setup(config_file, imu, inject, faults_file, fault_at, seed):
@@ -110,14 +107,22 @@ def _setup(config_file, imu, inject, faults_file, fault_at, seed):
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="adsmon")
 def main() -> None:
-    """adsmon: air-data sensor monitor (fault detection and isolation of airspeed, AoA, sideslip)."""
+    """adsmon: air-data sensor monitor (fault detection and isolation of airspeed, AoA, sideslip).
+
+    \b
+    Examples:
+      adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
+      adsmon inspect flight.bin
+      adsmon run udpin:0.0.0.0:14550 --spawn --report live.json
+      adsmon evaluate --quick
+    """
 
 
 @main.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @inject_options
 @config_options
-@output_options
+@output_options("Write the JSON report (with several logs: a folder, one report per log).")
 @click.option(
     "--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write every step as CSV."
 )
@@ -255,8 +260,35 @@ def _progress(unit: str = "steps"):
     return show
 
 
+#: What a source counts when it loses data, as the summary says it.
+SOURCE_LOSSES = {
+    "source_airspeed_reported_unhealthy": "airspeed samples the autopilot flagged unhealthy",
+    "source_bad_data": "stretches of bytes that were not valid MAVLink",
+    "source_other_system": "messages from other systems",
+    "source_parse_errors": "parser errors",
+    "source_corrupt_stretches": "corrupt stretches of the file skipped",
+    "source_malformed_messages": "malformed messages",
+}
+
+
+def data_quality_line(report: dict) -> str:
+    """How much of the log was read and everything that was dropped, in one line."""
+    c = report["counts"]
+    cov = report.get("coverage") or {}
+    parts = []
+    if cov:
+        parts.append(f"IMU steps cover {cov['imu_covered_s']:.1f} s of the {cov['log_span_s']:.1f} s logged")
+    lost = [
+        (v, key[len("dropped_") :].replace("_", " ")) for key, v in c.items() if key.startswith("dropped_")
+    ]
+    lost += [(c[key], what) for key, what in SOURCE_LOSSES.items() if c.get(key)]
+    lost = [(v, what) for v, what in lost if v]
+    parts.append("dropped: " + ", ".join(f"{v} {what}" for v, what in lost) if lost else "nothing dropped")
+    return "  data: " + "; ".join(parts)
+
+
 def summary_lines(report: dict) -> list[str]:
-    """A short human summary of a report."""
+    """A short human summary of a report (times on the vehicle's clock, then since the first IMU step)."""
     c = report["counts"]
     t = report["time"]
     span = (t["last"] - t["first"]) if t["first"] is not None and t["last"] is not None else 0.0
@@ -264,19 +296,26 @@ def summary_lines(report: dict) -> list[str]:
     lines = [
         f"{report['source']}: {span:.1f} s, {c['imu']} IMU steps ({report['imu']}), probes: {probes}",
         f"  airspeed: {report['airspeed_conversion']}; rejected {c['rejected']}, gaps {c['gaps']}",
+        data_quality_line(report),
     ]
     lines += [f"  note: {n}" for n in report["notes"]]
     if not report["isolations"]:
         lines.append("  no probe isolated")
+
+    def into(record: dict, key: str) -> str:
+        since = record.get(f"{key}_since_start_s")
+        return f" [{since:.2f} s in]" if since is not None else ""
+
     for iso in report["isolations"]:
-        until = f"until {iso['to']:.2f} s" if iso["to"] is not None else "to the end"
+        until = f"until {iso['to']:.2f} s{into(iso, 'to')}" if iso["to"] is not None else "to the end"
         lines.append(
-            f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s, {until} "
-            f"({iso['seconds']:.1f} s)"
+            f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s{into(iso, 'from')}, "
+            f"{until} ({iso['seconds']:.1f} s)"
         )
     for e in report["events"]:
         if e["kind"] in ("variable_lost", "variable_restored", "filter_reset", "data_gap"):
-            lines.append(f"  {e['kind']} {e.get('variable', '')} at {e['t']:.2f} s".replace("  at", " at"))
+            what = f"  {e['kind']} {e.get('variable', '')}".rstrip()
+            lines.append(f"{what} at {e['t']:.2f} s{into(e, 't')}")
     return lines
 
 
@@ -297,7 +336,7 @@ def _fleet_summary(results) -> None:
 @click.argument("connection")
 @inject_options
 @config_options
-@output_options
+@output_options("Write the JSON report when the run ends.")
 @click.option("--connect", "connect_url", default=None, help="Stream to a running Rerun viewer (gRPC URL).")
 @click.option("--serve-web", is_flag=True, help="Serve Rerun's web viewer on 127.0.0.1 (--bind to change).")
 @click.option("--bind", default="127.0.0.1", show_default=True, help="Address of --serve-web's servers.")
@@ -572,7 +611,7 @@ def evaluate(
 @click.option("--seconds", default=60.0, show_default=True, help="Length of the synthetic flight, s.")
 @click.option("--seed", default=7, show_default=True, help="Noise seed.")
 def demo(seconds: float, seed: int) -> None:
-    """The paper's Fig. 3 on a synthetic flight: a double runaway on AoA probes 1 and 2.
+    """The paper's Figure 3 on a synthetic flight: a double runaway on AoA probes 1 and 2.
 
     Runs the adaptive EKF, the plain 3-channel EKF and the median voter, and prints what each
     isolated and how far its AoA estimate ends from the truth.

@@ -144,6 +144,9 @@ def analyze_log(
     config = config or EngineConfig()
     rec = read_log(path, None if progress is None else lambda done, total: progress("reading", done, total))
     assembly = assemble(rec, config, options)
+    problem = too_little_to_monitor(assembly, config)
+    if problem:
+        raise NotMonitorableError(f"{path}: {problem}")
     batch, layout = assembly.batch, assembly.layout
     injector, injected = None, None
     if injection is not None:
@@ -173,9 +176,62 @@ def analyze_log(
         if progress is not None:
             progress("filtering", min(start + chunk_steps, len(batch)), len(batch))
     counts = _counts(assembly.counts, rec.counts, engine.counts)
+    report.coverage = _coverage(rec, batch, path, config.gap_s)
     for s in all_sinks:
         s.close(counts)
     return report.report
+
+
+def too_little_to_monitor(assembly: Assembly, config: EngineConfig) -> str | None:
+    """Why a log, although it has an IMU and probes, holds too little to decide anything (or None).
+
+    The IMU must step more often than ``gap_s`` (slower, every step is a data gap and a restart),
+    and some probe must have a full MSE window of readings (a decision needs one).
+    """
+    import numpy as np
+
+    from .core.config import MONITORED
+
+    batch, layout = assembly.batch, assembly.layout
+    n = len(batch)
+    span = float(batch.t[-1] - batch.t[0]) if n > 1 else 0.0
+    min_rate = 1.0 / config.gap_s
+    if n < 2 or span <= 0 or (n - 1) / span < min_rate:
+        rate = f"{(n - 1) / span:.2f} Hz" if span > 0 else f"{n} sample(s)"
+        return f"IMU at {rate}: at least {min_rate:g} Hz needed (a step longer than gap_s is a data gap)"
+    fresh = batch.probes_fresh.sum(axis=0)
+    need = np.array([config.variable(MONITORED[v]).window for v in layout.variable_index])
+    if not len(fresh) or not np.any(fresh >= need):
+        best = int(fresh.max()) if len(fresh) else 0
+        return (
+            f"too short: {span:.1f} s; no probe has a full MSE window of readings (the most: {best}, "
+            f"a window: {int(need.min()) if len(need) else 0}), so no decision is possible"
+        )
+    return None
+
+
+def _coverage(rec: Recording, batch: StepBatch, path: str | Path, gap_s: float) -> dict:
+    """How much of the log was read: the time the IMU steps cover (steps no longer than ``gap_s``)
+    against the time the log spans (per channel, without stamps far outside its central 99 %)."""
+    import numpy as np
+
+    spans = []
+    for c in rec.channels:
+        t = np.asarray(c.t, dtype=float)
+        t = t[np.isfinite(t)]
+        if len(t) > 1:
+            lo, hi = np.quantile(t, (0.005, 0.995))
+            margin = 0.05 * (hi - lo)  # the true ends, without the far-off stamps of flipped bits
+            t = t[(t >= lo - margin) & (t <= hi + margin)]
+            spans.append((t.min(), t.max()))
+    steps = np.diff(batch.t) if len(batch) > 1 else np.zeros(0)
+    return {
+        "log_span_s": float(max(hi for _, hi in spans) - min(lo for lo, _ in spans)) if spans else 0.0,
+        "imu_covered_s": float(steps[(steps > 0) & (steps <= gap_s)].sum()),
+        "imu_first_s": float(batch.t[0]) if len(batch) else None,
+        "imu_last_s": float(batch.t[-1]) if len(batch) else None,
+        "file_bytes": Path(path).stat().st_size,
+    }
 
 
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
@@ -443,6 +499,9 @@ def inspect_log(path: str | Path) -> dict:
     out = {"source": str(path), "format": fmt, "channels": channels, "counts": rec.counts, "notes": rec.notes}
     try:
         a = assemble(rec)
+        problem = too_little_to_monitor(a, EngineConfig())
+        if problem:
+            raise NotMonitorableError(f"{path}: {problem}")
         out["monitorable"] = True
         has_velocity = a.batch.velocity is not None
         out["model"] = model_name(a.layout, has_velocity)

@@ -54,3 +54,29 @@ def test_python_dash_m_works():
     for module in ("adsmon", "fault_injector"):
         done = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True)
         assert done.returncode == 0 and "Usage" in done.stdout
+
+
+def test_first_use_help_texts_say_the_right_thing():
+    runner = CliRunner()
+    for group in (adsmon_main, injector_main):
+        top = runner.invoke(group, ["--help"])
+        assert top.exit_code == 0 and "Examples:" in top.output
+    listing = runner.invoke(adsmon_main, ["--help"]).output
+    assert "Fig." not in listing and "Figure 3" in listing  # click cut the short help at "Fig."
+    run_help = runner.invoke(adsmon_main, ["run", "--help"]).output
+    assert "several logs" not in run_help
+    proxy_help = " ".join(runner.invoke(injector_main, ["proxy", "--help"]).output.split())
+    assert proxy_help.count("default: 60 s") == 1 and "third of the way" not in proxy_help
+
+
+def test_without_jsbsim_evaluate_and_simulate_say_so_in_one_line(monkeypatch, tmp_path):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "jsbsim", None)  # as if the sim extra were not installed
+    runner = CliRunner()
+    evaluate = runner.invoke(adsmon_main, ["evaluate", "--quick"])
+    simulate = runner.invoke(injector_main, ["simulate", "--out", str(tmp_path / "x.tlog")])
+    for result in (evaluate, simulate):
+        assert result.exit_code == 2 and "pip install 'adsmon[sim]'" in result.output
+        assert len(result.output.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

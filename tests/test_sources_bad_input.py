@@ -43,10 +43,36 @@ def test_not_a_log(tmp_path):
     assert "not a log adsmon can read" in one_line_failure(path)
 
 
-def test_garbage_with_a_log_name_is_read_as_nothing(tmp_path):
+def test_garbage_with_a_log_name_is_not_a_log(tmp_path):
     path = tmp_path / "garbage.tlog"
     path.write_bytes(np.random.default_rng(0).integers(0, 256, 50_000, dtype=np.uint8).tobytes())
-    assert "no IMU data" in one_line_failure(path)
+    assert "not a MAVLink telemetry log" in one_line_failure(path)
+
+
+def test_text_with_a_log_name_is_not_a_log(tmp_path):
+    path = tmp_path / "notes.tlog"
+    path.write_text("hello, this is not telemetry\n" * 100)
+    assert "not a MAVLink telemetry log (0 valid messages" in one_line_failure(path)
+
+
+@pytest.mark.parametrize("suffix", [".tlog", ".bin", ".ulg"])
+def test_a_few_bytes_are_a_truncated_file(tmp_path, suffix):
+    path = tmp_path / f"three{suffix}"
+    path.write_bytes(b"\xfe\x09\x00")
+    assert "truncated: 3 bytes" in one_line_failure(path)
+
+
+def test_a_corrupt_dataflash_log_is_read_silently_and_its_losses_counted(shared_logs, tmp_path, capfd):
+    data = bytearray((shared_logs / "ardupilot_plane_sitl_flight_simtruth.bin").read_bytes())
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+    path = tmp_path / "flipped.bin"
+    path.write_bytes(bytes(data))
+    rec = read_log(path)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""  # pymavlink's compiled indexer printed a line per bad byte
+    assert rec.counts["corrupt_stretches"] > 100
 
 
 def test_log_without_needed_messages(tmp_path):

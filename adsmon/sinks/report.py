@@ -46,6 +46,8 @@ class ReportSink:
         self.t_last = math.nan
         self.steps = 0
         self.report: dict = {}
+        #: Set by the caller before :meth:`close`: what of the log was read (the report's ``coverage``).
+        self.coverage: dict | None = None
 
     def start(self, info: RunInfo) -> None:
         self.info = info
@@ -60,6 +62,17 @@ class ReportSink:
 
     def event(self, event: Event) -> None:
         self.events.append(event)
+
+    def _since_start(self, record: dict, *keys: str) -> dict:
+        """Beside each time on the vehicle's clock, the seconds since the first IMU step.
+
+        (``KEY_since_start_s``)"""
+        for key in keys:
+            t = record.get(key)
+            record[f"{key}_since_start_s"] = (
+                None if t is None or self.t_first != self.t_first else round(t - self.t_first, 6)
+            )
+        return record
 
     def close(self, counts: dict[str, int]) -> None:
         info = self.info
@@ -89,9 +102,13 @@ class ReportSink:
             },
             "time": {"first": self.t_first, "last": self.t_last, "steps": self.steps},
             "counts": counts,
-            "events": [e.as_dict() for e in self.events],
-            "isolations": isolation_intervals(self.events, t_end),
+            "events": [self._since_start(e.as_dict(), "t") for e in self.events],
+            "isolations": [
+                self._since_start(i, "from", "to") for i in isolation_intervals(self.events, t_end)
+            ],
         }
+        if self.coverage is not None:
+            self.report["coverage"] = self.coverage
         if info.injected is not None:
             self.report["injected"] = info.injected
         if self.path is not None:

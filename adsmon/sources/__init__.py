@@ -11,6 +11,8 @@ from .progress import ParserStalled, ProgressCallback, ReadProgress, stall_guard
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
 MAVLINK_STX = (0xFE, 0xFD)
+#: A ULog header alone is 16 bytes, a tlog entry at least 8 + 8 (time stamp and a MAVLink 1 frame).
+MIN_LOG_BYTES = 16
 
 
 def detect_format(path: str | Path) -> str:
@@ -33,6 +35,8 @@ def detect_format(path: str | Path) -> str:
         raise SourceError(f"{path}: cannot read: {exc.strerror}") from None
     if not head:
         raise SourceError(f"{path}: empty file")
+    if len(head) < MIN_LOG_BYTES:
+        raise SourceError(f"{path}: truncated: {len(head)} bytes, too short for any log")
     if head.startswith(ULOG_MAGIC[:4]):
         return "ulog"
     if head.startswith(DATAFLASH_HEAD):
@@ -75,7 +79,15 @@ def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Reco
             f"{tracker.total_bytes} (corrupt file?)"
         ) from None
     tracker.done()
+    damage = {k: recording.counts.get(k, 0) for k in CORRUPTION_COUNTS if recording.counts.get(k, 0)}
+    if damage and not recording.of_kind("imu"):
+        said = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in damage.items())
+        raise SourceError(f"{path}: corrupt {fmt} file: no IMU data could be read ({said})")
     return recording
+
+
+#: Counts by which a reader says the file was damaged.
+CORRUPTION_COUNTS = ("corrupt_stretches", "bad_data", "parse_errors", "malformed_messages")
 
 
 def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:

@@ -49,6 +49,11 @@ MAVLINK_TYPES = (
 VEHICLE_TYPES = frozenset(("HIGHRES_IMU", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "ATTITUDE"))
 
 
+def _imu_instance(m) -> int:
+    """The IMU's ``id`` field (a MAVLink 2 extension); not the class's ``id``, the message id."""
+    return int(vars(m).get("id", 0))
+
+
 class MavlinkAdapter:
     """Feeds MAVLink messages of one vehicle into a :class:`ChannelCollector`.
 
@@ -133,13 +138,13 @@ class MavlinkAdapter:
             self.ardupilot = m.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
 
     def _highres_imu(self, m) -> None:
-        label = f"HIGHRES_IMU[{getattr(m, 'id', 0)}]"
+        label = f"HIGHRES_IMU[{_imu_instance(m)}]"
         self.out.add(
             "imu", label, self._boot_us(m.time_usec), (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro)
         )
 
     def _raw_imu(self, m) -> None:
-        label = f"RAW_IMU[{getattr(m, 'id', 0)}]"
+        label = f"RAW_IMU[{_imu_instance(m)}]"
         self.out.add("imu", label, self._boot_us(m.time_usec), _milli_imu(m))
 
     def _scaled_imu(self, m) -> None:

@@ -24,6 +24,8 @@ from .progress import ReadProgress, TrackedFile
 
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
+#: Fewer valid messages than this, outnumbered by invalid stretches: noise that parsed by chance.
+MIN_VALID_MESSAGES = 10
 READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
 RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
@@ -89,10 +91,17 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recordin
                     break
                 errors = 0
                 adapter.feed(msg)
+        valid = log.mav.total_packets_received - log.mav.total_receive_errors
+        invalid = log.mav.total_receive_errors
     finally:
         log.close()
     if tracker is not None:
         tracker.parsed = True
+    if valid == 0 or (valid < MIN_VALID_MESSAGES and invalid > valid):
+        raise SourceError(
+            f"{path}: not a MAVLink telemetry log ({valid} valid messages, {invalid} stretches of "
+            "bytes that are not MAVLink)"
+        )
     notes = []
     if counts.get("bad_data"):
         notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
