@@ -150,6 +150,12 @@ def analyze(
 
     Example: adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
     """
+    one = Path(logs[0])
+    progress = None
+    if sys.stderr.isatty() and len(logs) == 1 and one.is_file():
+        # Shown before the library is imported (seconds on a first run): within a second of starting.
+        progress = PhaseProgress()
+        progress("reading", 0, one.stat().st_size)
     from .outputs import OutputError, Outputs
     from .service import analyze_log, analyze_many, find_logs
 
@@ -168,9 +174,13 @@ def analyze(
             csv_file = outputs.file(csv_path, "--csv")
     except (*user_errors(), OutputError) as exc:
         outputs.discard()
+        if progress is not None:
+            progress.close()
         fail(str(exc))
     except BaseException:
         outputs.discard()
+        if progress is not None:
+            progress.close()
         raise
     if fleet:
         results = analyze_many(paths, config, options, injection, report_dir=report_dir)
@@ -188,7 +198,6 @@ def analyze(
             from .sinks.report import CsvSink
 
             sinks.append(CsvSink(csv_file))
-        progress = PhaseProgress() if sys.stderr.isatty() else None
         try:
             result = analyze_log(
                 paths[0], config, options, injection, sinks, report_path=report_file, progress=progress
@@ -215,21 +224,26 @@ class PhaseProgress:
     the process's own stderr (pymavlink's compiled dataflash indexer prints there).
     """
 
-    def __init__(self, unit: str = "") -> None:
+    def __init__(self) -> None:
         import os
 
         self._file = os.fdopen(os.dup(sys.stderr.fileno()), "w", buffering=1)
         self._bar = None
         self._phase = None
         self._done = 0
-        self._unit = unit
 
     def __call__(self, phase: str, done: int, total: int) -> None:
-        if phase != self._phase:
+        if phase == self._phase and self._bar is not None:
+            self._bar.length = max(total, 1)
+        else:
             self._finish_bar()
             self._phase, self._done = phase, 0
             self._bar = click.progressbar(
-                length=max(total, 1), label=f"{phase:<10}", file=self._file, show_pos=phase != "reading"
+                length=max(total, 1),
+                label=f"{phase:<10}",
+                file=self._file,
+                show_pos=phase != "reading",
+                show_eta=False,
             )
             self._bar.__enter__()
         if done > self._done:

@@ -19,31 +19,36 @@ SAMPLE = ROOT / "logs" / "b747_perpignan_pitch.tlog"
 
 
 def test_a_valid_log_read_by_a_starved_process_is_not_called_corrupt():
-    """The reader is stopped (SIGSTOP) for 9 s mid-read: longer than the old 5 s + 2 s/MB budget."""
+    """The reader stops itself (SIGSTOP) a few bytes into the file and is left stopped for 9 s:
+    longer than the old budget of 5 s + 2 s/MB, as a busy machine would starve it."""
     child = subprocess.Popen(
         [
             sys.executable,
             "-c",
-            "import sys, time\n"
+            "import os, signal, time\n"
             "from adsmon.sources import read_log\n"
-            "print('reading', flush=True)\n"
+            "stopped = []\n"
+            "def stop_once(done, total):\n"
+            "    if not stopped:\n"
+            "        stopped.append(done)\n"
+            "        os.kill(os.getpid(), signal.SIGSTOP)\n"
             "start = time.monotonic()\n"
-            f"rec = read_log({str(SAMPLE)!r})\n"
-            "print(f'read {len(rec.channels)} {time.monotonic() - start:.1f}', flush=True)\n",
+            f"rec = read_log({str(SAMPLE)!r}, progress=stop_once)\n"
+            "print(f'read {len(rec.channels)} {time.monotonic() - start:.1f} {stopped[0]}', flush=True)\n",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    assert child.stdout.readline().strip() == "reading"
-    os.kill(child.pid, signal.SIGSTOP)
+    _, status = os.waitpid(child.pid, os.WUNTRACED)  # returns once the child has stopped itself
+    assert os.WIFSTOPPED(status)
     time.sleep(9.0)
     os.kill(child.pid, signal.SIGCONT)
     out, err = child.communicate(timeout=300)
     assert child.returncode == 0, err
-    _, n_channels, seconds = out.split()
-    assert int(n_channels) > 0
-    assert float(seconds) >= 9.0  # the stop did fall inside the read
+    _, n_channels, seconds, stopped_at = out.split()
+    assert int(n_channels) > 0 and float(seconds) >= 9.0
+    assert 0 < int(stopped_at) < SAMPLE.stat().st_size  # the stop was inside the read
 
 
 def test_the_guard_stops_a_parser_that_burns_cpu_without_advancing():
@@ -127,3 +132,41 @@ def test_a_ulog_parser_looping_for_ever_is_stopped_in_one_line(shared_logs, tmp_
     with pytest.raises(SourceError, match="parser stopped advancing") as info:
         read_log(path)
     assert "\n" not in str(info.value) and str(path) in str(info.value)
+
+
+def _analyze_with_stderr(stderr_fd, *args):
+    return subprocess.Popen(
+        [sys.executable, "-m", "adsmon", "analyze", str(SAMPLE), *args],
+        stdout=subprocess.PIPE,
+        stderr=stderr_fd,
+        cwd=ROOT,
+    )
+
+
+def test_progress_on_a_terminal_names_each_phase_and_nothing_otherwise(tmp_path):
+    import pty
+
+    master, slave = pty.openpty()
+    child = _analyze_with_stderr(slave, "--report", str(tmp_path / "r.json"))
+    os.close(slave)
+    shown = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        shown += chunk
+    out, _ = child.communicate(timeout=300)
+    os.close(master)
+    assert child.returncode == 0
+    text = shown.decode(errors="replace")
+    phases = [text.find(p) for p in ("reading", "compiling", "filtering")]
+    assert all(p >= 0 for p in phases) and phases == sorted(phases), text[-500:]
+    assert "100%" in text and "3000/3000" in text  # reading in percent of bytes, filtering in steps
+    assert b"alpha probe 1: isolated" in out  # the summary stays on stdout
+
+    piped = _analyze_with_stderr(subprocess.PIPE)
+    out, err = piped.communicate(timeout=300)
+    assert piped.returncode == 0 and err == b"" and b"alpha probe 1" in out
