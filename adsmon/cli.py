@@ -52,9 +52,10 @@ def inject_options(f):
     )(f)
     f = click.option(
         "--fault-at",
-        type=float,
+        type=click.FloatRange(min=0.0),
         default=None,
-        help="Onset of --inject's faults, s after the first IMU sample.",
+        help="Onset of --inject's faults, s after the first IMU sample [default: a third of the log; "
+        "live: 60 s].",
     )(f)
     f = click.option(
         "--seed", type=int, default=1, show_default=True, help="Seed of the injected noise and faults."
@@ -76,18 +77,15 @@ def config_options(f):
     return f
 
 
-def output_options(f):
-    f = click.option(
-        "--save", type=click.Path(dir_okay=False), default=None, help="Write a Rerun recording (.rrd)."
-    )(f)
-    f = click.option(
-        "--report",
-        type=click.Path(),
-        default=None,
-        help="Write the JSON report (with several logs: a folder, one report per log).",
-    )(f)
-    f = click.option("--spawn", is_flag=True, help="Open Rerun's native viewer.")(f)
-    return f
+def output_options(report_help: str):
+    def add(f):
+        f = click.option(
+            "--save", type=click.Path(dir_okay=False), default=None, help="Write a Rerun recording (.rrd)."
+        )(f)
+        f = click.option("--report", type=click.Path(), default=None, help=report_help)(f)
+        return click.option("--spawn", is_flag=True, help="Open Rerun's native viewer.")(f)
+
+    return add
 
 
 def _setup(config_file, imu, inject, faults_file, fault_at, seed):
@@ -109,14 +107,22 @@ def _setup(config_file, imu, inject, faults_file, fault_at, seed):
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="adsmon")
 def main() -> None:
-    """adsmon: air-data sensor monitor (fault detection and isolation of airspeed, AoA, sideslip)."""
+    """adsmon: air-data sensor monitor (fault detection and isolation of airspeed, AoA, sideslip).
+
+    \b
+    Examples:
+      adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
+      adsmon inspect flight.bin
+      adsmon run udpin:0.0.0.0:14550 --spawn --report live.json
+      adsmon evaluate --quick
+    """
 
 
 @main.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @inject_options
 @config_options
-@output_options
+@output_options("Write the JSON report (with several logs: a folder, one report per log).")
 @click.option(
     "--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Write every step as CSV."
 )
@@ -144,40 +150,64 @@ def analyze(
 
     Example: adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
     """
+    one = Path(logs[0])
+    progress = None
+    if sys.stderr.isatty() and len(logs) == 1 and one.is_file():
+        # Shown before the library is imported (seconds on a first run): within a second of starting.
+        progress = PhaseProgress()
+        progress("reading", 0, one.stat().st_size)
+    from .outputs import OutputError, Outputs
     from .service import analyze_log, analyze_many, find_logs
 
+    outputs = Outputs()
     try:
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
-    except user_errors() as exc:
-        fail(str(exc))
-    paths = find_logs(logs)
-    if len(paths) != 1 or Path(logs[0]).is_dir():
-        if save or csv_path or spawn:
+        paths = find_logs(logs)
+        fleet = len(paths) != 1 or Path(logs[0]).is_dir()
+        if fleet and (save or csv_path or spawn):
             raise click.UsageError("--save, --csv and --spawn take one log")
-        results = analyze_many(paths, config, options, injection, report_dir=report)
+        if fleet:
+            report_dir = outputs.folder(report, "--report")
+        else:
+            report_file = outputs.file(report, "--report")
+            save_file = outputs.file(save, "--save")
+            csv_file = outputs.file(csv_path, "--csv")
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
+        if progress is not None:
+            progress.close()
+        fail(str(exc))
+    except BaseException:
+        outputs.discard()
+        if progress is not None:
+            progress.close()
+        raise
+    if fleet:
+        results = analyze_many(paths, config, options, injection, report_dir=report_dir)
         _fleet_summary(results)
         bad = any(err for _, _, err in results)
         faulty = any(rep and rep["isolations"] for _, rep, _ in results)
-        sys.exit(2 if bad and not any(rep for _, rep, _ in results) else 1 if fail_on_fault and faulty else 0)
+        sys.exit(2 if bad else 1 if fail_on_fault and faulty else 0)
     sinks = []
-    if save or spawn:
-        from .sinks.rerun import RerunSink
+    with outputs:  # renamed into place only if the whole analysis went through
+        if save_file or spawn:
+            from .sinks.rerun import RerunSink
 
-        sinks.append(RerunSink(save=save, spawn=spawn))
-    if csv_path:
-        from .sinks.report import CsvSink
+            sinks.append(RerunSink(save=save_file, spawn=spawn))
+        if csv_file:
+            from .sinks.report import CsvSink
 
-        sinks.append(CsvSink(csv_path))
-    progress = _progress() if sys.stderr.isatty() else None
-    try:
-        result = analyze_log(
-            paths[0], config, options, injection, sinks, report_path=report, progress=progress
-        )
-    except user_errors() as exc:
-        fail(str(exc))
-    finally:
-        if progress is not None:
-            click.echo("", err=True)
+            sinks.append(CsvSink(csv_file))
+        try:
+            result = analyze_log(
+                paths[0], config, options, injection, sinks, report_path=report_file, progress=progress
+            )
+        except user_errors() as exc:
+            outputs.discard()
+            fail(str(exc))
+        finally:
+            if progress is not None:
+                progress.close()
     if as_json:
         click.echo(json.dumps(result, indent=1, default=str))
     else:
@@ -187,17 +217,92 @@ def analyze(
         sys.exit(1)
 
 
+class PhaseProgress:
+    """Progress on the terminal, one click progress bar per phase (``progress(phase, done, total)``).
+
+    Written to a copy of the terminal's stderr, so that it still shows while a reader captures
+    the process's own stderr (pymavlink's compiled dataflash indexer prints there).
+    """
+
+    def __init__(self) -> None:
+        import os
+
+        self._file = os.fdopen(os.dup(sys.stderr.fileno()), "w", buffering=1)
+        self._bar = None
+        self._phase = None
+        self._done = 0
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if phase == self._phase and self._bar is not None:
+            self._bar.length = max(total, 1)
+        else:
+            self._finish_bar()
+            self._phase, self._done = phase, 0
+            self._bar = click.progressbar(
+                length=max(total, 1),
+                label=f"{phase:<10}",
+                file=self._file,
+                show_pos=phase != "reading",
+                show_eta=False,
+            )
+            self._bar.__enter__()
+        if done > self._done:
+            self._bar.update(done - self._done)
+            self._done = done
+
+    def _finish_bar(self) -> None:
+        if self._bar is not None:
+            self._bar.render_finish()
+            self._bar = None
+
+    def close(self) -> None:
+        """End the last bar and release the terminal copy (safe to call twice)."""
+        if self._file is not None:
+            self._finish_bar()
+            self._file.close()
+            self._file = None
+
+
 def _progress(unit: str = "steps"):
+    bar = PhaseProgress()
+
     def show(done: int, total: int) -> None:
-        width = 30
-        filled = int(width * done / max(total, 1))
-        click.echo(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {unit}", err=True, nl=False)
+        bar(unit, done, total)
+        if done >= total:
+            bar.close()
 
     return show
 
 
+#: What a source counts when it loses data, as the summary says it.
+SOURCE_LOSSES = {
+    "source_airspeed_reported_unhealthy": "airspeed samples the autopilot flagged unhealthy",
+    "source_bad_data": "stretches of bytes that were not valid MAVLink",
+    "source_other_system": "messages from other systems",
+    "source_parse_errors": "parser errors",
+    "source_corrupt_stretches": "corrupt stretches of the file skipped",
+    "source_malformed_messages": "malformed messages",
+}
+
+
+def data_quality_line(report: dict) -> str:
+    """How much of the log was read and everything that was dropped, in one line."""
+    c = report["counts"]
+    cov = report.get("coverage") or {}
+    parts = []
+    if cov:
+        parts.append(f"IMU steps cover {cov['imu_covered_s']:.1f} s of the {cov['log_span_s']:.1f} s logged")
+    lost = [
+        (v, key[len("dropped_") :].replace("_", " ")) for key, v in c.items() if key.startswith("dropped_")
+    ]
+    lost += [(c[key], what) for key, what in SOURCE_LOSSES.items() if c.get(key)]
+    lost = [(v, what) for v, what in lost if v]
+    parts.append("dropped: " + ", ".join(f"{v} {what}" for v, what in lost) if lost else "nothing dropped")
+    return "  data: " + "; ".join(parts)
+
+
 def summary_lines(report: dict) -> list[str]:
-    """A short human summary of a report."""
+    """A short human summary of a report (times on the vehicle's clock, then since the first IMU step)."""
     c = report["counts"]
     t = report["time"]
     span = (t["last"] - t["first"]) if t["first"] is not None and t["last"] is not None else 0.0
@@ -205,15 +310,21 @@ def summary_lines(report: dict) -> list[str]:
     lines = [
         f"{report['source']}: {span:.1f} s, {c['imu']} IMU steps ({report['imu']}), probes: {probes}",
         f"  airspeed: {report['airspeed_conversion']}; rejected {c['rejected']}, gaps {c['gaps']}",
+        data_quality_line(report),
     ]
     lines += [f"  note: {n}" for n in report["notes"]]
     if not report["isolations"]:
         lines.append("  no probe isolated")
+
+    def into(record: dict, key: str) -> str:
+        since = record.get(f"{key}_since_start_s")
+        return f" [{since:.2f} s in]" if since is not None else ""
+
     for iso in report["isolations"]:
-        until = f"until {iso['to']:.2f} s" if iso["to"] is not None else "to the end"
+        until = f"until {iso['to']:.2f} s{into(iso, 'to')}" if iso["to"] is not None else "to the end"
         lines.append(
-            f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s, {until} "
-            f"({iso['seconds']:.1f} s)"
+            f"  {iso['variable']} probe {iso['probe']}: isolated at {iso['from']:.2f} s{into(iso, 'from')}, "
+            f"{until} ({iso['seconds']:.1f} s)"
         )
     said = (
         "variable_lost",
@@ -225,9 +336,12 @@ def summary_lines(report: dict) -> list[str]:
     )
     for e in report["events"]:
         if e["kind"] in said:
-            lines.append(f"  {e['kind']} {e.get('variable', '')} at {e['t']:.2f} s".replace("  at", " at"))
+            what = f"  {e['kind']} {e.get('variable', '')}".rstrip()
+            lines.append(f"{what} at {e['t']:.2f} s{into(e, 't')}")
         elif e["kind"] in ("monitoring_started", "monitoring_stopped"):
-            lines.append(f"  {e['kind'].replace('_', ' ')} at {e['t']:.2f} s ({e.get('detail', '')})")
+            lines.append(
+                f"  {e['kind'].replace('_', ' ')} at {e['t']:.2f} s{into(e, 't')} ({e.get('detail', '')})"
+            )
     lines += _estimated_lines(report.get("estimated", {}))
     return lines
 
@@ -265,7 +379,7 @@ def _fleet_summary(results) -> None:
 @click.argument("connection")
 @inject_options
 @config_options
-@output_options
+@output_options("Write the JSON report when the run ends.")
 @click.option("--connect", "connect_url", default=None, help="Stream to a running Rerun viewer (gRPC URL).")
 @click.option("--serve-web", is_flag=True, help="Serve Rerun's web viewer on 127.0.0.1 (--bind to change).")
 @click.option("--bind", default="127.0.0.1", show_default=True, help="Address of --serve-web's servers.")
@@ -306,11 +420,18 @@ def run(
     """
     import time
 
+    from .outputs import OutputError, Outputs
     from .service import run_live
+    from .sources.mavlink import check_connection
 
+    outputs = Outputs()
     try:
+        check_connection(connection)
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
-    except user_errors() as exc:
+        report = outputs.file(report, "--report")
+        save = outputs.file(save, "--save")
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
         fail(str(exc))
     stop = threading.Event()
     deadline = None if seconds is None else time.monotonic() + seconds
@@ -324,19 +445,20 @@ def run(
             RerunSink(save=save, spawn=spawn, connect=connect_url, serve_web=serve_web, bind=bind, live=True)
         )
     try:
-        result = run_live(
-            connection,
-            config,
-            options,
-            injection,
-            sinks,
-            report_path=report,
-            should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
-            alert=alert,
-            quiet_s=quiet_after,
-            baud=baud,
-            on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
-        )
+        with outputs:  # the files (temporary until now) are renamed into place when the run ends
+            result = run_live(
+                connection,
+                config,
+                options,
+                injection,
+                sinks,
+                report_path=report,
+                should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
+                alert=alert,
+                quiet_s=quiet_after,
+                baud=baud,
+                on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
+            )
     except user_errors() as exc:
         fail(str(exc))
     for line in summary_lines(result):
@@ -376,6 +498,17 @@ def inspect(log, as_json):
         click.echo(f"  note: {n}")
 
 
+def _require_jsbsim(command: str) -> None:
+    """One line instead of an ImportError deep in a worker: JSBSim is the ``sim`` extra."""
+    import importlib.util
+
+    if importlib.util.find_spec("jsbsim") is None:
+        fail(
+            f"{command} flies simulated flights with JSBSim, which is not installed: "
+            "pip install 'adsmon[sim]'"
+        )
+
+
 def _default_cache_dir() -> str:
     import os
 
@@ -398,7 +531,13 @@ def _default_cache_dir() -> str:
     help="Seeds that are multiples of N go through a .tlog and read_log/assemble [default: 25 with "
     "--world, else 0 = none].",
 )
-@click.option("--seeds", default=50, show_default=True, help="Seeds per scenario and flight.")
+@click.option(
+    "--seeds",
+    default=50,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Seeds per scenario and flight.",
+)
 @click.option("--scenario", "scenarios", multiple=True, help="Only this scenario (repeatable).")
 @click.option(
     "--aircraft",
@@ -414,7 +553,7 @@ def _default_cache_dir() -> str:
     type=click.Path(exists=True, dir_okay=False),
     help="Add rows for a real log, its airspeed (and vanes) triplex-emulated (repeatable).",
 )
-@click.option("--workers", default=2, show_default=True, help="Processes.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Processes.")
 @click.option(
     "--cache-dir",
     type=click.Path(file_okay=False),
@@ -467,6 +606,8 @@ def evaluate(
     """
     from .config import load_config
     from .evaluate import (
+        METHODS,
+        SCENARIOS,
         Campaign,
         markdown_table,
         quick_campaign,
@@ -474,8 +615,24 @@ def evaluate(
         summary_table,
         world_campaign,
     )
+    from .outputs import OutputError, Outputs
 
+    _require_jsbsim("adsmon evaluate")
+    for option, given, known in (("--scenario", scenarios, SCENARIOS), ("--method", methods, METHODS)):
+        unknown = [g for g in given if g not in known]
+        if unknown:
+            fail(f"{option} {unknown[0]}: unknown (known: {', '.join(known)})")
+    for name in aircraft:
+        if (
+            name.split(":")[0] not in ("B747", "c172p")
+            or name.count(":") > 1
+            or name.endswith(":")
+            or (":" in name and not name.endswith(":pitot"))
+        ):
+            fail(f"--aircraft {name}: unknown (B747, c172p, or NAME:pitot)")
+    outputs = Outputs()
     try:
+        save = outputs.file(save, "--save")
         chosen = {"seeds": (1, 2) if quick else tuple(range(1, seeds + 1))}
         if tlog_every is not None:
             chosen["tlog_every"] = tlog_every
@@ -496,17 +653,18 @@ def evaluate(
         else:
             campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
         progress = _progress("tasks") if sys.stderr.isatty() else None
-        rows = run_campaign(campaign, progress)
-        if progress is not None:
-            click.echo("", err=True)
-    except ValueError as exc:
+        rows = run_campaign(campaign, progress)  # a ValueError in here is a bug: it must show
+    except (*user_errors(), OutputError) as exc:
+        outputs.discard()
         fail(str(exc))
-    except user_errors() as exc:
-        fail(str(exc))
-    if save:
-        from .sinks.rerun import save_campaign
+    except BaseException:
+        outputs.discard()
+        raise
+    with outputs:
+        if save:
+            from .sinks.rerun import save_campaign
 
-        save_campaign(save, rows, summary_table(rows), markdown_table(rows))
+            save_campaign(save, rows, summary_table(rows), markdown_table(rows))
     if as_json:
         click.echo(json.dumps([r.summary() for r in rows], indent=1))
     else:
@@ -519,7 +677,7 @@ def evaluate(
 @click.option("--seconds", default=60.0, show_default=True, help="Length of the synthetic flight, s.")
 @click.option("--seed", default=7, show_default=True, help="Noise seed.")
 def demo(seconds: float, seed: int) -> None:
-    """The paper's Fig. 3 on a synthetic flight: a double runaway on AoA probes 1 and 2.
+    """The paper's Figure 3 on a synthetic flight: a double runaway on AoA probes 1 and 2.
 
     Runs the adaptive EKF, the plain 3-channel EKF and the median voter, and prints what each
     isolated and how far its AoA estimate ends from the truth.

@@ -30,6 +30,8 @@ from .sources import SourceError, read_log
 
 #: Steps per engine call offline (bounded memory for long logs).
 CHUNK_STEPS = 65536
+#: Smallest chunk when a progress bar is shown (about 100 updates over a log).
+PROGRESS_CHUNK_STEPS = 2048
 LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg")
 
 
@@ -47,14 +49,21 @@ class Injection:
     probes: int = 3
 
 
-def _injector(injection: Injection, assembly: Assembly, t0: float, duration: float):
+def _injector(
+    injection: Injection, assembly: Assembly, t0: float, duration: float, t_last: float | None = None
+):
+    """The injector and its manifest; offline (``t_last``: the log's last IMU time) the faults are
+    checked against the log (a manifest must not list faults that were never applied)."""
     from fault_injector.flightlog import manifest
     from fault_injector.inject import BatchInjector
-    from fault_injector.scenarios import load_scenario
+    from fault_injector.scenarios import check_fits, load_scenario
     from fault_injector.triplex import TriplexConfig
 
     onset = t0 + (injection.fault_at_s if injection.fault_at_s is not None else duration)
     name, faults = load_scenario(injection.scenario, onset)
+    if t_last is not None:
+        probes = {v: injection.probes if ls else 0 for v, ls in assembly.probe_labels.items()}
+        check_fits(faults, probes, t0, t_last, name)
     injector = BatchInjector(
         assembly.layout, faults, injection.seed, TriplexConfig(n_probes=injection.probes)
     )
@@ -133,49 +142,134 @@ def analyze_log(
     injection: Injection | None = None,
     sinks: Iterable[Sink] = (),
     report_path: str | Path | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict:
-    """Analyse one log; returns the report (also written to ``report_path`` if given)."""
+    """Analyse one log; returns the report (also written to ``report_path`` if given).
+
+    ``progress(phase, done, total)`` is told how far each phase is: ``reading`` (bytes of the
+    file), ``compiling`` (the filter's kernels, compiled on first use and cached; 0 then 1),
+    ``filtering`` (engine steps).
+    """
     config = config or EngineConfig()
-    rec = read_log(path)
+    rec = read_log(path, None if progress is None else lambda done, total: progress("reading", done, total))
     assembly = assemble(rec, config, options)
+    problem = too_little_to_monitor(assembly, config)
+    if problem:
+        raise NotMonitorableError(f"{path}: {problem}")
     config = with_log_parameters(config, assembly)
     batch, layout = assembly.batch, assembly.layout
     injector, injected = None, None
     if injection is not None:
         duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
-        injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
+        t0, t_last = (float(batch.t[0]), float(batch.t[-1])) if len(batch) else (0.0, 0.0)
+        injector, injected = _injector(injection, assembly, t0, duration / 3, t_last)
         layout = injector.layout
     engine = engine_for(layout, batch.velocity is not None, config)
+    chunk_steps = CHUNK_STEPS
+    if progress is not None:
+        progress("compiling", 0, 1)
+        warm_up()  # a first run compiles for tens of seconds: said, not silent
+        progress("compiling", 1, 1)
+        chunk_steps = min(CHUNK_STEPS, max(PROGRESS_CHUNK_STEPS, len(batch) // 100))
     report = ReportSink(report_path)
     all_sinks = [report, *sinks]
     info = _run_info(str(path), assembly, layout, config, injected)
     for s in all_sinks:
         s.start(info)
-    for start in range(0, len(batch), CHUNK_STEPS):
-        chunk = batch.slice(start, min(start + CHUNK_STEPS, len(batch)))
+    for start in range(0, len(batch), chunk_steps):
+        chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
         if injector is not None:
             chunk = injector(chunk)
         out = engine.run(chunk)
         for s in all_sinks:
             s.write(chunk, out)
         if progress is not None:
-            progress(min(start + CHUNK_STEPS, len(batch)), len(batch))
+            progress("filtering", min(start + chunk_steps, len(batch)), len(batch))
     counts = _counts(assembly.counts, rec.counts, engine.counts)
+    report.coverage = _coverage(rec, batch, path, config.gap_s)
     for s in all_sinks:
         s.close(counts)
     return report.report
 
 
+def too_little_to_monitor(assembly: Assembly, config: EngineConfig) -> str | None:
+    """Why a log, although it has an IMU and probes, holds too little to decide anything (or None).
+
+    The IMU must step more often than ``gap_s`` (slower, every step is a data gap and a restart),
+    and some probe must have a full MSE window of readings (a decision needs one).
+    """
+    import numpy as np
+
+    from .core.config import MONITORED
+
+    batch, layout = assembly.batch, assembly.layout
+    n = len(batch)
+    span = float(batch.t[-1] - batch.t[0]) if n > 1 else 0.0
+    min_rate = 1.0 / config.gap_s
+    if n < 2 or span <= 0 or (n - 1) / span < min_rate:
+        rate = f"{(n - 1) / span:.2f} Hz" if span > 0 else f"{n} sample(s)"
+        return f"IMU at {rate}: at least {min_rate:g} Hz needed (a step longer than gap_s is a data gap)"
+    fresh = batch.probes_fresh.sum(axis=0)
+    need = np.array([config.variable(MONITORED[v]).window for v in layout.variable_index])
+    if not len(fresh) or not np.any(fresh >= need):
+        best = int(fresh.max()) if len(fresh) else 0
+        return (
+            f"too short: {span:.1f} s; no probe has a full MSE window of readings (the most: {best}, "
+            f"a window: {int(need.min()) if len(need) else 0}), so no decision is possible"
+        )
+    return None
+
+
+def _coverage(rec: Recording, batch: StepBatch, path: str | Path, gap_s: float) -> dict:
+    """How much of the log was read: the time the IMU steps cover (steps no longer than ``gap_s``)
+    against the time the log spans (per channel, without stamps far outside its central 99 %)."""
+    import numpy as np
+
+    spans = []
+    for c in rec.channels:
+        t = np.asarray(c.t, dtype=float)
+        t = t[np.isfinite(t)]
+        if len(t) > 1:
+            lo, hi = np.quantile(t, (0.005, 0.995))
+            margin = 0.05 * (hi - lo)  # the true ends, without the far-off stamps of flipped bits
+            t = t[(t >= lo - margin) & (t <= hi + margin)]
+            spans.append((t.min(), t.max()))
+    steps = np.diff(batch.t) if len(batch) > 1 else np.zeros(0)
+    return {
+        "log_span_s": float(max(hi for _, hi in spans) - min(lo for lo, _ in spans)) if spans else 0.0,
+        "imu_covered_s": float(steps[(steps > 0) & (steps <= gap_s)].sum()),
+        "imu_first_s": float(batch.t[0]) if len(batch) else None,
+        "imu_last_s": float(batch.t[-1]) if len(batch) else None,
+        "file_bytes": Path(path).stat().st_size,
+    }
+
+
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
-    """Files as given, folders expanded to the logs they hold (by suffix), sorted."""
+    """Files as given, folders expanded to the logs they hold (by suffix), sorted.
+
+    Raises
+    ------
+    SourceError
+        A folder holds no log (an empty table would say nothing).
+    """
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
-            out += sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+            if not found:
+                raise SourceError(f"{p}: no logs in this folder ({', '.join(LOG_SUFFIXES)})")
+            out += found
         else:
             out.append(p)
     return out
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    from fault_injector.scenarios import ScenarioError
+
+    from .core.config import ConfigError
+
+    return (SourceError, NotMonitorableError, ScenarioError, ConfigError)
 
 
 def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
@@ -183,7 +277,7 @@ def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
     report_path = Path(report_dir) / f"{Path(path).stem}.report.json" if report_dir else None
     try:
         return str(path), analyze_log(path, config, options, injection, report_path=report_path), None
-    except (SourceError, NotMonitorableError, ValueError) as exc:
+    except _user_errors() as exc:  # anything else is a bug: it must show, not pass for bad input
         return str(path), None, str(exc)
 
 
@@ -415,6 +509,9 @@ def inspect_log(path: str | Path) -> dict:
     out = {"source": str(path), "format": fmt, "channels": channels, "counts": rec.counts, "notes": rec.notes}
     try:
         a = assemble(rec)
+        problem = too_little_to_monitor(a, EngineConfig())
+        if problem:
+            raise NotMonitorableError(f"{path}: {problem}")
         out["monitorable"] = True
         has_velocity = a.batch.velocity is not None
         out["model"] = model_name(a.layout, has_velocity)

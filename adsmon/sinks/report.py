@@ -58,6 +58,8 @@ class ReportSink:
         self.report: dict = {}
         self.noise_sigma: np.ndarray | None = None  # the latest estimate per probe column, SI
         self.imu_bias: np.ndarray | None = None
+        #: Set by the caller before :meth:`close`: what of the log was read (the report's ``coverage``).
+        self.coverage: dict | None = None
 
     def start(self, info: RunInfo) -> None:
         self.info = info
@@ -95,6 +97,17 @@ class ReportSink:
             }
         return out
 
+    def _since_start(self, record: dict, *keys: str) -> dict:
+        """Beside each time on the vehicle's clock, the seconds since the first IMU step.
+
+        (``KEY_since_start_s``)"""
+        for key in keys:
+            t = record.get(key)
+            record[f"{key}_since_start_s"] = (
+                None if t is None or self.t_first != self.t_first else round(t - self.t_first, 6)
+            )
+        return record
+
     def close(self, counts: dict[str, int]) -> None:
         info = self.info
         cfg = info.config
@@ -124,16 +137,24 @@ class ReportSink:
             "time": {"first": self.t_first, "last": self.t_last, "steps": self.steps},
             "counts": counts,
             "estimated": self._estimated(),
-            "events": [e.as_dict() for e in self.events],
-            "isolations": isolation_intervals(self.events, t_end),
+            "events": [self._since_start(e.as_dict(), "t") for e in self.events],
+            "isolations": [
+                self._since_start(i, "from", "to") for i in isolation_intervals(self.events, t_end)
+            ],
         }
+        if self.coverage is not None:
+            self.report["coverage"] = self.coverage
         if info.injected is not None:
             self.report["injected"] = info.injected
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_suffix(self.path.suffix + ".part")
-            tmp.write_text(json.dumps(_finite(self.report), indent=1) + "\n")
-            os.replace(tmp, self.path)
+            try:
+                tmp.write_text(json.dumps(_finite(self.report), indent=1) + "\n")
+                os.replace(tmp, self.path)
+            except BaseException:
+                tmp.unlink(missing_ok=True)  # never a partial report left behind
+                raise
 
 
 def _finite(obj):

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import threading
 from pathlib import Path
 
 from ..core.recording import Recording
 from .errors import SourceError
+from .progress import ParserStalled, ProgressCallback, ReadProgress, stall_guard
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
 MAVLINK_STX = (0xFE, 0xFD)
+#: A ULog header alone is 16 bytes, a tlog entry at least 8 + 8 (time stamp and a MAVLink 1 frame).
+MIN_LOG_BYTES = 16
 
 
 def detect_format(path: str | Path) -> str:
@@ -35,6 +35,8 @@ def detect_format(path: str | Path) -> str:
         raise SourceError(f"{path}: cannot read: {exc.strerror}") from None
     if not head:
         raise SourceError(f"{path}: empty file")
+    if len(head) < MIN_LOG_BYTES:
+        raise SourceError(f"{path}: truncated: {len(head)} bytes, too short for any log")
     if head.startswith(ULOG_MAGIC[:4]):
         return "ulog"
     if head.startswith(DATAFLASH_HEAD):
@@ -50,66 +52,56 @@ def detect_format(path: str | Path) -> str:
     raise SourceError(f"{path}: not a log adsmon can read (tlog, dataflash .bin/.log, ULog .ulg)")
 
 
-#: Parsing budget: a parser stuck on a corrupt file (seen with pyulog on bit-flipped headers) is
-#: stopped after this many seconds plus SECONDS_PER_MB per megabyte of file.
-BASE_SECONDS = 5.0
-SECONDS_PER_MB = 2.0
-
-
-class _Timeout(BaseException):  # not an Exception: parsers that catch those must not swallow it
-    pass
-
-
-@contextlib.contextmanager
-def _deadline(seconds: float):
-    """Raise _Timeout in the main thread after ``seconds`` (elsewhere: no limit, no signals)."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        yield
-        return
-
-    def expire(signum, frame):
-        raise _Timeout
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-
-
-def read_log(path: str | Path) -> Recording:
+def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Recording:
     """Read any supported log file into a :class:`~adsmon.core.recording.Recording`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log (.tlog, dataflash .bin/.log, .ulg: chosen by content).
+    progress : callable, optional
+        ``progress(bytes_read, total_bytes)`` as reading goes (for a progress bar).
 
     Raises
     ------
     SourceError
-        One line: the file cannot be read, or its parser did not finish in the time budget.
+        One line: the file cannot be read, or its parser stopped advancing through it (see
+        :mod:`adsmon.sources.progress`: a slow parser is never stopped, only a stuck one).
     """
     fmt = detect_format(path)
-    budget = BASE_SECONDS + SECONDS_PER_MB * Path(path).stat().st_size / 1e6
+    tracker = ReadProgress(Path(path).stat().st_size, progress)
     try:
-        with _deadline(budget):
-            return _read(path, fmt)
-    except _Timeout:
+        with stall_guard(tracker):
+            recording = _read(path, fmt, tracker)
+    except ParserStalled:
         raise SourceError(
-            f"{path}: the {fmt} parser did not finish in {budget:.0f} s (corrupt file?)"
+            f"{path}: the {fmt} parser stopped advancing at byte {tracker.furthest} of "
+            f"{tracker.total_bytes} (corrupt file?)"
         ) from None
+    tracker.done()
+    damage = {k: recording.counts.get(k, 0) for k in CORRUPTION_COUNTS if recording.counts.get(k, 0)}
+    if damage and not recording.of_kind("imu"):
+        said = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in damage.items())
+        raise SourceError(f"{path}: corrupt {fmt} file: no IMU data could be read ({said})")
+    return recording
 
 
-def _read(path: str | Path, fmt: str) -> Recording:
+#: Counts by which a reader says the file was damaged.
+CORRUPTION_COUNTS = ("corrupt_stretches", "bad_data", "parse_errors", "malformed_messages")
+
+
+def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:
     if fmt == "ulog":
         from .ulog import read_ulog
 
-        return read_ulog(path)
+        return read_ulog(path, tracker)
     if fmt.startswith("dataflash"):
         from .dataflash import read_dataflash
 
-        return read_dataflash(path, text=fmt == "dataflash-text")
+        return read_dataflash(path, text=fmt == "dataflash-text", tracker=tracker)
     from .mavlink import read_tlog
 
-    return read_tlog(path)
+    return read_tlog(path, tracker)
 
 
 __all__ = ["SourceError", "detect_format", "read_log", "Recording"]

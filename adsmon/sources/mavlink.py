@@ -20,15 +20,49 @@ from pymavlink import mavutil
 from ..core.recording import ChannelCollector, Recording
 from .adapter import MAVLINK_TYPES, MavlinkAdapter
 from .errors import SourceError
+from .progress import ReadProgress, TrackedFile
 
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
+#: Fewer valid messages than this, outnumbered by invalid stretches: noise that parsed by chance.
+MIN_VALID_MESSAGES = 10
 READ_TYPES = (*MAVLINK_TYPES, "BAD_DATA")
 RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
-def read_tlog(path: str | Path) -> Recording:
-    """Read a MAVLink telemetry log into channels (only the message types the adapter needs)."""
+#: pymavlink's network link types, each ``TYPE:HOST:PORT``; anything without a type is a serial device.
+NETWORK_LINKS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+
+def check_connection(connection: str, what: str = "CONNECTION") -> str:
+    """Check a connection string's form before opening it; returns it unchanged.
+
+    Raises
+    ------
+    SourceError
+        One line naming ``what`` and the problem (unknown link type, no port, a bad port).
+    """
+    kind, sep, rest = connection.partition(":")
+    if not sep or "/" in kind or "\\" in kind or (len(kind) == 1 and rest.startswith("\\")):
+        return connection  # a serial device: /dev/ttyUSB0, COM3, ...
+    if kind not in NETWORK_LINKS:
+        raise SourceError(
+            f"{what} {connection}: unknown link type '{kind}' "
+            f"({', '.join(NETWORK_LINKS)}, or a serial device)"
+        )
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise SourceError(f"{what} {connection}: expected {kind}:HOST:PORT")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise SourceError(f"{what} {connection}: port '{port}' is not a number from 1 to 65535")
+    return connection
+
+
+def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
+    """Read a MAVLink telemetry log into channels (only the message types the adapter needs).
+
+    ``tracker`` is told the file offset as reading goes (progress bar, stall guard).
+    """
     path = Path(path)
     counts: dict[str, int] = {}
     collector = ChannelCollector()
@@ -37,6 +71,9 @@ def read_tlog(path: str | Path) -> Recording:
         log = mavutil.mavlogfile(str(path), robust_parsing=True)
     except OSError as exc:
         raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    if tracker is not None:
+        # recv_match skips the types not asked for internally: follow the file, not the messages.
+        log.f = TrackedFile(log.f, tracker)
     errors = 0
     types = set(READ_TYPES)
     try:
@@ -54,8 +91,17 @@ def read_tlog(path: str | Path) -> Recording:
                     break
                 errors = 0
                 adapter.feed(msg)
+        valid = log.mav.total_packets_received - log.mav.total_receive_errors
+        invalid = log.mav.total_receive_errors
     finally:
         log.close()
+    if tracker is not None:
+        tracker.parsed = True
+    if valid == 0 or (valid < MIN_VALID_MESSAGES and invalid > valid):
+        raise SourceError(
+            f"{path}: not a MAVLink telemetry log ({valid} valid messages, {invalid} stretches of "
+            "bytes that are not MAVLink)"
+        )
     notes = []
     if counts.get("bad_data"):
         notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
