@@ -103,8 +103,11 @@ def test_sitl_dataflash_airspeed_matches_simulator_truth(shared_logs):
     path = shared_logs / "ardupilot_plane_sitl_flight_simtruth.bin"
     a = assemble(read_log(path))
     assert a.airspeed_conversion == "e2t (CTUN)"
-    assert a.probe_labels == {"tas": ["ARSP[0]"], "alpha": ["AOA"], "beta": ["AOA"]}
-    assert any("estimate, not a vane" in n for n in a.notes)
+    # AOA/SSA are ArduPilot's AHRS estimates: not probes, out of the layout, and said so.
+    assert a.probe_labels == {"tas": ["ARSP[0]"], "alpha": [], "beta": []}
+    assert a.layout.counts == (1, 0, 0)
+    assert "not a vane" in a.not_probes["AOA"]
+    assert any(n.startswith("AOA is not monitored") for n in a.notes)
     reader = DFReader.DFReader_binary(str(path))
     sim_t, sim_as = [], []
     imu0 = 0

@@ -46,8 +46,10 @@ def streamed(path, plan):
 def test_streaming_steps_equal_offline_steps(path):
     offline = assemble(read_log(path))
     batches = streamed(path, offline.plan)
-    live = {name: np.concatenate([getattr(b, name) for b in batches]) for name in vars(offline.batch)}
     want = offline.batch
+    fields = [name for name in vars(want) if getattr(want, name) is not None]
+    live = {name: np.concatenate([getattr(b, name) for b in batches]) for name in fields}
+    assert all(getattr(b, name) is None for b in batches for name in vars(want) if name not in fields)
     for name in ("t", "imu", "attitude_fresh", "probes_fresh"):
         np.testing.assert_array_equal(live[name], getattr(want, name), err_msg=name)
     # Gravity: a position that arrives behind a newer one is put back in order offline but taken as
@@ -63,3 +65,5 @@ def test_streaming_steps_equal_offline_steps(path):
     assert differs.sum() <= offline.counts.get("reordered_velocity", 0)
     att = want.attitude_fresh
     np.testing.assert_allclose(live["attitude"][att], want.attitude[att], rtol=1e-12)
+    if want.landed is not None:
+        np.testing.assert_array_equal(live["landed"], want.landed)

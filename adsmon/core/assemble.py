@@ -11,6 +11,13 @@
 - An air-data or attitude sample is attached to the first IMU step at or after it, if that step is
   at most ``max_age_s`` later; the rest are counted as dropped, by reason.
 - Gravity per step: WGS-84 normal gravity at the logged position, else the configured default.
+- A channel the source marks as an estimate (``Channel.estimate``: ArduPilot's AOA/SSA, an
+  airspeed with no sensor behind it) is never a probe: it is left out of the layout and named in
+  ``Assembly.not_probes`` with the reason; the next priority of sensors is used instead, if any.
+- The source's landed state is held at each step (``StepBatch.landed``); the autopilot's minimum
+  airspeed parameter, where logged, is ``Assembly.min_airspeed_m_s``.
+- A recording of several boot sessions (a reboot inside the log) is assembled one session at a
+  time (:func:`assemble_sessions`); :func:`assemble` takes the first one.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import numpy as np
 
 from .config import MONITORED, EngineConfig
 from .gravity import normal_gravity
-from .recording import Channel, Recording
+from .recording import SETTING_KINDS, Channel, Recording
 from .types import ProbeLayout, StepBatch
 
 #: ISA sea-level density (kg/m^3), gas constant of air (J/(kg K)), troposphere lapse rate (K/m).
@@ -87,6 +94,7 @@ class AssemblyPlan:
     min_airspeed_label: str | None = None
     not_probes: dict[str, str] = field(default_factory=dict)
     velocity_max_age_s: float = 1.0
+    landed_label: str | None = None
 
 
 @dataclass
@@ -96,7 +104,9 @@ class Assembly:
     ``min_airspeed_m_s`` is the airspeed below which the vehicle is not flying, from the log's own
     parameters where present (``min_airspeed_label`` names it, e.g. ``ARSPD_FBW_MIN``), else None
     (the engine's default applies). ``not_probes`` maps a channel that looks like air data but is
-    not a sensor (an autopilot's estimate) to the reason it was not monitored.
+    not a sensor (an autopilot's estimate) to the reason it was not monitored. ``landed_label``
+    names the landed-state channel held into ``batch.landed`` (None: the source has none).
+    ``session`` is the boot session (from 0) and ``sessions`` how many the recording holds.
     """
 
     batch: StepBatch
@@ -110,6 +120,12 @@ class Assembly:
     unused_channels: list[str] = field(default_factory=list)
     plan: AssemblyPlan | None = None
     velocity_label: str | None = None
+    min_airspeed_m_s: float | None = None
+    min_airspeed_label: str | None = None
+    not_probes: dict[str, str] = field(default_factory=dict)
+    landed_label: str | None = None
+    session: int = 0
+    sessions: int = 1
 
 
 def isa_troposphere(altitude_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -144,6 +160,50 @@ def held_velocity(t_src: np.ndarray, v_src: np.ndarray, t_steps: np.ndarray, max
     return out
 
 
+def held_landed(t_src: np.ndarray, on_ground: np.ndarray, t_steps: np.ndarray) -> np.ndarray:
+    """The latest landed state at or before each step (its own instant included); False before
+    the first one. ``t_src`` sorted, ``on_ground`` 1 on the ground; shape (n,) of bool."""
+    idx = np.searchsorted(t_src, t_steps + SAME_INSTANT_S, side="right") - 1
+    out = np.zeros(len(t_steps), dtype=bool)
+    ok = idx >= 0
+    out[ok] = on_ground[idx[ok]] > 0.5
+    return out
+
+
+def _state_samples(channel: Channel) -> tuple[np.ndarray, np.ndarray]:
+    """A state channel's samples in time order, the last of each repeated time kept (a state is
+    superseded, not dropped: the newest message of an instant is the state)."""
+    finite = np.isfinite(channel.t)
+    t, v = channel.t[finite], channel.values[finite, 0]
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    keep = np.ones(len(t), dtype=bool)
+    keep[:-1] = np.diff(t) > 0
+    return t[keep], v[keep]
+
+
+def choose_probes(rec: Recording, variable: str) -> tuple[list[Channel], bool, dict[str, str]]:
+    """The channels monitored as probes of ``variable``, whether they are EAS, and the estimates.
+
+    The best priority present among sensors wins (true airspeed before EAS for ``tas``); a
+    channel marked as an estimate is skipped and returned in the third value (label -> reason)
+    when it was among the candidates considered.
+    """
+    kinds = (("tas", False), ("eas", True)) if variable == "tas" else ((variable, False),)
+    not_probes: dict[str, str] = {}
+    for kind, converted in kinds:
+        candidates = rec.of_kind(kind)
+        for priority in sorted({c.priority for c in candidates}):
+            tier = [c for c in candidates if c.priority == priority]
+            for c in tier:
+                if c.estimated:
+                    not_probes[c.label] = c.estimate
+            sensors = [c for c in tier if not c.estimated]
+            if sensors:
+                return sensors, converted, not_probes
+    return [], False, not_probes
+
+
 def _clean(channel: Channel, counts: dict[str, int], tolerance_s: float | None) -> Channel:
     """Sorted by time, late (beyond ``tolerance_s``, None: none) and repeated stamps dropped, counted."""
     t, v = channel.t, channel.values
@@ -171,7 +231,7 @@ def _clean(channel: Channel, counts: dict[str, int], tolerance_s: float | None) 
             (~keep).sum()
         )
         t, v = t[keep], v[keep]
-    return Channel(channel.kind, channel.label, t, v, channel.priority, channel.estimated)
+    return Channel(channel.kind, channel.label, t, v, channel.priority, channel.estimate, channel.session)
 
 
 def _attach(
@@ -248,13 +308,43 @@ def _eas_to_tas_ratio(method: str, source: Channel | None, t: np.ndarray) -> np.
 def assemble(
     rec: Recording, config: EngineConfig | None = None, options: AssemblyOptions | None = None
 ) -> Assembly:
-    """Build engine steps from a recording.
+    """Build engine steps from a recording (its first boot session, if the vehicle rebooted:
+    see :func:`assemble_sessions` for all of them).
 
     Raises
     ------
     NotMonitorableError
         No IMU, no attitude or no airspeed in the recording (one line saying what is missing).
     """
+    sessions = rec.sessions()
+    a = _assemble_one(sessions[0], config, options)
+    if len(sessions) > 1:
+        a.sessions = len(sessions)
+        a.notes.append(
+            f"the vehicle rebooted inside the log: {len(sessions)} boot sessions, this is the first"
+        )
+    return a
+
+
+def assemble_sessions(
+    rec: Recording, config: EngineConfig | None = None, options: AssemblyOptions | None = None
+) -> list[Assembly | NotMonitorableError]:
+    """One assembly per boot session of the recording, in order (each on its own clock, never
+    spliced), or the reason a session cannot be monitored."""
+    sessions = rec.sessions()
+    out: list[Assembly | NotMonitorableError] = []
+    for number, session in enumerate(sessions):
+        try:
+            a = _assemble_one(session, config, options)
+        except NotMonitorableError as exc:
+            out.append(exc)
+            continue
+        a.session, a.sessions = number, len(sessions)
+        out.append(a)
+    return out
+
+
+def _assemble_one(rec: Recording, config: EngineConfig | None, options: AssemblyOptions | None) -> Assembly:
     config = config or EngineConfig()
     options = options or AssemblyOptions()
     tolerance = options.reorder_tolerance_s if rec.format in ("tlog", "live") else None
@@ -290,25 +380,23 @@ def assemble(
     used_labels = {imu.label, attitude.label}
     method, conv_source = _conversion(rec, options)
     conversion = "not needed (true airspeed logged)"
+    not_probes: dict[str, str] = {}
+    airspeed_estimates: dict[str, str] = {}
     for variable in MONITORED:
-        candidates = rec.of_kind(variable)
-        converted = False
-        if variable == "tas" and not candidates:
-            candidates = rec.of_kind("eas")
-            converted = True
-        if not candidates:
-            continue
-        best = candidates[0].priority
-        for channel in (c for c in candidates if c.priority == best):
+        chosen, converted, skipped = choose_probes(rec, variable)
+        if variable == "tas":
+            airspeed_estimates = skipped
+        for label, reason in skipped.items():
+            if label not in not_probes:
+                not_probes[label] = reason
+                notes.append(f"{label} is not monitored: {reason}")
+        for channel in chosen:
             counts["air"] = counts.get("air", 0) + len(channel)
             channel = _clean(channel, counts, tolerance)
             value = channel.values[:, 0]
             if converted:
                 value = value * _eas_to_tas_ratio(method, conv_source, channel.t)
                 conversion = method + (f" ({conv_source.label})" if conv_source is not None else "")
-            note = f"{variable} from {channel.label} is the autopilot's estimate, not a vane"
-            if channel.estimated and note not in notes:
-                notes.append(note)
             idx, used = _attach(t, channel.t, options.max_age_s, counts, "air")
             col = np.full(n, np.nan)
             fresh = np.zeros(n, dtype=bool)
@@ -320,6 +408,9 @@ def assemble(
             plan_probes.append((channel.kind, channel.label))
             used_labels.add(channel.label)
     if not labels["tas"]:
+        estimates = [f"{label}: {why}" for label, why in airspeed_estimates.items()]
+        if estimates:
+            raise NotMonitorableError(f"{rec.source}: no airspeed sensor ({'; '.join(estimates)})")
         raise NotMonitorableError(
             f"{rec.source}: no airspeed data (VFR_HUD, AIRSPEED, NAMED_VALUE_FLOAT TASn, ARSP, airspeed)"
         )
@@ -361,8 +452,18 @@ def assemble(
         velocity = held_velocity(vel.t, vel.values, t, options.velocity_max_age_s)
         velocity_label = vel.label
         used_labels.add(vel.label)
-    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity, velocity)
-    unused = sorted({c.label for c in rec.channels} - used_labels)
+    landed = landed_label = None
+    landed_channels = rec.of_kind("landed")
+    if landed_channels:
+        landed_label = landed_channels[0].label
+        landed = held_landed(*_state_samples(landed_channels[0]), t)
+        used_labels.add(landed_label)
+    min_airspeed = min_airspeed_label = None
+    limits = rec.of_kind("min_airspeed")
+    if limits:
+        min_airspeed, min_airspeed_label = float(limits[0].values[-1, 0]), limits[0].label
+    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity, velocity, landed)
+    unused = sorted({c.label for c in rec.channels if c.kind not in SETTING_KINDS} - used_labels)
     start = {}
     for kind in ("eas2tas", "pressure", "position"):
         found = rec.of_kind(kind)
@@ -382,7 +483,11 @@ def assemble(
             normal_gravity(np.radians(config.default_latitude_deg), config.default_altitude_m)
         ),
         velocity_label=velocity_label,
+        min_airspeed_m_s=min_airspeed,
+        min_airspeed_label=min_airspeed_label,
+        not_probes=dict(not_probes),
         velocity_max_age_s=options.velocity_max_age_s,
+        landed_label=landed_label,
     )
     return Assembly(
         batch=batch,
@@ -396,4 +501,8 @@ def assemble(
         unused_channels=unused,
         plan=plan,
         velocity_label=velocity_label,
+        min_airspeed_m_s=min_airspeed,
+        min_airspeed_label=min_airspeed_label,
+        not_probes=not_probes,
+        landed_label=landed_label,
     )

@@ -17,12 +17,19 @@ pressure   static pressure (Pa), temperature (K)    SCALED_PRESSURE, BARO[0], ve
 eas2tas    EAS to TAS ratio                         AIRSPEED_AUTOCAL, CTUN
 position   latitude (rad), altitude (m)             GLOBAL_POSITION_INT, POS, GPS_RAW_INT
 velocity   ground velocity north, east, down (m/s)  GLOBAL_POSITION_INT, vehicle_local_position
+landed     1 on the ground, 0 not (the source's own) EXTENDED_SYS_STATE, vehicle_land_detected, STAT
+min_airspeed  the autopilot's minimum airspeed (m/s) AIRSPEED_MIN, ARSPD_FBW_MIN, FW_AIRSPD_MIN
+parameter  a logged parameter's value (label: name) PARAM_VALUE, PARM, ULog parameters
 ========== ======================================= ==========================================
 
 ``priority`` ranks channels of one kind: 0 the project's triplex convention (NAMED_VALUE_FLOAT
 TASn/AOAn/SSAn), 1 one physical sensor (AIRSPEED id, ARSP instance, ULog airspeed instance),
 2 a consolidated or estimated value (VFR_HUD, AOA_SSA, airspeed_validated). The assembler uses the
-best priority present for each variable.
+best priority present for each variable that is a sensor: a channel the source knows to be an
+autopilot's estimate carries the reason in ``estimate`` and is not a probe (see ``assemble``).
+
+A vehicle that reboots inside one log starts a new boot *session* (``Channel.session``, from 0):
+its clock starts again, so sessions are analysed apart (:meth:`Recording.sessions`), never spliced.
 """
 
 from __future__ import annotations
@@ -31,8 +38,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-KINDS = ("imu", "attitude", "tas", "eas", "alpha", "beta", "pressure", "eas2tas", "position", "velocity")
+KINDS = (
+    "imu",
+    "attitude",
+    "tas",
+    "eas",
+    "alpha",
+    "beta",
+    "pressure",
+    "eas2tas",
+    "position",
+    "velocity",
+    "landed",
+    "min_airspeed",
+    "parameter",
+)
 WIDTH = {"imu": 6, "attitude": 2, "pressure": 2, "position": 2, "velocity": 3}
+#: Kinds that describe the vehicle rather than measure the flight (no rate, no steps).
+SETTING_KINDS = ("min_airspeed", "parameter")
+#: Why a channel is not a probe when an adapter only knows that it is an estimate.
+ESTIMATE = "the autopilot's estimate, not a sensor"
 
 
 @dataclass
@@ -49,8 +74,11 @@ class Channel:
         Source clock, s.
     values : ndarray, shape (n, k)
     priority : int
-    estimated : bool
-        The values are an autopilot's estimate, not a vane (ArduPilot AOA/SSA).
+    estimate : str
+        Why the values are an autopilot's estimate and not a sensor (ArduPilot AOA/SSA, an
+        airspeed with no sensor configured), empty for a sensor.
+    session : int
+        Boot session of the vehicle, from 0 (a reboot inside the log starts the next one).
     """
 
     kind: str
@@ -58,10 +86,16 @@ class Channel:
     t: np.ndarray
     values: np.ndarray
     priority: int = 1
-    estimated: bool = False
+    estimate: str = ""
+    session: int = 0
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def estimated(self) -> bool:
+        """True when the channel is an estimate, not a sensor."""
+        return bool(self.estimate)
 
 
 @dataclass
@@ -91,50 +125,126 @@ class Recording:
     message_counts: dict[str, int] = field(default_factory=dict)
 
     def of_kind(self, kind: str) -> list[Channel]:
-        """Channels of one kind, best priority first, then in the order they were first seen."""
-        found = [c for c in self.channels if c.kind == kind and np.isfinite(c.t).any()]
+        """Channels of one kind, best priority first, then in the order they were first seen.
+
+        Settings (``min_airspeed``, ``parameter``) count even without a time (a parameter sent
+        before the first boot time).
+        """
+        found = [
+            c
+            for c in self.channels
+            if c.kind == kind and (kind in SETTING_KINDS or np.isfinite(c.t).any()) and len(c)
+        ]
         return sorted(found, key=lambda c: c.priority)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The vehicle's logged parameters, name -> latest value (PARAM_VALUE, PARM, ULog)."""
+        return {c.label: float(c.values[-1, 0]) for c in self.channels if c.kind == "parameter" and len(c)}
+
+    @property
+    def session_count(self) -> int:
+        """Boot sessions in the recording (1 unless the vehicle rebooted inside the log)."""
+        return 1 + max((c.session for c in self.channels), default=0)
+
+    def sessions(self) -> list[Recording]:
+        """One recording per boot session, in order (``[self]`` for a single session).
+
+        A session keeps the parameters of the earlier ones that it did not send again (a ground
+        station often downloads them once, at the first connection). Source counts and notes
+        are the file's and stay with each session.
+        """
+        n = self.session_count
+        if n == 1:
+            return [self]
+        out = []
+        for s in range(n):
+            mine = [c for c in self.channels if c.session == s]
+            named = {c.label for c in mine if c.kind == "parameter"}
+            earlier: dict[str, Channel] = {}
+            for c in self.channels:
+                if c.session < s and c.kind == "parameter" and c.label not in named:
+                    earlier[c.label] = c  # the latest earlier session wins
+            out.append(
+                Recording(
+                    self.source,
+                    self.format,
+                    mine + list(earlier.values()),
+                    self.counts,
+                    self.notes,
+                    self.message_counts,
+                )
+            )
+        return out
 
 
 class ChannelCollector:
-    """Accumulates samples per channel (cheap appends), then builds numpy arrays once."""
+    """Accumulates samples per channel (cheap appends), then builds numpy arrays once.
+
+    Adapters also tell it which channels are not sensors (:meth:`not_a_probe`, which may come
+    before or after the channel's samples, and be withdrawn) and when the vehicle rebooted
+    (:meth:`new_session`). :class:`~adsmon.core.stream.StreamingAssembler` offers the same calls.
+    """
 
     def __init__(self) -> None:
-        self._data: dict[tuple[str, str], tuple[list[float], list]] = {}
-        self._meta: dict[tuple[str, str], tuple[int, bool]] = {}
+        self._data: dict[tuple[str, str, int], tuple[list[float], list]] = {}
+        self._meta: dict[tuple[str, str, int], int] = {}
+        self._estimates: dict[tuple[str, str], str] = {}
+        self.session = 0
 
     def add(
         self, kind: str, label: str, t: float, values, priority: int = 1, estimated: bool = False
     ) -> None:
         """Append one sample (``values`` a number or a tuple, SI units)."""
-        key = (kind, label)
+        key = (kind, label, self.session)
         entry = self._data.get(key)
         if entry is None:
             entry = self._data[key] = ([], [])
-            self._meta[key] = (priority, estimated)
+            self._meta[key] = priority
+            if estimated and (kind, label) not in self._estimates:
+                self._estimates[(kind, label)] = ESTIMATE
         entry[0].append(t)
         entry[1].append(values)
 
     def appenders(self, kind: str, label: str, priority: int = 1, estimated: bool = False):
-        """``(append_t, append_values)`` of one channel, for adapters that feed it in a hot loop."""
-        key = (kind, label)
+        """``(append_t, append_values)`` of one channel, for adapters that feed it in a hot loop.
+
+        Valid until the next :meth:`new_session`.
+        """
+        key = (kind, label, self.session)
         entry = self._data.get(key)
         if entry is None:
             entry = self._data[key] = ([], [])
-            self._meta[key] = (priority, estimated)
+            self._meta[key] = priority
+            if estimated and (kind, label) not in self._estimates:
+                self._estimates[(kind, label)] = ESTIMATE
         return entry[0].append, entry[1].append
+
+    def not_a_probe(self, kind: str, label: str, reason: str | None) -> None:
+        """Say why channel ``(kind, label)`` is an estimate, not a sensor (None: it is a sensor)."""
+        if reason:
+            self._estimates[(kind, label)] = reason
+        else:
+            self._estimates.pop((kind, label), None)
+
+    def new_session(self) -> None:
+        """The vehicle rebooted: samples from now on belong to the next boot session."""
+        self.session += 1
 
     def first_and_last(self, kind: str) -> tuple[float, float] | None:
         """Earliest and latest finite time of any channel of ``kind`` (None if there is none)."""
-        times = [t for (k, _), (ts, _) in self._data.items() if k == kind for t in (ts[0], ts[-1]) if t == t]
+        times = [
+            t for (k, _, _), (ts, _) in self._data.items() if k == kind for t in (ts[0], ts[-1]) if t == t
+        ]
         return (min(times), max(times)) if times else None
 
     def channels(self) -> list[Channel]:
         """The collected channels, in the order their first sample arrived."""
         out = []
-        for (kind, label), (ts, vs) in self._data.items():
+        for (kind, label, session), (ts, vs) in self._data.items():
             width = WIDTH.get(kind, 1)
             values = np.asarray(vs, dtype=float).reshape(len(ts), width)
-            priority, estimated = self._meta[(kind, label)]
-            out.append(Channel(kind, label, np.asarray(ts, dtype=float), values, priority, estimated))
+            priority = self._meta[(kind, label, session)]
+            estimate = self._estimates.get((kind, label), "")
+            out.append(Channel(kind, label, np.asarray(ts, dtype=float), values, priority, estimate, session))
         return out

@@ -8,6 +8,12 @@ the previous one (the last of each; earlier ones are counted as superseded). Rul
 those of the offline assembly, applied in arrival order. A step stays open until a sample with a
 later time arrives or :meth:`StreamingAssembler.flush` is called (the link is idle), so that air
 data stamped with the same instant as the IMU sample joins its step even when it arrives after it.
+
+The plan's landed-state channel is held into each step as offline (the newest state at or before
+the step; False before the first). What is a probe is the plan's (``not_a_probe`` is accepted and
+ignored). A vehicle reboot (``new_session``) restarts the clock: the steps after it start again
+from the new boot time (the engine sees the jump back as a gap and re-initialises);
+``sessions`` counts the boots seen.
 """
 
 from __future__ import annotations
@@ -37,6 +43,9 @@ class StreamingAssembler:
         self._pending_t = np.full(n, np.nan)
         self._pending_att = (math.nan, math.nan, math.nan)  # t, phi, theta
         self._velocity = (math.nan, (math.nan, math.nan, math.nan))  # t, NED
+        self._landed_t = -math.inf
+        self._landed = False
+        self.sessions = 1
         self._hold = dict(plan.start)
         self._gravity = self._gravity_now()
         self._last_imu_t = -math.inf
@@ -95,9 +104,28 @@ class StreamingAssembler:
             self._hold[kind] = tuple(np.atleast_1d(values))
         elif kind == "velocity" and label == plan.velocity_label:
             self._velocity = (t, tuple(values))
+        elif kind == "landed" and label == plan.landed_label:
+            if t >= self._landed_t:  # a state: the newest wins (offline sorts, keeps the last)
+                self._landed_t = t
+                self._landed = float(np.atleast_1d(values)[0]) > 0.5
         elif kind == "position" and label == plan.position_label:
             self._hold["position"] = tuple(values)
             self._gravity = self._gravity_now()
+
+    def not_a_probe(self, kind: str, label: str, reason: str | None) -> None:
+        """Accepted for the adapters' sake; the plan already decided what is a probe."""
+
+    def new_session(self) -> None:
+        """The vehicle rebooted: close the open step and start the clock again."""
+        self.flush()
+        self.sessions += 1
+        self._count("reboots")
+        self._last_imu_t = -math.inf
+        self._pending_t[:] = np.nan
+        self._pending_att = (math.nan, math.nan, math.nan)
+        self._velocity = (math.nan, (math.nan, math.nan, math.nan))
+        self._landed_t = -math.inf
+        self._landed = False
 
     def _open_step(self, t: float, imu) -> None:
         if t <= self._last_imu_t:
@@ -130,7 +158,10 @@ class StreamingAssembler:
         t_vel, vel = self._velocity
         if not (t_vel <= t + SAME_INSTANT_S and t - t_vel <= self.plan.velocity_max_age_s):
             vel = (math.nan, math.nan, math.nan)
-        self._rows.append((t, imu, phi, theta, att_fresh, self._pending.copy(), fresh, self._gravity, vel))
+        landed = self._landed and self._landed_t <= t + SAME_INSTANT_S
+        self._rows.append(
+            (t, imu, phi, theta, att_fresh, self._pending.copy(), fresh, self._gravity, vel, landed)
+        )
         self._pending_t[~newer] = np.nan
         if not att_newer:
             self._pending_att = (math.nan, math.nan, math.nan)
@@ -147,7 +178,7 @@ class StreamingAssembler:
         if not rows:
             return None
         self._rows = []
-        t, imu, phi, theta, att_fresh, probes, fresh, gravity, vel = zip(*rows)
+        t, imu, phi, theta, att_fresh, probes, fresh, gravity, vel, landed = zip(*rows)
         return StepBatch(
             np.array(t),
             np.array(imu),
@@ -157,4 +188,5 @@ class StreamingAssembler:
             np.array(fresh),
             np.array(gravity),
             np.array(vel) if self.plan.velocity_label is not None else None,
+            np.array(landed) if self.plan.landed_label is not None else None,
         )

@@ -10,12 +10,39 @@ message fields by name, convert units and choose the clock:
   Only the vehicle is read: the first system that sends an IMU or ATTITUDE message.
 - Dataflash: ``TimeUS`` (or ``TimeMS``); fields selected by name from the log's own FMT, so the
   schema drift between ArduPilot versions (IMU/IMU2 vs IMU with ``I``; ARSP Health vs H) is handled.
+
+Beside the samples, adapters read what the flight phase and the sensors are:
+
+- Parameters (PARAM_VALUE, PARM, ULog's) become ``parameter`` channels; the autopilot's minimum
+  airspeed (ArduPlane ``AIRSPEED_MIN``, before 4.5 ``ARSPD_FBW_MIN``; PX4 ``FW_AIRSPD_MIN``; all
+  m/s, the indicated/calibrated airspeed the autopilot flies by) a ``min_airspeed`` channel.
+- The source's own landed state becomes a ``landed`` channel (1 on the ground): MAVLink
+  EXTENDED_SYS_STATE (MAV_LANDED_STATE_ON_GROUND; IN_AIR, TAKEOFF, LANDING and UNDEFINED are
+  not on the ground), ULog vehicle_land_detected.landed, dataflash STAT.isFlying (ArduPlane).
+- What is not a sensor is marked with the reason (:meth:`ChannelCollector.not_a_probe`):
+  ArduPilot's AOA/SSA (dataflash AOA, MAVLink AOA_SSA from an ArduPilot autopilot) are the AHRS's
+  estimates, not vanes; VFR_HUD's airspeed is the autopilot's estimate when no airspeed sensor
+  is configured (``ARSPD_TYPE`` 0, ``ARSPD_ENABLE`` 0), on a multicopter (HEARTBEAT MAV_TYPE), or
+  when it equals VFR_HUD's groundspeed (ArduCopter sends the GPS ground speed); dataflash ARSP of
+  an instance whose type is 0; ULog airspeed_validated with no airspeed sensor (no ``airspeed``
+  topic, ``SYS_HAS_NUM_ASPD`` 0, the airspeed circuit breaker set, or a multicopter).
+
+  ``ARSPD_USE = 0`` does *not* make an airspeed an estimate: it only tells ArduPlane not to fly
+  on the sensor, which is still read, logged in ARSP and sent in VFR_HUD while healthy
+  (``vfr_hud_airspeed()`` tests the type, not the use). The SITL log of the shared set has
+  ``ARSPD_TYPE = 2, ARSPD_USE = 0`` and its ARSP matches the simulator's true airspeed within 3 %:
+  a real probe, monitored.
+- A MAVLink boot time that jumps back by more than ``REBOOT_JUMP_S`` to less than half of the
+  newest one is a vehicle reboot: the collector starts a new boot session. A smaller jump back
+  (a replayed burst) keeps the clock, and its samples are late. Dataflash and ULog files hold
+  one boot each (the autopilot starts a new file when it boots).
 """
 
 from __future__ import annotations
 
 import math
 import operator
+import struct
 
 from ..core.gravity import STANDARD_GRAVITY
 from ..core.recording import ChannelCollector
@@ -25,9 +52,26 @@ DEG = math.pi / 180.0
 #: time_usec above this (about 31.7 years in microseconds) is a UNIX time, not a boot time.
 EPOCH_USEC = 1e15
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_AUTOPILOT_INVALID = 8  # a component that is not a flight controller (gimbal, GCS, ...)
+MAV_LANDED_STATE_ON_GROUND = 1
+#: MAV_TYPE of rotorcraft without wings (VTOL types 19-25 are not among them: they may fly a pitot).
+MULTICOPTER_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 TRIPLEX_NAMES = {"TAS": "tas", "AOA": "alpha", "SSA": "beta"}
-#: A boot time this far behind the newest one is a vehicle reboot, s.
+#: A boot time this far behind the newest one (and below half of it) is a vehicle reboot, s.
 REBOOT_JUMP_S = 10.0
+#: The autopilot's minimum airspeed (m/s), by parameter name; rank 0 wins over rank 1.
+MIN_AIRSPEED_PARAMETERS = {"AIRSPEED_MIN": 0, "FW_AIRSPD_MIN": 0, "ARSPD_FBW_MIN": 1}
+#: ArduPilot's airspeed sensor type parameter per sensor instance (0: none).
+ARSPD_TYPE_PARAMETERS = ("ARSPD_TYPE", "ARSPD2_TYPE")
+#: PX4's airspeed circuit breaker: this value disables the airspeed sensor checks (no sensor).
+PX4_CBRK_AIRSPD_CHK = 162128
+#: VFR_HUD airspeed equal to its groundspeed on this share of the samples in motion (over
+#: ``SAME_AS_GROUND_MIN`` of them, ground speed above ``MOVING_M_S``) is not a pitot.
+SAME_AS_GROUND_SHARE = 0.95
+SAME_AS_GROUND_MIN = 20
+MOVING_M_S = 1.0
+AOA_ESTIMATE = "ArduPilot's AHRS estimate of angle of attack and sideslip, not a vane"
 
 MAVLINK_TYPES = (
     "HEARTBEAT",
@@ -45,6 +89,8 @@ MAVLINK_TYPES = (
     "GLOBAL_POSITION_INT",
     "GPS_RAW_INT",
     "AIRSPEED_AUTOCAL",
+    "PARAM_VALUE",
+    "EXTENDED_SYS_STATE",
 )
 VEHICLE_TYPES = frozenset(("HIGHRES_IMU", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "ATTITUDE"))
 
@@ -64,7 +110,13 @@ class MavlinkAdapter:
         self.counts = counts
         self.system: int | None = None
         self.ardupilot = False
+        self.autopilot: int | None = None
+        self.vehicle_type: int | None = None
         self.boot_s = math.nan
+        self.parameters: dict[str, float] = {}
+        self._vfr_moving = 0
+        self._vfr_same_as_ground = 0
+        self._vfr_reason: str | None = None
         self._handlers = {
             "HIGHRES_IMU": self._highres_imu,
             "RAW_IMU": self._raw_imu,
@@ -81,6 +133,8 @@ class MavlinkAdapter:
             "GPS_RAW_INT": self._gps_raw_int,
             "AIRSPEED_AUTOCAL": self._airspeed_autocal,
             "HEARTBEAT": self._heartbeat,
+            "PARAM_VALUE": self._param_value,
+            "EXTENDED_SYS_STATE": self._extended_sys_state,
         }
 
     def feed(self, msg) -> None:
@@ -116,10 +170,14 @@ class MavlinkAdapter:
 
     def _seen(self, t: float) -> None:
         # The newest boot time so far (streams interleave slightly older stamps); a big jump back
-        # is a reboot and restarts the clock.
-        if not t < self.boot_s - REBOOT_JUMP_S:
-            self.boot_s = max(self.boot_s, t) if self.boot_s == self.boot_s else t
-        else:
+        # towards zero is a reboot: a new boot session with its own clock.
+        if self.boot_s != self.boot_s:
+            self.boot_s = t
+        elif t < self.boot_s - REBOOT_JUMP_S and t < 0.5 * self.boot_s:
+            self.counts["reboots"] = self.counts.get("reboots", 0) + 1
+            self.out.new_session()
+            self.boot_s = t
+        elif t > self.boot_s:
             self.boot_s = t
 
     def _untimed(self) -> float:
@@ -129,8 +187,73 @@ class MavlinkAdapter:
 
     # -- messages ---------------------------------------------------------------------------------
     def _heartbeat(self, m) -> None:
-        if m.get_srcSystem() == self.system or (self.system is None and m.autopilot != 8):
+        if m.get_srcSystem() == self.system or (self.system is None and m.autopilot != MAV_AUTOPILOT_INVALID):
+            was = (self.ardupilot, self.vehicle_type)
             self.ardupilot = m.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
+            if m.autopilot != MAV_AUTOPILOT_INVALID:
+                self.autopilot = m.autopilot
+                self.vehicle_type = m.type
+            if (self.ardupilot, self.vehicle_type) != was:
+                self._judge_air_data()
+
+    def _param_value(self, m) -> None:
+        name = (
+            m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+        )
+        value = float(m.param_value)
+        if self.autopilot == MAV_AUTOPILOT_PX4 and m.param_type in (1, 2, 3, 4, 5, 6):
+            # PX4 packs integer parameters bytewise into the float (PARAM_ENCODE_BYTEWISE).
+            value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+        self.parameters[name] = value
+        t = self._untimed()
+        self.out.add("parameter", name, t, value)
+        rank = MIN_AIRSPEED_PARAMETERS.get(name)
+        if rank is not None and value > 0:
+            self.out.add("min_airspeed", name, t, value, priority=rank)
+        if name in ARSPD_TYPE_PARAMETERS or name == "ARSPD_ENABLE":
+            self._judge_air_data()
+
+    def _extended_sys_state(self, m) -> None:
+        on_ground = 1.0 if m.landed_state == MAV_LANDED_STATE_ON_GROUND else 0.0
+        self.out.add("landed", "EXTENDED_SYS_STATE", self._untimed(), on_ground)
+
+    def _airspeed_sensor_configured(self) -> bool | None:
+        """From ArduPilot's parameters: is an airspeed sensor configured (None: not logged)?"""
+        p = self.parameters
+        if p.get("ARSPD_ENABLE") == 0:
+            return False
+        types = [p[name] for name in ARSPD_TYPE_PARAMETERS if name in p]
+        if not types:
+            return None
+        return any(t != 0 for t in types)
+
+    def _judge_air_data(self) -> None:
+        """Mark or clear VFR_HUD and AOA_SSA as estimates from what is known so far."""
+        reason = None
+        configured = self._airspeed_sensor_configured()
+        if self.vehicle_type in MULTICOPTER_TYPES and not configured:
+            reason = (
+                f"a multicopter (HEARTBEAT MAV_TYPE {self.vehicle_type}) with no airspeed sensor: "
+                "VFR_HUD airspeed is the autopilot's estimate, not a pitot"
+            )
+        elif self.ardupilot and configured is False:
+            reason = (
+                "ARSPD_TYPE = 0 (no airspeed sensor configured): VFR_HUD airspeed is ArduPilot's estimate"
+            )
+        elif (
+            self._vfr_moving >= SAME_AS_GROUND_MIN
+            and self._vfr_same_as_ground >= SAME_AS_GROUND_SHARE * self._vfr_moving
+        ):
+            reason = (
+                f"VFR_HUD airspeed equals its groundspeed ({self._vfr_same_as_ground} of "
+                f"{self._vfr_moving} samples in motion): an estimate, not a pitot"
+            )
+        if reason != self._vfr_reason:
+            self._vfr_reason = reason
+            self.out.not_a_probe("eas", "VFR_HUD", reason)
+        aoa = AOA_ESTIMATE.replace("AHRS", "AHRS (AOA_SSA)") if self.ardupilot else None
+        self.out.not_a_probe("alpha", "AOA_SSA", aoa)
+        self.out.not_a_probe("beta", "AOA_SSA", aoa)
 
     def _highres_imu(self, m) -> None:
         label = f"HIGHRES_IMU[{getattr(m, 'id', 0)}]"
@@ -150,14 +273,19 @@ class MavlinkAdapter:
 
     def _vfr_hud(self, m) -> None:
         self.out.add("eas", "VFR_HUD", self._untimed(), m.airspeed, priority=2)
+        if m.groundspeed > MOVING_M_S:
+            self._vfr_moving += 1
+            self._vfr_same_as_ground += m.airspeed == m.groundspeed
+            if self._vfr_moving >= SAME_AS_GROUND_MIN:
+                self._judge_air_data()
 
     def _airspeed(self, m) -> None:
         self.out.add("eas", f"AIRSPEED[{m.id}]", self._untimed(), m.airspeed, priority=1)
 
     def _aoa_ssa(self, m) -> None:
         t = self._boot_us(m.time_usec)
-        self.out.add("alpha", "AOA_SSA", t, m.AOA * DEG, priority=2, estimated=self.ardupilot)
-        self.out.add("beta", "AOA_SSA", t, m.SSA * DEG, priority=2, estimated=self.ardupilot)
+        self.out.add("alpha", "AOA_SSA", t, m.AOA * DEG, priority=2)
+        self.out.add("beta", "AOA_SSA", t, m.SSA * DEG, priority=2)
 
     def _named_value_float(self, m) -> None:
         name = m.name.rstrip("\x00") if isinstance(m.name, str) else m.name.decode(errors="replace")
@@ -201,7 +329,21 @@ def _milli_imu(m) -> tuple[float, ...]:
 # ArduPilot dataflash
 # ------------------------------------------------------------------------------------------------
 
-DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "ATT", "ARSP", "ASP2", "AOA", "CTUN", "BARO", "POS", "GPS")
+DATAFLASH_TYPES = (
+    "IMU",
+    "IMU2",
+    "IMU3",
+    "ATT",
+    "ARSP",
+    "ASP2",
+    "AOA",
+    "CTUN",
+    "BARO",
+    "POS",
+    "GPS",
+    "PARM",
+    "STAT",
+)
 _SECOND_INSTANCE = {"IMU2": 1, "IMU3": 2, "ASP2": 1}
 
 
@@ -257,6 +399,7 @@ class DataflashAdapter:
         self.counts = counts
         self._readers: dict = {}
         self._imu_plans: dict = {}
+        self._aoa_marked = False
         self._handlers = {
             "IMU": self._imu,
             "IMU2": self._imu,
@@ -269,6 +412,8 @@ class DataflashAdapter:
             "BARO": self._baro,
             "POS": self._pos,
             "GPS": self._gps,
+            "PARM": self._parm,
+            "STAT": self._stat,
         }
 
     def feed(self, m) -> None:
@@ -330,8 +475,31 @@ class DataflashAdapter:
 
     def _aoa(self, m) -> None:
         t, aoa, ssa = self._fields(m, ("AOA", "SSA"))
-        self.out.add("alpha", "AOA", t, aoa * DEG, priority=2, estimated=True)
-        self.out.add("beta", "AOA", t, ssa * DEG, priority=2, estimated=True)
+        if not self._aoa_marked:
+            self._aoa_marked = True
+            reason = AOA_ESTIMATE.replace("AHRS", "AHRS (AOA message)")
+            self.out.not_a_probe("alpha", "AOA", reason)
+            self.out.not_a_probe("beta", "AOA", reason)
+        self.out.add("alpha", "AOA", t, aoa * DEG, priority=2)
+        self.out.add("beta", "AOA", t, ssa * DEG, priority=2)
+
+    def _parm(self, m) -> None:
+        t, value = self._fields(m, ("Value",))
+        name = m.Name
+        self.out.add("parameter", name, t, value)
+        rank = MIN_AIRSPEED_PARAMETERS.get(name)
+        if rank is not None and value > 0:
+            self.out.add("min_airspeed", name, t, value, priority=rank)
+        if name in ARSPD_TYPE_PARAMETERS:
+            instance = ARSPD_TYPE_PARAMETERS.index(name)
+            reason = f"{name} = 0: no airspeed sensor configured" if value == 0 else None
+            self.out.not_a_probe("eas", f"ARSP[{instance}]", reason)
+
+    def _stat(self, m) -> None:
+        # ArduPlane's own flying estimate (is_flying()): not flying is on the ground.
+        if "isFlying" in m.fmt.colhash:
+            t, flying = self._fields(m, ("isFlying",))
+            self.out.add("landed", "STAT", t, 0.0 if flying else 1.0)
 
     def _ctun(self, m) -> None:
         if "E2T" in m.fmt.colhash:
@@ -372,24 +540,60 @@ ULOG_TOPICS = (
     "vehicle_global_position",
     "vehicle_gps_position",
     "vehicle_local_position",
+    "vehicle_land_detected",
 )
 
 
-def ulog_channels(topics: list[tuple[str, int, dict]]) -> list:
-    """Channels from ULog topics (each ``(name, multi_id, {field: ndarray})``, ``timestamp`` in us)."""
+def ulog_airspeed_estimate(topic_names: set[str], parameters: dict[str, float]) -> str:
+    """Why PX4's airspeed_validated is an estimate here (empty: a sensor may feed it)."""
+    mav_type = parameters.get("MAV_TYPE")
+    if mav_type is not None and int(mav_type) in MULTICOPTER_TYPES and "airspeed" not in topic_names:
+        return (
+            f"a multicopter (MAV_TYPE {int(mav_type)}) with no airspeed sensor: "
+            "airspeed_validated is an estimate"
+        )
+    if parameters.get("SYS_HAS_NUM_ASPD") == 0:
+        return "SYS_HAS_NUM_ASPD = 0 (no airspeed sensor): airspeed_validated is PX4's estimate"
+    if parameters.get("CBRK_AIRSPD_CHK") == PX4_CBRK_AIRSPD_CHK:
+        return "CBRK_AIRSPD_CHK set (no airspeed sensor): airspeed_validated is PX4's estimate"
+    if "airspeed" not in topic_names:
+        return "no airspeed sensor topic in the log: airspeed_validated is PX4's estimate"
+    return ""
+
+
+def ulog_channels(topics: list[tuple[str, int, dict]], parameters: dict[str, float] | None = None) -> list:
+    """Channels from ULog topics (each ``(name, multi_id, {field: ndarray})``, ``timestamp`` in us).
+
+    ``parameters`` are the log's initial parameters (name -> value): they become ``parameter``
+    channels (no time), FW_AIRSPD_MIN the ``min_airspeed``, and tell whether airspeed_validated
+    is a sensor (see :func:`ulog_airspeed_estimate`).
+    """
     import numpy as np
 
     from ..core.recording import Channel
 
     out = []
+    parameters = dict(parameters or {})
+    airspeed_estimate = ulog_airspeed_estimate({name for name, _, _ in topics}, parameters)
 
-    def add(kind, label, t_us, values, priority=1):
+    def add(kind, label, t_us, values, priority=1, estimate=""):
         values = np.asarray(values, dtype=float)
         out.append(
             Channel(
-                kind, label, np.asarray(t_us, dtype=float) * 1e-6, values.reshape(len(t_us), -1), priority
+                kind,
+                label,
+                np.asarray(t_us, dtype=float) * 1e-6,
+                values.reshape(len(t_us), -1),
+                priority,
+                estimate,
             )
         )
+
+    for name, value in parameters.items():
+        out.append(Channel("parameter", name, np.full(1, np.nan), np.full((1, 1), float(value))))
+        rank = MIN_AIRSPEED_PARAMETERS.get(name)
+        if rank is not None and value > 0:
+            out.append(Channel("min_airspeed", name, np.full(1, np.nan), np.full((1, 1), float(value)), rank))
 
     for name, multi_id, d in topics:
         t = d.get("timestamp")
@@ -415,7 +619,11 @@ def ulog_channels(topics: list[tuple[str, int, dict]]) -> list:
             elif "indicated_airspeed_m_s" in d:
                 add("eas", f"airspeed[{multi_id}]", t, d["indicated_airspeed_m_s"], priority=1)
         elif name == "airspeed_validated" and "true_airspeed_m_s" in d:
-            add("tas", "airspeed_validated", t, d["true_airspeed_m_s"], priority=2)
+            add(
+                "tas", "airspeed_validated", t, d["true_airspeed_m_s"], priority=2, estimate=airspeed_estimate
+            )
+        elif name == "vehicle_land_detected" and multi_id == 0 and "landed" in d:
+            add("landed", "vehicle_land_detected", t, np.asarray(d["landed"], dtype=float))
         elif name == "vehicle_air_data" and multi_id == 0:
             temp_c = d.get("baro_temp_celcius", d.get("ambient_temperature"))
             if "baro_pressure_pa" in d and temp_c is not None:

@@ -29,7 +29,7 @@ def read_ulog(path: str | Path) -> Recording:
         counts["corrupt_stretches"] = 1
         notes.append("pyulog reports corrupt data in the file (skipped)")
     try:
-        channels = ulog_channels(topics)
+        channels = ulog_channels(topics, ulog.initial_parameters)
     except KeyError as exc:
         raise SourceError(f"{path}: a ULog topic lacks the field {exc}") from None
     return Recording(str(path), "ulog", channels, counts, notes)
