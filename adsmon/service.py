@@ -17,10 +17,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble
+from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble, assemble_sessions
 from .core.config import EngineConfig
 from .core.models import engine_for, model_name, uses_wind_model
-from .core.recording import ChannelCollector, Recording
+from .core.recording import SETTING_KINDS, ChannelCollector, Recording
 from .core.stream import StreamingAssembler
 from .core.types import Event, StepBatch
 from .sinks import RunInfo, Sink
@@ -93,9 +93,26 @@ def _model_note(assembly: Assembly, layout) -> str | None:
     return None
 
 
+def _phase_note(assembly: Assembly) -> str | None:
+    """What the log says of the flight phase (None where it says nothing: the engine's defaults)."""
+    parts = []
+    if assembly.landed_label is not None:
+        parts.append(f"landed state from {assembly.landed_label}")
+    if assembly.min_airspeed_m_s is not None:
+        parts.append(f"minimum airspeed {assembly.min_airspeed_m_s:g} m/s ({assembly.min_airspeed_label})")
+    if not parts:
+        return None
+    if assembly.landed_label is None:
+        parts.append("no landed state")
+    if assembly.min_airspeed_m_s is None:
+        parts.append("no minimum airspeed parameter (the default applies)")
+    return "flight phase from the log: " + "; ".join(parts)
+
+
 def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, injected, live=False) -> RunInfo:
     has_velocity = assembly.batch.velocity is not None
     note = _model_note(assembly, layout)
+    phase = _phase_note(assembly)
     labels = assembly.probe_labels
     if injected is not None:
         labels = {
@@ -110,7 +127,7 @@ def _run_info(source: str, assembly: Assembly, layout, config: EngineConfig, inj
         imu=assembly.imu_label,
         attitude=assembly.attitude_label,
         airspeed_conversion=assembly.airspeed_conversion,
-        notes=list(assembly.notes) + ([note] if note else []),
+        notes=list(assembly.notes) + ([note] if note else []) + ([phase] if phase else []),
         injected=injected,
         model=model_name(layout, has_velocity),
         live=live,
@@ -126,35 +143,78 @@ def analyze_log(
     report_path: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """Analyse one log; returns the report (also written to ``report_path`` if given)."""
+    """Analyse one log; returns the report (also written to ``report_path`` if given).
+
+    A log in which the vehicle rebooted is analysed one boot session at a time, each with a fresh
+    engine on its own clock (see :class:`~adsmon.sinks.report.ReportSink` for the report); the
+    other sinks follow the sessions that have the first one's probe layout.
+    """
     config = config or EngineConfig()
     rec = read_log(path)
-    assembly = assemble(rec, config, options)
-    batch, layout = assembly.batch, assembly.layout
-    injector, injected = None, None
-    if injection is not None:
-        duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
-        injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
-        layout = injector.layout
-    engine = engine_for(layout, batch.velocity is not None, config)
+    found = assemble_sessions(rec, config, options)
+    assemblies = [a for a in found if isinstance(a, Assembly)]
+    if not assemblies:
+        raise found[0]
+    skipped = [
+        f"boot session {i + 1} of {len(found)} is not monitored: {str(e).split(': ', 1)[-1]}"
+        for i, e in enumerate(found)
+        if isinstance(e, NotMonitorableError)
+    ]
     report = ReportSink(report_path)
-    all_sinks = [report, *sinks]
-    info = _run_info(str(path), assembly, layout, config, injected)
-    for s in all_sinks:
-        s.start(info)
-    for start in range(0, len(batch), CHUNK_STEPS):
-        chunk = batch.slice(start, min(start + CHUNK_STEPS, len(batch)))
-        if injector is not None:
-            chunk = injector(chunk)
-        out = engine.run(chunk)
-        for s in all_sinks:
-            s.write(chunk, out)
-        if progress is not None:
-            progress(min(start + CHUNK_STEPS, len(batch)), len(batch))
-    counts = _counts(assembly.counts, rec.counts, engine.counts)
-    for s in all_sinks:
+    sinks = list(sinks)
+    total = sum(len(a.batch) for a in assemblies)
+    done = 0
+    first_layout = None
+    summed_assembly: dict[str, int] = {}
+    summed_engine: dict[str, int] = {}
+    session_counts = None
+    for assembly in assemblies:
+        batch, layout = assembly.batch, assembly.layout
+        injector, injected = None, None
+        if injection is not None:
+            duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
+            injector, injected = _injector(injection, assembly, float(batch.t[0]), duration / 3)
+            layout = injector.layout
+        engine = engine_for(layout, batch.velocity is not None, config)
+        info = _run_info(str(path), assembly, layout, config, injected)
+        if first_layout is None:
+            first_layout = layout
+            info.notes += skipped
+            for s in (report, *sinks):
+                s.start(info)
+            report.number_session(assembly.session + 1)
+        else:
+            report.begin_session(info, session_counts, assembly.session + 1)
+        followers = [report, *sinks] if layout == first_layout else [report]
+        for start in range(0, len(batch), CHUNK_STEPS):
+            chunk = batch.slice(start, min(start + CHUNK_STEPS, len(batch)))
+            if injector is not None:
+                chunk = injector(chunk)
+            out = engine.run(chunk)
+            for s in followers:
+                s.write(chunk, out)
+            done += len(chunk)
+            if progress is not None:
+                progress(done, total)
+        session_counts = {
+            k: v for k, v in _counts(assembly.counts, {}, engine.counts).items() if k in HEADLINE
+        }
+        _add_counts(summed_assembly, assembly.counts)
+        _add_counts(summed_engine, engine.counts)
+    counts = _counts(summed_assembly, rec.counts, summed_engine)
+    report.close(counts, session_counts)
+    for s in sinks:
         s.close(counts)
     return report.report
+
+
+#: The report's headline counts (DESIGN.md), also given per boot session.
+HEADLINE = ("imu", "air", "attitude", "rejected", "gaps")
+
+
+def _add_counts(total: dict[str, int], more: dict[str, int]) -> None:
+    for key, value in more.items():
+        total[key] = total.get(key, 0) + value
 
 
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
@@ -382,27 +442,43 @@ def warm_up() -> None:
 
 
 def inspect_log(path: str | Path) -> dict:
-    """Which messages and rates a log holds, and whether adsmon can monitor it (what is missing)."""
+    """Which messages and rates a log holds, and whether adsmon can monitor it (what is missing).
+
+    Besides the channels (parameters are counted, not listed): ``not_probes`` (channel -> why it is
+    not monitored), ``min_airspeed`` and ``landed_state`` (the flight phase the log gives) and
+    ``sessions`` (boot sessions: more than 1 where the vehicle rebooted inside the log).
+    """
     from .sources import detect_format
 
     fmt = detect_format(path)
     rec = read_log(path)
     channels = []
     for c in rec.channels:
+        if c.kind in SETTING_KINDS:
+            continue
         span = (
             float(c.t[-1] - c.t[0])
             if len(c) > 1 and math.isfinite(c.t[0]) and math.isfinite(c.t[-1])
             else 0.0
         )
-        channels.append(
-            {
-                "kind": c.kind,
-                "label": c.label,
-                "samples": len(c),
-                "rate_hz": (len(c) - 1) / span if span > 0 else None,
-            }
-        )
-    out = {"source": str(path), "format": fmt, "channels": channels, "counts": rec.counts, "notes": rec.notes}
+        entry = {
+            "kind": c.kind,
+            "label": c.label,
+            "samples": len(c),
+            "rate_hz": (len(c) - 1) / span if span > 0 else None,
+        }
+        if c.session:
+            entry["session"] = c.session + 1
+        channels.append(entry)
+    out = {
+        "source": str(path),
+        "format": fmt,
+        "channels": channels,
+        "counts": rec.counts,
+        "notes": list(rec.notes),
+        "parameters": len(rec.parameters),
+        "sessions": rec.session_count,
+    }
     try:
         a = assemble(rec)
         out["monitorable"] = True
@@ -411,10 +487,17 @@ def inspect_log(path: str | Path) -> dict:
         out["probes"] = a.probe_labels
         out["imu"] = a.imu_label
         out["airspeed_conversion"] = a.airspeed_conversion
+        out["not_probes"] = a.not_probes
+        out["min_airspeed"] = (
+            {"m_s": a.min_airspeed_m_s, "parameter": a.min_airspeed_label}
+            if a.min_airspeed_m_s is not None
+            else None
+        )
+        out["landed_state"] = a.landed_label
         out["notes"] = rec.notes + a.notes
-        note = _model_note(a, a.layout)
-        if note:
-            out["notes"].append(note)
+        for note in (_model_note(a, a.layout), _phase_note(a)):
+            if note:
+                out["notes"].append(note)
     except NotMonitorableError as exc:
         out["monitorable"] = False
         out["missing"] = str(exc).split(": ", 1)[-1]

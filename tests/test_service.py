@@ -157,7 +157,8 @@ def test_inspect_says_what_is_missing(shared_logs):
     ok = CliRunner().invoke(cli, ["inspect", str(shared_logs / "ardupilot_plane_sitl_flight_simtruth.bin")])
     assert ok.exit_code == 0 and "monitorable: yes" in ok.output and "ARSP[0]" in ok.output
     assert "IMU[0]" in ok.output and "50.0 Hz" in ok.output
-    assert "model: five-state" in ok.output  # ArduPilot's AOA/SSA estimates stand in for vanes
+    # ArduPilot's AOA/SSA are estimates, not vanes: not monitored, so the pitot-only model.
+    assert "model: wind" in ok.output and "AOA is not monitored" in ok.output
     alfa = CliRunner().invoke(cli, ["inspect", str(shared_logs / "alfa_2018-07-30-17-36-35.tlog")])
     assert "model: wind" in alfa.output and "ground velocity of GLOBAL_POSITION_INT" in alfa.output
     no = CliRunner().invoke(cli, ["inspect", str(shared_logs / "px4_quad_auavx21_sample.ulg")])

@@ -36,36 +36,91 @@ def isolation_intervals(events: list[Event], t_end: float) -> list[dict]:
     return sorted(out, key=lambda d: d["from"])
 
 
-class ReportSink:
-    """Collects events and counts; writes the JSON report at close (if a path is given)."""
+class _Session:
+    """What the report keeps of one boot session."""
 
-    def __init__(self, path: str | Path | None) -> None:
-        self.path = Path(path) if path else None
+    def __init__(self, number: int, info: RunInfo) -> None:
+        self.number = number
+        self.info = info
         self.events: list[Event] = []
         self.t_first = math.nan
         self.t_last = math.nan
         self.steps = 0
+        self.counts: dict[str, int] = {}
+
+
+class ReportSink:
+    """Collects events and counts; writes the JSON report at close (if a path is given).
+
+    A log in which the vehicle rebooted is analysed one boot session at a time
+    (:meth:`begin_session` between them). With one session the report is as DESIGN.md shows it.
+    With several, each event and isolation carries ``"session": N`` (from 1), ``sessions`` lists
+    per session its time span, steps, probes, model, headline counts and events, and ``time``
+    spans from the first session's first step to the last session's last one (different clocks:
+    ``time.seconds`` is the sum of the sessions' spans).
+    """
+
+    def __init__(self, path: str | Path | None) -> None:
+        self.path = Path(path) if path else None
+        self._sessions: list[_Session] = []
         self.report: dict = {}
+
+    @property
+    def events(self) -> list[Event]:
+        """Every event so far, session after session."""
+        return [e for s in self._sessions for e in s.events]
+
+    @property
+    def steps(self) -> int:
+        return sum(s.steps for s in self._sessions)
 
     def start(self, info: RunInfo) -> None:
         self.info = info
+        self._sessions = [_Session(1, info)]
+
+    def begin_session(
+        self, info: RunInfo, counts: dict[str, int] | None = None, number: int | None = None
+    ) -> None:
+        """The next boot session starts (``info`` its own, ``number`` its boot number from 1: the
+        next one by default); ``counts`` are the headline counts of the session that ends."""
+        if counts is not None:
+            self._sessions[-1].counts = dict(counts)
+        self._sessions.append(_Session(number or self._sessions[-1].number + 1, info))
+
+    def number_session(self, number: int) -> None:
+        """The boot number (from 1) of the current session, where earlier ones were not monitored."""
+        self._sessions[-1].number = number
 
     def write(self, batch: StepBatch, out: StepOutputs) -> None:
+        s = self._sessions[-1]
         if len(batch):
-            if self.t_first != self.t_first:
-                self.t_first = float(batch.t[0])
-            self.t_last = float(batch.t[-1])
-            self.steps += len(batch)
-        self.events.extend(out.events)
+            if s.t_first != s.t_first:
+                s.t_first = float(batch.t[0])
+            s.t_last = float(batch.t[-1])
+            s.steps += len(batch)
+        s.events.extend(out.events)
 
     def event(self, event: Event) -> None:
-        self.events.append(event)
+        self._sessions[-1].events.append(event)
 
-    def close(self, counts: dict[str, int]) -> None:
+    def close(self, counts: dict[str, int], session_counts: dict[str, int] | None = None) -> None:
+        """Write the report; ``session_counts`` are the last session's headline counts."""
+        if session_counts is not None:
+            self._sessions[-1].counts = dict(session_counts)
+        if len(self._sessions) > 1:
+            self._close_sessions(counts)
+        else:
+            self._close_one(counts)
+        self._write()
+
+    def _close_one(self, counts: dict[str, int]) -> None:
         info = self.info
         cfg = info.config
-        self.events.sort(key=lambda e: e.t)
-        t_end = self.t_last if self.t_last == self.t_last else 0.0
+        session = self._sessions[0]
+        events = sorted(session.events, key=lambda e: e.t)
+        session.events = events
+        t_first, t_last, steps = session.t_first, session.t_last, session.steps
+        t_end = t_last if t_last == t_last else 0.0
         self.report = {
             "source": info.source,
             "model": info.model,
@@ -87,13 +142,54 @@ class ReportSink:
                 },
                 "engine": cfg.as_dict(),
             },
-            "time": {"first": self.t_first, "last": self.t_last, "steps": self.steps},
+            "time": {"first": t_first, "last": t_last, "steps": steps},
             "counts": counts,
-            "events": [e.as_dict() for e in self.events],
-            "isolations": isolation_intervals(self.events, t_end),
+            "events": [e.as_dict() for e in events],
+            "isolations": isolation_intervals(events, t_end),
         }
         if info.injected is not None:
             self.report["injected"] = info.injected
+
+    def _close_sessions(self, counts: dict[str, int]) -> None:
+        self._close_one(counts)
+        report = self.report
+        events, isolations, sessions = [], [], []
+        for s in self._sessions:
+            s.events.sort(key=lambda e: e.t)
+            t_end = s.t_last if s.t_last == s.t_last else 0.0
+            events += [{**e.as_dict(), "session": s.number} for e in s.events]
+            mine = [{**iso, "session": s.number} for iso in isolation_intervals(s.events, t_end)]
+            isolations += mine
+            entry = {
+                "session": s.number,
+                "time": {"first": s.t_first, "last": s.t_last, "steps": s.steps},
+                "model": s.info.model,
+                "monitored": list(s.info.layout.monitored),
+                "probes": {v: s.info.probe_labels.get(v, []) for v in MONITORED},
+                "counts": s.counts,
+                "events": len(s.events),
+                "isolated": len(mine),
+            }
+            if s.info.injected is not None:
+                entry["injected"] = s.info.injected
+            sessions.append(entry)
+        spans = [s.t_last - s.t_first for s in self._sessions if s.steps]
+        first, last = self._sessions[0], self._sessions[-1]
+        report["time"] = {
+            "first": first.t_first,
+            "last": last.t_last,
+            "steps": self.steps,
+            "seconds": float(sum(spans)),
+        }
+        report["events"] = events
+        report["isolations"] = isolations
+        report["sessions"] = sessions
+        report["notes"] = list(report["notes"]) + [
+            f"the vehicle rebooted inside the log: {len(sessions)} boot sessions, each analysed on its own "
+            "clock (events carry their session)"
+        ]
+
+    def _write(self) -> None:
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_suffix(self.path.suffix + ".part")
