@@ -62,7 +62,7 @@ def small_tlog(path, nan_at=-1):
         for i in range(50):
             w.send(i, w.mav.raw_imu_encode(i * 10_000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
             w.send(i, w.mav.attitude_encode(i * 10, float("nan") if i == nan_at else 0.0, 0.0, 0, 0, 0, 0))
-            w.send(i, w.mav.vfr_hud_encode(20.0, 20.0, 0, 0, 0, 0))
+            w.send(i, w.mav.vfr_hud_encode(20.0, 19.0, 0, 0, 0, 0))
 
 
 def test_crc_failures_are_counted(tmp_path):
@@ -135,7 +135,7 @@ def test_stream_messages_slightly_out_of_order_are_reordered_late_ones_dropped(t
         for i, ms in enumerate(stamps_ms):
             w.send(i, w.mav.raw_imu_encode(ms * 1000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
             w.send(i, w.mav.attitude_encode(ms, 0.0, 0.0, 0, 0, 0, 0))
-            w.send(i, w.mav.vfr_hud_encode(20.0, 20.0, 0, 0, 0, 0))
+            w.send(i, w.mav.vfr_hud_encode(20.0, 19.0, 0, 0, 0, 0))
     a = assemble(read_log(path))
     assert a.counts["reordered_imu"] == 2  # 30 and 20 swapped back
     assert a.counts["dropped_imu_late"] == 1 and a.counts["dropped_attitude_late"] == 1

@@ -573,7 +573,12 @@ def ulog_channels(topics: list[tuple[str, int, dict]], parameters: dict[str, flo
     from ..core.recording import Channel
 
     out = []
-    parameters = dict(parameters or {})
+    # A corrupt file can hand over a parameter as raw bytes: only numbers are parameters.
+    parameters = {
+        str(k): float(v)
+        for k, v in (parameters or {}).items()
+        if isinstance(v, int | float | np.number) and math.isfinite(v)
+    }
     airspeed_estimate = ulog_airspeed_estimate({name for name, _, _ in topics}, parameters)
 
     def add(kind, label, t_us, values, priority=1, estimate=""):
@@ -590,10 +595,10 @@ def ulog_channels(topics: list[tuple[str, int, dict]], parameters: dict[str, flo
         )
 
     for name, value in parameters.items():
-        out.append(Channel("parameter", name, np.full(1, np.nan), np.full((1, 1), float(value))))
+        out.append(Channel("parameter", name, np.full(1, np.nan), np.full((1, 1), value)))
         rank = MIN_AIRSPEED_PARAMETERS.get(name)
         if rank is not None and value > 0:
-            out.append(Channel("min_airspeed", name, np.full(1, np.nan), np.full((1, 1), float(value)), rank))
+            out.append(Channel("min_airspeed", name, np.full(1, np.nan), np.full((1, 1), value), rank))
 
     for name, multi_id, d in topics:
         t = d.get("timestamp")
