@@ -35,6 +35,7 @@ def write_flight(
     mav_type=1,
     autopilot=3,
     params=(),
+    params_in_every_boot=True,
     landed=None,
     airspeed=20.0,
     groundspeed=18.0,
@@ -43,15 +44,16 @@ def write_flight(
 ):
     """A steady level flight as real MAVLink bytes: per boot ``(start boot time s, seconds)``,
     RAW_IMU and ATTITUDE at 50 Hz, VFR_HUD at 10 Hz, a heartbeat a second, the parameters once at
-    the start of each boot, EXTENDED_SYS_STATE at 2 Hz from ``landed(t since boot start)`` (a state
-    name), AOA_SSA if asked; ``gap = (from, to)`` in boot time leaves the IMU out (a data gap)."""
+    the start of each boot (or of the first only), EXTENDED_SYS_STATE at 2 Hz from
+    ``landed(t since boot start)`` (a state name), AOA_SSA if asked; ``gap = (from, to)`` in boot
+    time leaves the IMU out (a data gap)."""
     stamp = 1.767e9
     rng = np.random.default_rng(3)
     with TlogWriter(path) as w:
         m = w.mav
-        for t0, seconds in boots:
+        for boot, (t0, seconds) in enumerate(boots):
             w.send(stamp, m.heartbeat_encode(mav_type, autopilot, 0, 0, 4))
-            for i, (name, value) in enumerate(params):
+            for i, (name, value) in enumerate(params if boot == 0 or params_in_every_boot else ()):
                 w.send(stamp, m.param_value_encode(name.encode(), value, 9, len(params), i))
             for k in range(int(seconds * 50)):
                 t = t0 + k * 0.02
@@ -301,6 +303,30 @@ def test_a_reboot_starts_a_new_session_analysed_apart(tmp_path):
     gaps = [e for e in report["events"] if e["kind"] == "data_gap"]
     assert [(e["session"], math.floor(e["t"])) for e in gaps] == [(2, 13)]
     assert any("2 boot sessions" in n for n in report["notes"])
+
+
+def test_a_later_boot_keeps_the_parameters_sent_once(tmp_path):
+    """A ground station downloads the parameters at its first connection only."""
+    params = [("ARSPD_TYPE", 0.0), ("AIRSPEED_MIN", 14.0)]
+    path = write_flight(
+        tmp_path / "params_once.tlog",
+        boots=((100.0, 5.0), (2.0, 5.0)),
+        params=params,
+        params_in_every_boot=False,
+    )
+    rec = read_log(path)
+    assert [r.parameters for r in rec.sessions()] == [dict(params)] * 2
+    for found in assemble_sessions(rec):  # each session knows there is no pitot and the minimum
+        assert isinstance(found, NotMonitorableError) and "ARSPD_TYPE = 0" in str(found)
+    rec_ok = read_log(
+        write_flight(
+            tmp_path / "min_once.tlog",
+            boots=((100.0, 5.0), (2.0, 5.0)),
+            params=[("AIRSPEED_MIN", 14.0)],
+            params_in_every_boot=False,
+        )
+    )
+    assert [a.min_airspeed_m_s for a in assemble_sessions(rec_ok)] == [14.0, 14.0]
 
 
 def test_a_single_boot_report_has_no_sessions(tmp_path):

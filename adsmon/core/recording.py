@@ -150,9 +150,9 @@ class Recording:
     def sessions(self) -> list[Recording]:
         """One recording per boot session, in order (``[self]`` for a single session).
 
-        A session keeps the parameters of the earlier ones that it did not send again (a ground
-        station often downloads them once, at the first connection). Source counts and notes
-        are the file's and stay with each session.
+        A session keeps the settings (parameters, minimum airspeed) of the earlier ones that it did
+        not send again (a ground station often downloads them once, at the first connection).
+        Source counts and notes are the file's and stay with each session.
         """
         n = self.session_count
         if n == 1:
@@ -160,11 +160,12 @@ class Recording:
         out = []
         for s in range(n):
             mine = [c for c in self.channels if c.session == s]
-            named = {c.label for c in mine if c.kind == "parameter"}
-            earlier: dict[str, Channel] = {}
+            named = {(c.kind, c.label) for c in mine if c.kind in SETTING_KINDS}
+            earlier: dict[tuple[str, str], Channel] = {}
             for c in self.channels:
-                if c.session < s and c.kind == "parameter" and c.label not in named:
-                    earlier[c.label] = c  # the latest earlier session wins
+                key = (c.kind, c.label)
+                if c.session < s and c.kind in SETTING_KINDS and key not in named:
+                    earlier[key] = c  # the latest earlier session wins
             out.append(
                 Recording(
                     self.source,
