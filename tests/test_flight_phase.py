@@ -225,6 +225,25 @@ def test_ardupilot_aoa_ssa_over_mavlink_is_not_a_probe(tmp_path):
     assert px4.layout.counts == (1, 1, 1) and not px4.not_probes
 
 
+def test_a_companion_computers_heartbeat_does_not_change_what_the_vehicle_is(tmp_path):
+    path = tmp_path / "companion.tlog"
+    with TlogWriter(path) as w:
+        m = w.mav
+        companion = TlogWriter.__new__(TlogWriter)  # same system, another component
+        companion._file, companion.mav = w._file, type(m)(None, srcSystem=1, srcComponent=191)
+        w.send(1.0, m.heartbeat_encode(1, 3, 0, 0, 4))  # the ArduPilot flight controller
+        for k in range(200):
+            t = 10.0 + k * 0.02
+            if k % 50 == 25:
+                companion.send(t, companion.mav.heartbeat_encode(18, 8, 0, 0, 4))  # onboard controller
+            w.send(t, m.raw_imu_encode(int(t * 1e6), 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
+            w.send(t, m.attitude_encode(int(t * 1000), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            w.send(t, m.vfr_hud_encode(20.0, 19.0, 90, 50, 100.0, 0.0))
+            w.send(t, m.aoa_ssa_encode(int(t * 1e6), 2.0, 0.0))
+    a = assemble(read_log(path))
+    assert "AOA_SSA" in a.not_probes and a.layout.counts == (1, 0, 0)
+
+
 def test_a_copter_whose_vfr_hud_airspeed_is_its_groundspeed_is_not_monitored(tmp_path):
     path = write_flight(tmp_path / "copter.tlog", mav_type=2, groundspeed=None)
     rec = read_log(path)

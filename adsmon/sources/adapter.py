@@ -187,14 +187,18 @@ class MavlinkAdapter:
 
     # -- messages ---------------------------------------------------------------------------------
     def _heartbeat(self, m) -> None:
-        if m.get_srcSystem() == self.system or (self.system is None and m.autopilot != MAV_AUTOPILOT_INVALID):
-            was = (self.ardupilot, self.vehicle_type)
-            self.ardupilot = m.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
-            if m.autopilot != MAV_AUTOPILOT_INVALID:
-                self.autopilot = m.autopilot
-                self.vehicle_type = m.type
-            if (self.ardupilot, self.vehicle_type) != was:
-                self._judge_air_data()
+        # Only the flight controller says what the vehicle is: a gimbal, camera or companion
+        # computer on the same system sends MAV_AUTOPILOT_INVALID, a ground station another system.
+        if m.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        if self.system is not None and m.get_srcSystem() != self.system:
+            return
+        was = (self.ardupilot, self.vehicle_type)
+        self.ardupilot = m.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.autopilot = m.autopilot
+        self.vehicle_type = m.type
+        if (self.ardupilot, self.vehicle_type) != was:
+            self._judge_air_data()
 
     def _param_value(self, m) -> None:
         name = (
