@@ -201,6 +201,7 @@ def summary_lines(report: dict) -> list[str]:
     c = report["counts"]
     t = report["time"]
     span = (t["last"] - t["first"]) if t["first"] is not None and t["last"] is not None else 0.0
+    span = t.get("seconds", span)  # boot sessions on their own clocks: the sum of their spans
     probes = ", ".join(f"{v} x{len(ls)}" for v, ls in report["probes"].items() if ls)
     lines = [
         f"{report['source']}: {span:.1f} s, {c['imu']} IMU steps ({report['imu']}), probes: {probes}",

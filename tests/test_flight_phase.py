@@ -14,6 +14,7 @@ import pytest
 from pymavlink import DFReader, mavutil
 from pyulog import ULog
 
+from adsmon.cli import summary_lines
 from adsmon.core.assemble import NotMonitorableError, assemble, assemble_sessions
 from adsmon.core.stream import StreamingAssembler
 from adsmon.service import analyze_log, inspect_log
@@ -322,6 +323,9 @@ def test_a_reboot_starts_a_new_session_analysed_apart(tmp_path):
     gaps = [e for e in report["events"] if e["kind"] == "data_gap"]
     assert [(e["session"], math.floor(e["t"])) for e in gaps] == [(2, 13)]
     assert any("2 boot sessions" in n for n in report["notes"])
+    assert report["time"]["seconds"] == pytest.approx(29.98 + 24.98)
+    summary = summary_lines(report)
+    assert summary[0].split(": ")[1].startswith("55.0 s, 2700 IMU steps")  # not last - first of two clocks
 
 
 def test_a_later_boot_keeps_the_parameters_sent_once(tmp_path):
