@@ -147,6 +147,7 @@ WORLD_MISMATCHES = (
     "vibration",  # narrow-band accelerometer noise, 0.05-0.5 m/s^2 RMS at 8-20 Hz
     "imu-scale",  # IMU scale-factor errors 0.5-2 %
     "gps-lag",  # a 0.2-0.5 s lag of the GPS ground velocity (what the pitot-only model uses)
+    "ground",  # the flight starts on the ground: a take-off roll (c172p), where the model has no wheels
 )
 #: Every mismatch at once.
 WORLD = WORLD_MISMATCHES
@@ -226,6 +227,15 @@ def _world_rows() -> tuple[Scenario, ...]:
             Scenario(f"world-turb-{level}-triple-pitot", _TRIPLE_PITOT, **turb),
         ]
     rows.append(Scenario("world-turb-severe-none", manoeuvre=VARIED, turbulence="severe", world=WORLD))
+    # A take-off roll from a runway (c172p only): standing, the roll, rotation and the climb; alone,
+    # then fault-free and with a bias once airborne in the mismatched world.
+    rows += [
+        Scenario("world-takeoff-calm", manoeuvre="takeoff", world=("ground",)),
+        Scenario("world-takeoff", manoeuvre="takeoff", world=WORLD),
+        Scenario(
+            "world-takeoff-bias-3pct", (_one("bias", 0.03),), "takeoff", world=WORLD, onset_s=(35.0, 45.0)
+        ),
+    ]
     return tuple(rows)
 
 
@@ -543,6 +553,13 @@ def trajectory_variant(aircraft: str, variant: int) -> dict:
     }
 
 
+def flyable(aircraft: str, scenario: Scenario) -> bool:
+    """Whether JSBSim can fly the scenario's flight on this aircraft (a take-off needs a runway model)."""
+    from fault_injector.simulate import TAKEOFF
+
+    return scenario.manoeuvre != "takeoff" or aircraft.removesuffix(PITOT_ONLY) in TAKEOFF
+
+
 def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario, seed: int = 1):
     """The simulated flight a scenario runs on (``NAME:pitot`` flies ``NAME``).
 
@@ -566,6 +583,10 @@ def flight_spec(campaign: Campaign, aircraft: str, scenario: Scenario, seed: int
     if scenario.world:
         variant = (seed - 1) % VARIANTS_PER_AIRCRAFT
         drawn = trajectory_variant(base, variant)
+        if scenario.manoeuvre == "takeoff":
+            # From a sea-level runway, the roll starting 3 s in: no cruise speed or altitude to draw.
+            drawn = {k: drawn[k] for k in ("heading_deg", "latitude_deg")}
+            fields["manoeuvre_at_s"] = 3.0
         if "trajectory" in scenario.world:
             fields.update(drawn)
         if scenario.manoeuvre != VARIED:
@@ -681,8 +702,9 @@ def simulated_streams(campaign: Campaign, aircraft: str, scenario_name: str, see
     Returns
     -------
     streams : fault_injector.flightlog.TriplexFlight or None
-        None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta.
-        A pitot-only flight's streams carry the airspeed probes only.
+        None when a pitot-only flight (``NAME:pitot``) is asked for a fault on alpha or beta, or
+        the aircraft cannot fly the scenario (a take-off). A pitot-only flight's streams carry
+        the airspeed probes only.
     truth : ndarray, shape (n, 6)
         Boot time and the true ``[V_TAS, alpha, beta, phi, theta]`` at every IMU sample.
     manifest : dict
@@ -696,6 +718,8 @@ def simulated_streams(campaign: Campaign, aircraft: str, scenario_name: str, see
     scenario = SCENARIOS[scenario_name]
     pitot_only = aircraft.endswith(PITOT_ONLY)
     monitored = ("tas",) if pitot_only else MONITORED
+    if not flyable(aircraft, scenario):
+        return None, None, None, None
     flight = _simulated(flight_spec(campaign, aircraft, scenario, seed), campaign.cache_dir)
     rng = _rng("sim", aircraft, scenario_name, seed)
     onset = BOOT_OFFSET_S + float(rng.uniform(*scenario.onset_s))
@@ -719,9 +743,10 @@ def streams_batch(streams, gravity: float, pitot_only: bool) -> tuple[StepBatch,
     """Engine steps straight from a simulated run's streams (no log in between).
 
     Every probe sample lands on the IMU step at (or just after) its time; a pitot-only flight gets
-    the GPS ground velocity held for 1 s, as :func:`adsmon.core.assemble.assemble` holds it.
+    the GPS ground velocity held for 1 s, as :func:`adsmon.core.assemble.assemble` holds it; a
+    flight from the ground its landed state, held.
     """
-    from .core.assemble import held_velocity
+    from .core.assemble import held_velocity, hold
 
     t = streams.t_imu
     columns, fresh_cols = [], []
@@ -734,6 +759,9 @@ def streams_batch(streams, gravity: float, pitot_only: bool) -> tuple[StepBatch,
             columns.append(col)
             fresh_cols.append(fresh)
     velocity = held_velocity(streams.t_slow, streams.ground_velocity, t, 1.0) if pitot_only else None
+    landed = None
+    if "landed" in streams.extra:
+        landed = hold(streams.t_slow, streams.extra["landed"].astype(float), t) > 0.5
     batch = StepBatch(
         t,
         streams.imu,
@@ -743,6 +771,7 @@ def streams_batch(streams, gravity: float, pitot_only: bool) -> tuple[StepBatch,
         np.stack(fresh_cols, 1),
         np.full(len(t), gravity),
         velocity,
+        landed,
     )
     return batch, ProbeLayout((3, 0, 0) if pitot_only else (3, 3, 3))
 
@@ -1005,6 +1034,7 @@ def prepare_flights(campaign: Campaign) -> int:
         for a in campaign.aircraft
         for s in campaign.scenarios
         for seed in (campaign.seeds if SCENARIOS[s].world else campaign.seeds[:1])
+        if flyable(a, SCENARIOS[s])
     }
     if campaign.workers > 1 and campaign.cache_dir is not None and len(specs) > 1:
         with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:

@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import lfilter
 
 from adsmon.core.config import MONITORED
 
@@ -26,6 +27,8 @@ BOOT_OFFSET_S = 100.0
 #: Receive stamps: a fixed UNIX time plus the boot clock (deterministic logs).
 RECEIVE_EPOCH_S = 1.767e9
 MG = 9.80665 / 1000.0
+#: MAV_LANDED_STATE values of EXTENDED_SYS_STATE.
+LANDED_STATE_ON_GROUND, LANDED_STATE_IN_AIR = 1, 2
 
 
 @dataclass(frozen=True)
@@ -125,10 +128,7 @@ def _narrow_band(t: np.ndarray, sensors: SensorSuite, rng: np.random.Generator) 
     w0 = 2 * math.pi * min(sensors.vibration_hz, 0.45 / dt)
     r = math.exp(-math.pi * sensors.vibration_bandwidth_hz * dt)
     a1, a2 = 2 * r * math.cos(w0 * dt), -r * r
-    e = rng.normal(size=(len(t), 3))
-    y = np.zeros_like(e)
-    for k in range(2, len(t)):
-        y[k] = a1 * y[k - 1] + a2 * y[k - 2] + e[k]
+    y = lfilter([1.0], [1.0, -a1, -a2], rng.normal(size=(len(t), 3)), axis=0)
     rms = np.sqrt(np.mean(y**2, axis=0))
     return y / np.where(rms > 0, rms, 1.0)
 
@@ -149,7 +149,8 @@ def lagged(t: np.ndarray, x: np.ndarray, tau_s: float) -> np.ndarray:
 class TriplexFlight:
     """Everything a triplex log holds, on the boot clock (s), SI units.
 
-    ``probes`` maps a variable to ``(t (m,), values (N, m), present (N, m))``.
+    ``probes`` maps a variable to ``(t (m,), values (N, m), present (N, m))``. ``extra`` may hold
+    ``landed``: the landed state (bool, shape (k,)) at ``t_slow`` (a flight from the ground).
     """
 
     t_imu: np.ndarray
@@ -204,6 +205,9 @@ def simulated_flight_streams(
         pressure=np.stack([flight.pressure, flight.temperature], axis=1)[slow_idx],
         eas2tas=(flight.state[:, 0] / np.maximum(flight.eas, 1e-3))[air_idx],
     )
+    if flight.on_ground is not None and np.asarray(flight.on_ground).any():
+        # What an autopilot's landed detector says (EXTENDED_SYS_STATE), at the position rate.
+        streams.extra["landed"] = np.asarray(flight.on_ground, dtype=bool)[slow_idx]
     return streams, np.concatenate([t[:, None], flight.state], axis=1)
 
 
@@ -292,6 +296,11 @@ def write_triplex_tlog(path: str | Path, flight: TriplexFlight, imu_message: str
                     m.scaled_pressure_encode(ms, press / 100.0, 0.0, int(round((temp - 273.15) * 100)), 0),
                 )
                 count += 2
+                if "landed" in flight.extra:
+                    on_ground = bool(flight.extra["landed"][i])
+                    landed_state = LANDED_STATE_ON_GROUND if on_ground else LANDED_STATE_IN_AIR
+                    w.send(stamp, m.extended_sys_state_encode(0, landed_state))
+                    count += 1
     return count
 
 

@@ -41,7 +41,11 @@ AIRCRAFT = {
     "B747": (9144.0, 247.0, 0.06, 0.15),
     "c172p": (1500.0, 55.0, 0.10, 0.20),
 }
-MANOEUVRES = ("cruise", "pitch", "roll-doublet", "turn", "climb")
+#: Manoeuvres flown from a trimmed cruise.
+AIRBORNE_MANOEUVRES = ("cruise", "pitch", "roll-doublet", "turn", "climb")
+MANOEUVRES = (*AIRBORNE_MANOEUVRES, "takeoff")
+#: Aircraft that can fly ``takeoff`` from a runway: (rotation speed kt, climb pitch deg).
+TAKEOFF = {"c172p": (55.0, 8.0)}
 TURBULENCE = {"none": 0, "light": 3, "moderate": 4, "severe": 6}  # MIL-F-8785C exceedance index
 TURBULENCE_WIND_20FT_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
 EARTHS = ("flat", "wgs84")
@@ -62,7 +66,9 @@ class FlightSpec:
     seconds : float
     manoeuvre : str
         ``cruise``, ``pitch`` (the paper's Fig. 8 pitch-up/pitch-down), ``roll-doublet``, ``turn``
-        (a 25 deg banked level turn) or ``climb``.
+        (a 25 deg banked level turn), ``climb``, or ``takeoff`` (aircraft of :data:`TAKEOFF`: on the
+        runway, brakes on and engine idling until ``manoeuvre_at_s``, then full throttle, rotation
+        and a climb; ``altitude_m`` is the runway's elevation, 0 when None).
     rate_hz : float
         Simulation and IMU rate.
     wind_north_m_s, wind_east_m_s : float
@@ -154,6 +160,8 @@ class SimulatedFlight:
         Static pressure (Pa) and temperature (K).
     eas : ndarray, shape (n,)
         Equivalent airspeed, m/s.
+    on_ground : ndarray of bool, shape (n,)
+        Weight on any wheel (JSBSim's ``gear/unit[i]/WOW``).
     gravity : float
         m/s^2 (WGS-84 normal gravity at the start).
     wind : ndarray, shape (n, 3)
@@ -174,6 +182,7 @@ class SimulatedFlight:
     eas: np.ndarray
     gravity: float
     wind: np.ndarray | None = None
+    on_ground: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -224,6 +233,11 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     if spec.aircraft not in AIRCRAFT:
         raise SimulationError(f"unknown aircraft '{spec.aircraft}' ({', '.join(AIRCRAFT)})")
     alt0, tas0, elev_size, ail_size = AIRCRAFT[spec.aircraft]
+    takeoff = spec.manoeuvre == "takeoff"
+    if takeoff and spec.aircraft not in TAKEOFF:
+        raise SimulationError(f"no take-off for {spec.aircraft} (only {', '.join(TAKEOFF)})")
+    if takeoff:
+        alt0 = 0.0
     altitude = spec.altitude_m if spec.altitude_m is not None else alt0
     tas = spec.tas_m_s if spec.tas_m_s is not None else tas0
     g = float(normal_gravity(math.radians(spec.latitude_deg), altitude))
@@ -246,20 +260,33 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     if spec.turbulence_seed:
         fdm["simulation/randomseed"] = spec.turbulence_seed
     fdm.set_dt(1.0 / spec.rate_hz)
-    fdm["ic/h-sl-ft"] = altitude / FT
-    fdm["ic/vt-kts"] = tas / KT
     fdm["ic/lat-geod-deg"] = spec.latitude_deg
     fdm["ic/long-gc-deg"] = spec.longitude_deg
     fdm["ic/psi-true-deg"] = spec.heading_deg
-    fdm["ic/gamma-deg"] = 0.0
-    fdm.run_ic()
-    fdm["propulsion/set-running"] = -1
-    try:
-        fdm["simulation/do_simple_trim"] = 1
-    except Exception as exc:  # noqa: BLE001 - jsbsim raises its own TrimFailureError
-        raise SimulationError(
-            f"JSBSim cannot trim {spec.aircraft} at {altitude:.0f} m, {tas:.0f} m/s: {exc}"
-        ) from None
+    if takeoff:
+        # Standing on the runway (the gear settles within a second), engine running, brakes on.
+        fdm["ic/terrain-elevation-ft"] = altitude / FT
+        fdm["ic/h-sl-ft"] = altitude / FT + 3.5
+        fdm["ic/vc-kts"] = 0.0
+        fdm.run_ic()
+        fdm["propulsion/magneto_cmd"] = 3
+        fdm["propulsion/starter_cmd"] = 1
+        fdm["propulsion/set-running"] = -1
+        fdm["fcs/mixture-cmd-norm"] = 1.0
+        fdm["fcs/throttle-cmd-norm"] = 0.0
+        fdm["fcs/elevator-cmd-norm"] = 0.0
+    else:
+        fdm["ic/h-sl-ft"] = altitude / FT
+        fdm["ic/vt-kts"] = tas / KT
+        fdm["ic/gamma-deg"] = 0.0
+        fdm.run_ic()
+        fdm["propulsion/set-running"] = -1
+        try:
+            fdm["simulation/do_simple_trim"] = 1
+        except Exception as exc:  # noqa: BLE001 - jsbsim raises its own TrimFailureError
+            raise SimulationError(
+                f"JSBSim cannot trim {spec.aircraft} at {altitude:.0f} m, {tas:.0f} m/s: {exc}"
+            ) from None
     # Wind and turbulence come on after the trim (the trim is for still air).
     fdm["atmosphere/wind-north-fps"] = spec.wind_north_m_s / FT
     fdm["atmosphere/wind-east-fps"] = spec.wind_east_m_s / FT
@@ -303,10 +330,15 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
     rows = np.empty((n, len(names)))
     t = np.empty(n)
     wind = np.empty((n, 3))
+    wow = [fdm.get_property_manager().get_node(f"gear/unit[{i}]/WOW", False) for i in range(3)]
+    wow = [node for node in wow if node is not None]
+    on_ground = np.zeros(n, dtype=bool)
     start = spec.manoeuvre_at_s
     de, da = elev_size * spec.amplitude, ail_size * spec.amplitude
-    for k in range(int(round(spec.settle_s * spec.rate_hz))):
-        _steer(fdm, "cruise", -1.0, elevator0, throttle0, de, da, spec.amplitude)
+    steer = _steer_takeoff if takeoff else _steer
+    settle_s = spec.settle_s + (2.0 if takeoff else 0.0)  # the gear settles before t = 0
+    for k in range(int(round(settle_s * spec.rate_hz))):
+        steer(fdm, "cruise", -1.0, elevator0, throttle0, de, da, spec.amplitude)
         if not fdm.run():
             raise SimulationError(f"JSBSim stopped while settling, {k / spec.rate_hz:.2f} s in")
     for k in range(n):
@@ -317,17 +349,18 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
             fdm["atmosphere/wind-north-fps"] = wind[k, 0] / FT
             fdm["atmosphere/wind-east-fps"] = wind[k, 1] / FT
             fdm["atmosphere/wind-down-fps"] = wind[k, 2] / FT
-        _steer(fdm, spec.manoeuvre, tk - start, elevator0, throttle0, de, da, spec.amplitude)
+        steer(fdm, spec.manoeuvre, tk - start, elevator0, throttle0, de, da, spec.amplitude)
         if not fdm.run():
             raise SimulationError(f"JSBSim stopped at t = {tk:.2f} s")
         t[k] = fdm.get_sim_time()
         rows[k] = [p.get_double_value() for p in props]
+        on_ground[k] = any(node.get_double_value() > 0.5 for node in wow)
     vt, alpha, beta, phi, theta, psi, fx, fy, fz, mass, p, q, r, lat, lon, h, vn, ve, vd, p_psf, t_r, veas = (
         rows.T
     )
     state = np.stack([vt * FT, alpha, beta, phi, theta], axis=1)
     imu = np.stack([fx / mass * FT, fy / mass * FT, fz / mass * FT, p, q, r], axis=1)
-    if np.any(state[:, 0] < 5.0) or np.any(h * FT < 10.0):
+    if not takeoff and (np.any(state[:, 0] < 5.0) or np.any(h * FT < 10.0)):
         raise SimulationError(f"{spec.aircraft} left the flight envelope in the '{spec.manoeuvre}' manoeuvre")
     return SimulatedFlight(
         spec=spec,
@@ -344,6 +377,7 @@ def simulate(spec: FlightSpec) -> SimulatedFlight:
         eas=veas * FT,
         gravity=g,
         wind=wind,
+        on_ground=on_ground,
     )
 
 
@@ -383,6 +417,38 @@ def _steer(
             fdm[f"fcs/throttle-cmd-norm[{i}]"] = throttle
 
 
+def _steer_takeoff(
+    fdm,
+    manoeuvre: str,
+    tm: float,
+    elevator0: float,
+    throttle0: float,
+    de: float,
+    da: float,
+    amplitude: float = 1.0,
+) -> None:
+    """Brakes until tm = 0; then full throttle, rudder on the runway heading, rotation at the
+    aircraft's speed and a pitch hold for the climb, wings level."""
+    rotate_kt, pitch_deg = TAKEOFF[fdm.get_model_name()] if fdm.get_model_name() in TAKEOFF else (55.0, 8.0)
+    rolling = tm >= 0
+    brake = 0.0 if rolling else 1.0
+    fdm["fcs/left-brake-cmd-norm"] = brake
+    fdm["fcs/right-brake-cmd-norm"] = brake
+    fdm["fcs/throttle-cmd-norm[0]"] = 1.0 if rolling else 0.0
+    theta, q = fdm["attitude/theta-rad"], fdm["velocities/q-rad_sec"]
+    elevator = 0.0
+    if rolling and fdm["velocities/vc-kts"] > rotate_kt:
+        elevator = -0.25
+    if fdm["position/h-agl-ft"] > 50.0:
+        elevator = float(np.clip(-0.1 + 1.5 * (theta - math.radians(pitch_deg)) + 0.5 * q, -0.5, 0.5))
+    fdm["fcs/elevator-cmd-norm"] = elevator
+    fdm["fcs/aileron-cmd-norm"] = float(
+        np.clip(-2.0 * fdm["attitude/phi-rad"] - fdm["velocities/p-rad_sec"], -0.5, 0.5)
+    )
+    heading_error = math.remainder(fdm["attitude/psi-rad"] - fdm["ic/psi-true-rad"], 2 * math.pi)
+    fdm["fcs/rudder-cmd-norm"] = float(np.clip(3.0 * heading_error + fdm["velocities/r-rad_sec"], -1, 1))
+
+
 def _cache_key(spec: FlightSpec) -> str:
     """File name of a flight in the cache: its parameters and the JSBSim version, hashed."""
     import jsbsim
@@ -392,7 +458,7 @@ def _cache_key(spec: FlightSpec) -> str:
 
 
 #: Bump when SimulatedFlight or the simulation changes, so that old cache files are not reused.
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 
 def simulate_cached(spec: FlightSpec, cache_dir: str | Path | None) -> SimulatedFlight:

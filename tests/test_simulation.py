@@ -292,3 +292,28 @@ def test_each_probe_its_own_noise_and_scale_error():
     np.testing.assert_allclose(values.std(axis=1), [0.03, 0.1, 0.5], rtol=0.05)
     np.testing.assert_allclose(values.mean(axis=1), [200.0, 202.0, 199.0], atol=0.03)
     assert config.noise("alpha", 2) == config.sigma["alpha"]  # no probe noise given: the variable's
+
+
+def test_a_c172p_takes_off_from_the_runway_and_its_log_says_when_it_left_the_ground(tmp_path):
+    """Standing with brakes on, the roll, rotation and the climb; the .tlog carries
+    EXTENDED_SYS_STATE (on the ground, then in the air) as an autopilot sends it."""
+    from fault_injector.flightlog import SensorSuite, simulated_flight_streams, write_triplex_tlog
+    from fault_injector.triplex import TriplexConfig
+
+    flight = simulate(FlightSpec(aircraft="c172p", seconds=40.0, manoeuvre="takeoff", manoeuvre_at_s=3.0))
+    standing = flight.t < 3.0
+    assert flight.on_ground[standing].all() and flight.state[standing, 0].max() < 1.0
+    lift_off = flight.t[np.argmax(~flight.on_ground)]
+    assert 10.0 < lift_off < 30.0 and not flight.on_ground[flight.t > lift_off + 1.0].any()
+    assert flight.state[-1, 0] > 30.0 and flight.altitude[-1] > 20.0
+    with pytest.raises(SimulationError, match="no take-off for B747"):
+        simulate(FlightSpec(aircraft="B747", manoeuvre="takeoff", seconds=5.0))
+    streams, _ = simulated_flight_streams(flight, [], 1, SensorSuite(air_rate_hz=25.0), TriplexConfig())
+    path = tmp_path / "takeoff.tlog"
+    write_triplex_tlog(path, streams)
+    conn = mavutil.mavlink_connection(str(path))
+    landed = []
+    while (msg := conn.recv_match(type="EXTENDED_SYS_STATE")) is not None:
+        landed.append(msg.landed_state)
+    assert landed[0] == 1 and landed[-1] == 2 and len(landed) == len(streams.t_slow)
+    assert landed.index(2) == int(np.argmax(~streams.extra["landed"]))
