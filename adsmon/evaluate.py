@@ -538,12 +538,12 @@ def trajectory_variant(aircraft: str, variant: int) -> dict:
     and campaign (and flown once into the cache): the manoeuvre kind cycles through the five, its
     size 0.5x-1.5x, speed, altitude, heading, latitude and the manoeuvre time are drawn.
     """
-    from fault_injector.simulate import AIRCRAFT, MANOEUVRES
+    from fault_injector.simulate import AIRBORNE_MANOEUVRES, AIRCRAFT
 
     rng = np.random.default_rng([variant, zlib.crc32(f"variant|{aircraft}".encode())])
     (alt_lo, alt_hi), (tas_lo, tas_hi) = _VARIANT_ENVELOPE.get(aircraft, ((1000.0, 3000.0), (0.95, 1.05)))
     return {
-        "manoeuvre": MANOEUVRES[variant % len(MANOEUVRES)],
+        "manoeuvre": AIRBORNE_MANOEUVRES[variant % len(AIRBORNE_MANOEUVRES)],
         "amplitude": round(float(rng.uniform(0.5, 1.5)), 3),
         "altitude_m": round(float(rng.uniform(alt_lo, alt_hi)), 1),
         "tas_m_s": round(AIRCRAFT[aircraft][1] * float(rng.uniform(tas_lo, tas_hi)), 2),
@@ -1159,11 +1159,14 @@ def markdown_table(rows: list[Row]) -> str:
 
 
 def summary_table(rows: list[Row]) -> str:
-    """Per method, over the simulated flights and per real log (and pitot-only aircraft): faults
-    detected, correct isolation, false alarms on fault-free flights."""
+    """Per method, over the simulated flights and per real log (and pitot-only aircraft), the world
+    rows apart: faults detected, correct isolation, false alarms and model-mismatch time on
+    fault-free flights."""
     pooled: dict[tuple[str, str], tuple[Row, Row]] = {}
     for r in rows:
         kind = r.flight if r.flight.startswith("real:") or r.flight.endswith(PITOT_ONLY) else "simulated"
+        if SCENARIOS[r.scenario].world:
+            kind = f"world {r.flight}" if r.flight.endswith(PITOT_ONLY) else "world"
         every, fault_free = pooled.setdefault(
             (r.method, kind), (Row(r.method, kind, ""), Row(r.method, kind, ""))
         )
@@ -1172,8 +1175,8 @@ def summary_table(rows: list[Row]) -> str:
             fault_free.add(r)
     lines = [
         "| method | flights | faults detected | median delay s | correct isolation "
-        "| fault-free flights with alarm | FAR /h (fault-free) |",
-        "|---|---|---|---|---|---|---|",
+        "| fault-free flights with alarm | FAR /h (fault-free) | model mismatch share (fault-free) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for (method, kind), (every, fault_free) in pooled.items():
         s, ff = every.summary(), fault_free.summary()
@@ -1181,6 +1184,6 @@ def summary_table(rows: list[Row]) -> str:
             f"| {method} | {kind} | {every.detected}/{every.faults} | {_fmt(s['delay_median_s'], '.2f')} "
             f"| {_fmt(s['correct_isolation_rate'], '.0%')} "
             f"| {fault_free.flights_with_alarm}/{fault_free.flights} "
-            f"| {_fmt(ff['false_alarms_per_hour'], '.0f')} |"
+            f"| {_fmt(ff['false_alarms_per_hour'], '.0f')} | {_fmt(ff['model_mismatch_share'], '.0%')} |"
         )
     return "\n".join(lines)
