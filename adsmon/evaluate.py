@@ -226,7 +226,8 @@ def _world_rows() -> tuple[Scenario, ...]:
             Scenario(f"world-turb-{level}-bias-3pct", (_one("bias", 0.03),), **turb),
             Scenario(f"world-turb-{level}-triple-pitot", _TRIPLE_PITOT, **turb),
         ]
-    rows.append(Scenario("world-turb-severe-none", manoeuvre=VARIED, turbulence="severe", world=WORLD))
+    # Severe turbulence in cruise only: a climbing c172p stalls out of the envelope in it.
+    rows.append(Scenario("world-turb-severe-none", turbulence="severe", world=WORLD))
     # A take-off roll from a runway (c172p only): standing, the roll, rotation and the climb; alone,
     # then fault-free and with a bias once airborne in the mismatched world.
     rows += [
