@@ -7,8 +7,11 @@ with a baud rate). Message meaning is in :mod:`adsmon.sources.adapter`.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import io
+import math
+import select
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -66,8 +69,10 @@ def read_tlog(path: str | Path) -> Recording:
 class LinkEvent:
     """Something that happened to a live link (not a message).
 
-    ``kind`` is ``data_gap`` (nothing received for ``quiet_s``), ``reopened`` or ``open_failed``;
-    ``wall_s`` is the local wall clock (s), ``detail`` a one-line explanation.
+    ``kind`` is ``data_gap`` (nothing received for ``quiet_s`` after data had flowed, or a dropped
+    stream link), ``no_data`` (nothing received yet ``quiet_s`` after opening: not a gap, said
+    once), ``reopened`` or ``open_failed``; ``wall_s`` is the local wall clock (s), ``detail`` a
+    one-line explanation.
     """
 
     kind: str
@@ -75,8 +80,24 @@ class LinkEvent:
     detail: str = ""
 
 
+#: adsmon's own identity on a link: not 255 (MAVProxy's, QGroundControl's and Mission Planner's
+#: default, which a router may take for its own), a ground-station component (QGroundControl's).
+ADSMON_SYSTEM_ID = 245
+ADSMON_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+HEARTBEAT_PERIOD_S = 1.0
+
+
 class LiveLink:
     """A live MAVLink link that survives going quiet and dropping.
+
+    It sends a ground-station HEARTBEAT (system :data:`ADSMON_SYSTEM_ID`, component
+    :data:`ADSMON_COMPONENT_ID`) once a second, so that a peer that waits to be spoken to (a
+    ``udpin`` output of MAVProxy, for ``udpout:``) starts sending. On UDP each datagram is parsed
+    on its own: bytes of a bad datagram never swallow the next one; such datagrams are counted in
+    ``counts["bad_datagrams"]`` (and their bytes come out as BAD_DATA messages).
 
     Parameters
     ----------
@@ -89,24 +110,43 @@ class LiveLink:
         closed and re-opened (UDP sockets stay open: a restarted sender simply sends again).
     reopen_s : float
         Wait between attempts to re-open.
+    heartbeat : bool
+        Send the HEARTBEAT.
     """
 
     def __init__(
-        self, connection: str, baud: int = 57600, quiet_s: float = 2.0, reopen_s: float = 0.5
+        self,
+        connection: str,
+        baud: int = 57600,
+        quiet_s: float = 2.0,
+        reopen_s: float = 0.5,
+        heartbeat: bool = True,
     ) -> None:
         self.connection = connection
         self.baud = baud
         self.quiet_s = quiet_s
         self.reopen_s = reopen_s
+        self.heartbeat = heartbeat
+        self.counts: dict[str, int] = {}
         self._conn = None
         self._datagram = connection.startswith(("udp", "udpin", "udpout", "udpbcast"))
+        self._pending: collections.deque = collections.deque()
+        self._next_heartbeat = -math.inf
+
+    def _count(self, key: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
 
     def open(self) -> None:
         """Open (or re-open) the link; raises SourceError with one line on failure."""
         self.close()
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                kwargs = {"baud": self.baud, "source_system": 255, "robust_parsing": True}
+                kwargs = {
+                    "baud": self.baud,
+                    "source_system": ADSMON_SYSTEM_ID,
+                    "source_component": ADSMON_COMPONENT_ID,
+                    "robust_parsing": True,
+                }
                 if self.connection.startswith("tcp:"):
                     kwargs.update(retries=0)
                 self._conn = mavutil.mavlink_connection(self.connection, **kwargs)
@@ -117,8 +157,11 @@ class LiveLink:
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         except Exception as exc:  # noqa: BLE001 - sockets and serial ports fail in many ways
             raise SourceError(f"{self.connection}: cannot open link: {exc}") from None
+        self._next_heartbeat = -math.inf
 
     def close(self) -> None:
+        """Close the link (safe to call twice)."""
+        self._pending.clear()
         if self._conn is not None:
             with contextlib.suppress(Exception):
                 self._conn.close()
@@ -129,7 +172,67 @@ class LiveLink:
         """The pymavlink connection (for sending alerts back on the link)."""
         return self._conn
 
+    def _send_heartbeat(self) -> None:
+        now = time.monotonic()
+        if not self.heartbeat or self._conn is None or now < self._next_heartbeat:
+            return
+        self._next_heartbeat = now + HEARTBEAT_PERIOD_S
+        try:
+            self._conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE)
+            self._count("heartbeats_sent")
+        except Exception:  # noqa: BLE001 - a link that cannot send yet (or any more) still receives
+            pass
+
+    def _datagram_messages(self, timeout_s: float) -> None:
+        """Read one datagram (waiting up to ``timeout_s``) and queue its messages."""
+        conn = self._conn
+        if timeout_s > 0:
+            ready, _, _ = select.select([conn.port], [], [], timeout_s)
+            if not ready:
+                return
+        data = conn.recv()
+        if not data:
+            return
+        if conn.first_byte:
+            conn.auto_mavlink_version(data)
+        mav = conn.mav
+        # A fresh parser state for every datagram: a message cut short in one datagram must not
+        # take the bytes of the next one as its own.
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+        bad = False
+        chunk = data
+        while True:
+            try:
+                msg = mav.parse_char(chunk)
+            except Exception:  # noqa: BLE001 - pymavlink raises many kinds on corrupt bytes
+                msg = mavutil.mavlink.MAVLink_bad_data(bytearray(data), "unparseable datagram")
+                mav.buf = bytearray()
+                mav.buf_index = 0
+            chunk = b""
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                bad = True
+            else:
+                conn.post_message(msg)
+            self._pending.append(msg)
+            if not mav.buf_len():
+                break
+        if mav.buf_len():
+            bad = True
+            leftover = bytearray(mav.buf[mav.buf_index :])
+            self._pending.append(mavutil.mavlink.MAVLink_bad_data(leftover, "datagram ends inside a message"))
+        if bad:
+            self._count("bad_datagrams")
+
     def _receive(self, blocking: bool):
+        if self._datagram and isinstance(getattr(self._conn, "port", None), socket.socket):
+            if not self._pending:
+                self._datagram_messages(0.05 if blocking else 0.0)
+            return self._pending.popleft() if self._pending else None
         # pymavlink prints about EOFs and reconnects; keep that off the user's terminal.
         with contextlib.redirect_stdout(io.StringIO()):
             if blocking:
@@ -144,6 +247,7 @@ class LiveLink:
         """
         last_rx = time.monotonic()
         quiet_reported = False
+        received_any = False
         while not should_stop():
             if self._conn is None:
                 try:
@@ -153,14 +257,18 @@ class LiveLink:
                     yield LinkEvent("open_failed", time.time(), str(exc))
                     time.sleep(self.reopen_s)
                     continue
+            self._send_heartbeat()
             try:
                 msg = self._receive(blocking=False) if idle else None
                 if msg is None and idle:
                     yield None  # never inside the stdout redirection: the caller may print
+                    if should_stop():
+                        break
                 if msg is None:
                     msg = self._receive(blocking=True)
             except Exception as exc:  # noqa: BLE001 - a dropped stream link
-                yield LinkEvent("data_gap", time.time(), f"{self.connection}: link lost: {exc}")
+                if received_any and not quiet_reported:
+                    yield LinkEvent("data_gap", time.time(), f"{self.connection}: link lost: {exc}")
                 quiet_reported = True
                 self.close()
                 time.sleep(self.reopen_s)
@@ -169,12 +277,17 @@ class LiveLink:
             if msg is None:
                 if not quiet_reported and now - last_rx > self.quiet_s:
                     quiet_reported = True
-                    yield LinkEvent(
-                        "data_gap", time.time(), f"{self.connection}: nothing for {self.quiet_s:g} s"
-                    )
-                    if not self._datagram:
-                        self.close()
+                    if received_any:
+                        yield LinkEvent(
+                            "data_gap", time.time(), f"{self.connection}: nothing for {self.quiet_s:g} s"
+                        )
+                        if not self._datagram:
+                            self.close()
+                    else:
+                        # The quiet before the first data is no gap in the data.
+                        yield LinkEvent("no_data", time.time(), f"{self.connection}: nothing received yet")
                 continue
             last_rx = now
             quiet_reported = False
+            received_any = True
             yield msg
