@@ -9,10 +9,8 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 from __future__ import annotations
 
 import concurrent.futures
-import gc
 import math
 import os
-import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,9 +18,7 @@ from pathlib import Path
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble
 from .core.config import EngineConfig
 from .core.models import engine_for, model_name, uses_wind_model
-from .core.recording import ChannelCollector, Recording
-from .core.stream import StreamingAssembler
-from .core.types import Event, StepBatch
+from .core.types import StepBatch
 from .sinks import RunInfo, Sink
 from .sinks.report import ReportSink
 from .sources import SourceError, read_log
@@ -211,151 +207,29 @@ def run_live(
     discovery_s: float = 2.0,
     baud: int = 57600,
     on_status: Callable[[str], None] | None = None,
+    system_id: int | None = None,
+    reorder_s: float | None = None,
 ) -> dict:
     """Tail a live link until ``should_stop()``: the FDI at the IMU rate, results to the sinks.
 
-    The first ``discovery_s`` seconds of messages decide the layout (which IMU, which probes);
-    they are then replayed so that nothing is lost. A quiet or dropped link gives a ``data_gap``
-    event and is re-opened.
+    A :class:`adsmon.live.LiveSession` (see there for the phases): the vehicle is chosen by its
+    HEARTBEAT (or ``system_id``), the first ``discovery_s`` seconds decide the layout and are
+    replayed, samples are re-ordered within ``reorder_s`` (default: the assembly's 1 s) as
+    offline; a quiet or dropped link gives a ``data_gap`` event and is re-opened. Stopped before
+    monitoring began, the report says so.
     """
-    from .sources.adapter import MavlinkAdapter
-    from .sources.mavlink import LinkEvent, LiveLink
+    from .live import LiveOptions, LiveSession
 
-    config = config or EngineConfig()
-    warm_up()  # load the compiled kernel now, not while the link's buffer fills
-    link = LiveLink(connection, baud=baud, quiet_s=quiet_s)
-    sinks = list(sinks)
-    if alert:
-        from .sinks.mavlink import MavlinkAlertSink
-
-        sinks.append(MavlinkAlertSink(lambda: link.connection_object))
-    report = ReportSink(report_path)
-    all_sinks = [report, *sinks]
-    source_counts: dict[str, int] = {}
-    collector = ChannelCollector()
-    discovery_adapter = MavlinkAdapter(collector, source_counts)
-    buffered: list = []
-    next_attempt_t = -math.inf
-    stream: StreamingAssembler | None = None
-    adapter = None
-    engine = injector = None
-    assembly = None
-    last_t = math.nan
-    extra = {"link_gaps": 0, "link_reopened": 0}
-
-    gc_threshold = gc.get_threshold()
-    last_full_gc = time.monotonic()
-
-    def collect_when_idle() -> None:
-        nonlocal last_full_gc
-        if time.monotonic() - last_full_gc > 60.0:
-            gc.collect()
-            last_full_gc = time.monotonic()
-
-    def step() -> None:
-        nonlocal last_t
-        batch = stream.take()
-        if batch is None:
-            return
-        if injector is not None:
-            batch = injector(batch)
-        out = engine.run(batch)
-        for s in all_sinks:
-            s.write(batch, out)
-        last_t = float(batch.t[-1])
-
-    for item in link.messages(should_stop, idle=True):
-        if item is None:
-            if stream is not None:
-                stream.flush()
-                step()
-                collect_when_idle()
-            continue
-        if isinstance(item, LinkEvent):
-            if item.kind == "data_gap":
-                extra["link_gaps"] += 1
-                if stream is not None:
-                    stream.flush()
-                    step()
-                    gap = Event(last_t, "data_gap", detail=item.detail)
-                    for s in all_sinks:
-                        s.event(gap)
-            elif item.kind == "reopened":
-                extra["link_reopened"] += 1
-            if on_status is not None:
-                on_status(f"{item.kind}: {item.detail}")
-            continue
-        if stream is not None:
-            adapter.feed(item)
-            if stream.has_steps:
-                # A new IMU sample closed the previous step: hand it on now, not after the backlog
-                # a scheduling stall leaves in the socket.
-                step()
-            continue
-        discovery_adapter.feed(item)
-        buffered.append(item)
-        # Discovery lasts discovery_s of the source's own clock after the first IMU sample, so
-        # that every periodic message has shown up whatever the replay speed.
-        imu_t = collector.first_and_last("imu")
-        if imu_t is None or imu_t[1] - imu_t[0] < discovery_s or imu_t[1] < next_attempt_t:
-            continue
-        try:
-            assembly = assemble(
-                Recording(connection, "live", collector.channels(), dict(source_counts)), config, options
-            )
-        except NotMonitorableError as exc:
-            # Not yet (no airspeed, say): try again after another second of the source's clock,
-            # not on every message (each attempt assembles everything buffered so far).
-            next_attempt_t = imu_t[1] + 1.0
-            if on_status is not None:
-                on_status(f"waiting: {exc}")
-            if len(buffered) > 20000:  # waiting long: keep the newest messages only, memory bounded
-                buffered = buffered[-10000:]
-                source_counts = {}
-                collector = ChannelCollector()
-                discovery_adapter = MavlinkAdapter(collector, source_counts)
-                for m in buffered:
-                    discovery_adapter.feed(m)
-            continue
-        layout = assembly.layout
-        injected = None
-        if injection is not None:
-            t0 = float(assembly.batch.t[0])
-            onset = injection.fault_at_s if injection.fault_at_s is not None else 60.0
-            injector, injected = _injector(injection, assembly, t0, onset)
-            layout = injector.layout
-            injection = None
-        engine = engine_for(layout, assembly.batch.velocity is not None, config)
-        info = _run_info(connection, assembly, layout, config, injected, live=True)
-        for s in all_sinks:
-            s.start(info)
-        stream = StreamingAssembler(assembly.plan)
-        live_counts: dict[str, int] = {}
-        adapter = MavlinkAdapter(stream, live_counts)
-        for m in buffered:
-            adapter.feed(m)
-        buffered = []
-        source_counts = live_counts
-        step()
-        # The collector's automatic full sweeps stall the loop for tens of milliseconds (the p99
-        # latency of a 400 Hz link): freeze what lives for the whole run, leave the cheap young
-        # collections automatic, and sweep the old generation ourselves once a minute when idle.
-        gc.collect()
-        gc.freeze()
-        gc.set_threshold(700, 10, 1_000_000_000)
-        if on_status is not None:
-            on_status(f"monitoring {', '.join(layout.monitored)} from {connection}")
-    link.close()
-    gc.set_threshold(*gc_threshold)
-    gc.unfreeze()
-    if stream is None:
-        raise NotMonitorableError(f"{connection}: nothing monitorable received before the end")
-    stream.flush()
-    step()
-    counts = _counts(stream.counts, source_counts, engine.counts, extra)
-    for s in all_sinks:
-        s.close(counts)
-    return report.report
+    live = LiveOptions(
+        quiet_s=quiet_s,
+        discovery_s=discovery_s,
+        baud=baud,
+        alert=alert,
+        system_id=system_id,
+        reorder_s=reorder_s,
+    )
+    session = LiveSession(connection, config, options, injection, sinks, report_path, live, on_status)
+    return session.run(should_stop)
 
 
 def warm_up() -> None:
