@@ -242,6 +242,31 @@ def _fleet_summary(results) -> None:
 @click.option("--connect", "connect_url", default=None, help="Stream to a running Rerun viewer (gRPC URL).")
 @click.option("--serve-web", is_flag=True, help="Serve Rerun's web viewer on 127.0.0.1 (--bind to change).")
 @click.option("--bind", default="127.0.0.1", show_default=True, help="Address of --serve-web's servers.")
+@click.option(
+    "--web-port",
+    type=click.IntRange(1, 65535),
+    default=None,
+    help="Port of --serve-web's page [default: 9090 if free, else a free one].",
+)
+@click.option(
+    "--grpc-port",
+    type=click.IntRange(1, 65535),
+    default=None,
+    help="gRPC port of --serve-web's server or --spawn's viewer [default: 9876 if free, else a free one].",
+)
+@click.option(
+    "--system-id",
+    type=click.IntRange(1, 255),
+    default=None,
+    help="Monitor this MAVLink system [default: the one whose HEARTBEAT is an aircraft's].",
+)
+@click.option(
+    "--reorder-window",
+    type=click.FloatRange(0.0, 10.0),
+    default=1.0,
+    show_default=True,
+    help="Seconds within which late messages are put back in order, as offline (each step waits as long).",
+)
 @click.option("--alert", is_flag=True, help="Send a STATUSTEXT (WARNING) on the link at each isolation.")
 @click.option("--baud", default=57600, show_default=True, help="Serial baud rate.")
 @click.option(
@@ -264,6 +289,10 @@ def run(
     connect_url,
     serve_web,
     bind,
+    web_port,
+    grpc_port,
+    system_id,
+    reorder_window,
     alert,
     baud,
     quiet_after,
@@ -272,12 +301,21 @@ def run(
     """Tail a live MAVLink link and run the FDI at the IMU rate.
 
     CONNECTION is a pymavlink connection string: udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT,
-    tcpin:HOST:PORT or a serial device. The link may go quiet or drop: adsmon reports a data_gap
-    and re-opens it. Ctrl-C or SIGTERM writes the .rrd and the report and exits 0.
+    tcpin:HOST:PORT or a serial device. The vehicle is the system whose HEARTBEAT is an aircraft's
+    (--system-id to choose). The link may go quiet or drop: adsmon reports a data_gap and re-opens
+    it. Ctrl-C or SIGTERM writes the .rrd and the report and exits 0; losing the viewer never
+    stops the run.
 
     Example: adsmon run udpin:127.0.0.1:14550 --save live.rrd --report live.json --alert
     """
     import time
+
+    # First of all: a Ctrl-C or SIGTERM from now on ends the run with its report and exit 0,
+    # even while the kernel loads or before anything monitorable has arrived.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    deadline = None if seconds is None else time.monotonic() + seconds
 
     from .service import run_live
 
@@ -285,16 +323,26 @@ def run(
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
     except user_errors() as exc:
         fail(str(exc))
-    stop = threading.Event()
-    deadline = None if seconds is None else time.monotonic() + seconds
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+
+    def status(text: str) -> None:
+        click.echo(f"adsmon: {text}", err=True)
+
     sinks = []
     if save or spawn or connect_url or serve_web:
         from .sinks.rerun import RerunSink
 
         sinks.append(
-            RerunSink(save=save, spawn=spawn, connect=connect_url, serve_web=serve_web, bind=bind, live=True)
+            RerunSink(
+                save=save,
+                spawn=spawn,
+                connect=connect_url,
+                serve_web=serve_web,
+                bind=bind,
+                web_port=web_port,
+                grpc_port=grpc_port,
+                live=True,
+                on_notice=status,
+            )
         )
     try:
         result = run_live(
@@ -308,7 +356,9 @@ def run(
             alert=alert,
             quiet_s=quiet_after,
             baud=baud,
-            on_status=lambda s: click.echo(f"adsmon: {s}", err=True),
+            on_status=status,
+            system_id=system_id,
+            reorder_s=reorder_window,
         )
     except user_errors() as exc:
         fail(str(exc))

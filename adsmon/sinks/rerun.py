@@ -20,22 +20,31 @@ from the logging.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import math
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
+import urllib.parse
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
-from ..core.config import MONITORED
-from ..core.types import Event, StepBatch, StepOutputs
-from . import RunInfo
+# A lost viewer is said once by this sink; Rerun's own gRPC client would repeat it for seconds.
+os.environ.setdefault("RUST_LOG", "warn,re_grpc_client=off,re_sdk::recording_stream=off")
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+from ..core.config import MONITORED  # noqa: E402
+from ..core.types import Event, StepBatch, StepOutputs  # noqa: E402
+from . import RunInfo  # noqa: E402
 
 PROBE_COLOURS = [
     (31, 119, 180),
@@ -74,18 +83,27 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
 class RerunSink:
     """Streams a run to Rerun: into an .rrd file, a spawned viewer, a gRPC URL or a local web viewer.
 
+    The file and the viewer are separate recording streams: the viewer is optional to the
+    monitoring, and losing it (it cannot open, has no display, exits, its server goes away) is
+    said once through ``on_notice`` and never stops, hangs or fails the run; the .rrd goes on.
+
     Parameters
     ----------
     save : path or None
         Write the recording to this .rrd.
     spawn : bool
-        Start a native viewer.
+        Start a native viewer (the ``rerun`` beside this Python, else on PATH), on 127.0.0.1.
     connect : str or None
         A viewer's gRPC URL (``rerun+http://127.0.0.1:9876/proxy``).
     serve_web : bool
         Start Rerun's web viewer, bound to ``bind`` (127.0.0.1 unless the user asks otherwise).
+    web_port, grpc_port : int or None
+        Ports of ``serve_web`` (the web page, the gRPC server) and of ``spawn`` (gRPC); None:
+        9090 and 9876 when free, else free ports chosen by the system.
     live : bool
         Rate-limit the sending (``live_hz``) instead of bulk columns per chunk.
+    on_notice : callable or None
+        Receives one-line notices (the web viewer's address, a lost viewer); None: stderr.
     """
 
     def __init__(
@@ -95,60 +113,172 @@ class RerunSink:
         connect: str | None = None,
         serve_web: bool = False,
         bind: str = "127.0.0.1",
-        web_port: int = 9090,
-        grpc_port: int = 9876,
+        web_port: int | None = None,
+        grpc_port: int | None = None,
         live: bool = False,
         live_hz: float = 30.0,
         bars_hz: float = 2.0,
+        on_notice: Callable[[str], None] | None = None,
     ) -> None:
         self.save, self.spawn, self.connect, self.serve_web = save, spawn, connect, serve_web
         self.bind, self.web_port, self.grpc_port = bind, web_port, grpc_port
         self.live, self.live_period, self.bars_period = live, 1.0 / live_hz, 1.0 / bars_hz
+        self.on_notice = on_notice or (lambda text: print(f"adsmon: {text}", file=sys.stderr, flush=True))
         self._latest: tuple[StepBatch, StepOutputs] | None = None
         self._last_send = -math.inf
         self._last_slow = -math.inf
         self._last_bar_t = -math.inf
-        self._server: subprocess.Popen | None = None
+        self._server: subprocess.Popen | None = None  # serve-web's server: stopped at close
+        self._viewer: subprocess.Popen | None = None  # a spawned viewer: left open for the user
+        self.rec: rr.RecordingStream | None = None
+        self.view: rr.RecordingStream | None = None
+        self.viewer_lost: str | None = None
+        self._lost_flag: str | None = None
+        self._watch_stop = threading.Event()
+        self._connected = threading.Event()
 
+    # -- streams ------------------------------------------------------------------------------------
     def start(self, info: RunInfo) -> None:
         self.info = info
-        # Live into a file only: fewer, larger chunks (Rerun keeps an index entry per chunk, which
-        # grows memory over a long session); a viewer keeps Rerun's default 200 ms tick.
-        file_only = self.live and not (self.spawn or self.connect or self.serve_web)
-        batcher = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=2)) if file_only else None
-        self.rec = rr.RecordingStream(
-            "adsmon", recording_id=f"adsmon-{Path(info.source).name}", batcher_config=batcher
-        )
-        sinks = []
+        recording_id = f"adsmon-{Path(info.source).name}"
         if self.save:
+            # Live into a file: fewer, larger chunks (Rerun keeps an index entry per chunk, which
+            # grows memory over a long session); a viewer keeps Rerun's default 200 ms tick.
+            batcher = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=2)) if self.live else None
+            self.rec = rr.RecordingStream("adsmon", recording_id=recording_id, batcher_config=batcher)
             Path(self.save).parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(self.save)))
-        if self.serve_web:
-            # The rerun CLI of this environment (beside the interpreter), else the one on PATH; in a
-            # session of its own so that close() stops it and the viewer binary it starts.
-            beside = Path(sys.executable).with_name("rerun")
-            command = [
-                str(beside) if beside.exists() else "rerun",
-                "--serve-web",
-                "--bind",
-                self.bind,
-                "--port",
-                str(self.grpc_port),
-                "--web-viewer-port",
-                str(self.web_port),
-            ]
-            self._server = subprocess.Popen(
-                command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-            )
-            time.sleep(1.0)
-            self.connect = self.connect or f"rerun+http://{self.bind}:{self.grpc_port}/proxy"
-        if self.spawn:
-            rr.spawn(recording=self.rec, connect=False)
-            self.connect = self.connect or "rerun+http://127.0.0.1:9876/proxy"
-        if self.connect:
-            sinks.append(rr.GrpcSink(self.connect))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint(info))
+            self.rec.set_sinks(rr.FileSink(str(self.save)), default_blueprint=blueprint(info))
+        url = self._open_viewer()
+        if url is not None:
+            # Until the connector sets its sink, the stream buffers what is logged; setting a gRPC
+            # sink blocks for seconds on a viewer that is not listening yet, so not on this thread.
+            self.view = rr.RecordingStream("adsmon", recording_id=recording_id)
+            threading.Thread(target=self._connect_and_watch, args=(url, blueprint(info)), daemon=True).start()
         self._static_styles()
+
+    def _streams(self) -> list:
+        if self._lost_flag is not None and self.view is not None:
+            self._lose(self._lost_flag)
+        return [s for s in (self.rec, self.view) if s is not None]
+
+    def _guard(self, stream, call, *args, **kwargs) -> None:
+        """A call on one stream; a failure of the viewer's stream loses the viewer, not the run."""
+        if stream is self.rec:
+            call(*args, **kwargs)
+            return
+        try:
+            call(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - whatever the viewer's connection raises
+            self._lose(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+    def _log(self, path: str, archetype, static: bool = False) -> None:
+        for stream in self._streams():
+            self._guard(stream, rr.log, path, archetype, static=static, recording=stream)
+
+    def _set_time(self, seconds: float) -> None:
+        for stream in self._streams():
+            self._guard(stream, rr.set_time, "t", duration=seconds, recording=stream)
+
+    # -- the viewer ---------------------------------------------------------------------------------
+    def _open_viewer(self) -> str | None:
+        """Start what was asked for; the gRPC URL to stream to, or None (said why)."""
+        if self.serve_web:
+            grpc_port = self.grpc_port or _port_or_free(self.bind, 9876)
+            web_port = self.web_port or _port_or_free(self.bind, 9090, avoid=grpc_port)
+            self._server = self._start_rerun(
+                [
+                    "--serve-web",
+                    "--bind",
+                    self.bind,
+                    "--port",
+                    str(grpc_port),
+                    "--web-viewer-port",
+                    str(web_port),
+                ],
+                "the web viewer",
+            )
+            if self._server is None:
+                return self.connect
+            proxy = f"rerun+http://{self.bind}:{grpc_port}/proxy"
+            self.on_notice(
+                f"web viewer: http://{self.bind}:{web_port}/?url={urllib.parse.quote(proxy, safe='')}"
+            )
+            return self.connect or proxy
+        if self.spawn:
+            grpc_port = self.grpc_port or _port_or_free("127.0.0.1", 9876)
+            self._viewer = self._start_rerun(
+                ["--bind", "127.0.0.1", "--port", str(grpc_port)], "the Rerun viewer"
+            )
+            if self._viewer is None:
+                return self.connect
+            return self.connect or f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        return self.connect
+
+    def _start_rerun(self, args: list[str], what: str) -> subprocess.Popen | None:
+        """Start the rerun CLI; None (said once) if it cannot be found."""
+        beside = Path(sys.executable).with_name("rerun")
+        executable = str(beside) if beside.exists() else shutil.which("rerun")
+        if executable is None:
+            self._lose(f"no 'rerun' executable beside {sys.executable} or on PATH, {what} cannot start")
+            return None
+        # In a session of its own: Ctrl-C in the terminal does not reach it, close() stops the
+        # server and the viewer binary the wrapper starts.
+        proc = subprocess.Popen(
+            [executable, *args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        # Not waited for: the gRPC stream buffers until the viewer listens, and the watch thread
+        # notices one that dies (no display, say) without stalling the run.
+        return proc
+
+    def _connect_and_watch(self, url: str, layout: rrb.Blueprint) -> None:
+        """Background: connect the viewer's stream once it listens, then notice when it is gone."""
+        parsed = urllib.parse.urlparse(url)
+        host, port = parsed.hostname, parsed.port
+        proc = self._server or self._viewer
+        deadline = time.monotonic() + VIEWER_START_S
+        while proc is not None and host is not None and port is not None and not _listening(host, port):
+            if proc.poll() is not None:
+                self._lost_flag = f"it exited at start (code {proc.returncode}; no display?)"
+                return
+            if time.monotonic() > deadline or self._watch_stop.wait(0.1):
+                self._lost_flag = f"it did not listen on {host}:{port} within {VIEWER_START_S:g} s"
+                return
+        view = self.view
+        if view is None:
+            return
+        try:
+            view.set_sinks(rr.GrpcSink(url), default_blueprint=layout)
+        except Exception as exc:  # noqa: BLE001 - a bad URL, a viewer gone: the run goes on
+            self._lost_flag = f"cannot stream to {url}: {exc}"
+            return
+        self._connected.set()
+        refused = 0
+        while not self._watch_stop.wait(WATCH_PERIOD_S):
+            if proc is not None:
+                if proc.poll() is not None:
+                    self._lost_flag = f"it exited (code {proc.returncode})"
+                    return
+                continue
+            if host is None or port is None:
+                return
+            refused = 0 if _listening(host, port) else refused + 1
+            if refused >= 2:
+                self._lost_flag = f"{host}:{port} refuses connections"
+                return
+
+    def _lose(self, reason: str) -> None:
+        """Say once that the viewer is gone and go on without it."""
+        view, self.view = self.view, None
+        if view is not None:
+            # Its gRPC client may wait seconds for a server that is gone: not on this thread.
+            threading.Thread(target=_quiet_disconnect, args=(view,), daemon=True).start()
+        if self.viewer_lost is None:
+            self.viewer_lost = reason
+            self.on_notice(f"Rerun viewer unavailable: {reason}; the run goes on without it")
 
     def _static_styles(self) -> None:
         lay = self.info.layout
@@ -156,13 +286,12 @@ class RerunSink:
             n = lay.counts[MONITORED.index(var)]
             for p in range(1, n + 1):
                 colour = PROBE_COLOURS[(p - 1) % len(PROBE_COLOURS)]
-                rr.log(
+                self._log(
                     f"{var}/probe{p}",
                     rr.SeriesLines(colors=[colour], names=[f"probe {p}"], widths=[1.0]),
                     static=True,
-                    recording=self.rec,
                 )
-                rr.log(
+                self._log(
                     f"{var}/isolated/probe{p}",
                     rr.SeriesPoints(
                         colors=[(255, 0, 0)],
@@ -171,31 +300,26 @@ class RerunSink:
                         marker_sizes=[3.0],
                     ),
                     static=True,
-                    recording=self.rec,
                 )
-                rr.log(
+                self._log(
                     f"mse/{var}/probe{p}",
                     rr.SeriesLines(colors=[colour], names=[f"probe {p}"]),
                     static=True,
-                    recording=self.rec,
                 )
-            rr.log(
+            self._log(
                 f"{var}/fused",
                 rr.SeriesLines(colors=[FUSED_COLOUR], names=["fused"], widths=[1.0]),
                 static=True,
-                recording=self.rec,
             )
-            rr.log(
+            self._log(
                 f"{var}/estimate",
                 rr.SeriesLines(colors=[ESTIMATE_COLOUR], names=["EKF estimate"], widths=[2.0]),
                 static=True,
-                recording=self.rec,
             )
-            rr.log(
+            self._log(
                 f"mse/{var}/threshold",
                 rr.SeriesLines(colors=[(0, 0, 0)], names=["threshold"], widths=[2.0]),
                 static=True,
-                recording=self.rec,
             )
 
     def write(self, batch: StepBatch, out: StepOutputs) -> None:
@@ -218,15 +342,15 @@ class RerunSink:
             return
         batch, out = self._latest
         self._latest = None
-        rec, lay, k = self.rec, self.info.layout, len(batch) - 1
+        lay, k = self.info.layout, len(batch) - 1
         slow_due = time.monotonic() - self._last_slow >= self.bars_period
-        rr.set_time("t", duration=float(batch.t[k]), recording=rec)
+        self._set_time(float(batch.t[k]))
         deg = math.degrees(1.0)
         for v, var in enumerate(MONITORED):
             if not lay.counts[v]:
                 continue
             scale = 1.0 if var == "tas" else deg
-            rr.log(f"{var}/estimate", rr.Scalars(out.state[k, v] * scale), recording=rec)
+            self._log(f"{var}/estimate", rr.Scalars(out.state[k, v] * scale))
             # The newest reading of each probe within this chunk (air data is slower than the IMU).
             ratios = []
             for p in range(1, lay.counts[v] + 1):
@@ -234,19 +358,19 @@ class RerunSink:
                 fresh = np.flatnonzero(batch.probes_fresh[:, j])
                 if len(fresh):
                     value = batch.probes[fresh[-1], j] * scale
-                    rr.log(f"{var}/probe{p}", rr.Scalars(value), recording=rec)
+                    self._log(f"{var}/probe{p}", rr.Scalars(value))
                     if out.isolated[fresh[-1], j]:
-                        rr.log(f"{var}/isolated/probe{p}", rr.Scalars(value), recording=rec)
+                        self._log(f"{var}/isolated/probe{p}", rr.Scalars(value))
                 ratio = out.mse[k, j] / out.threshold[k, j]
                 if math.isfinite(ratio):
-                    rr.log(f"mse/{var}/probe{p}", rr.Scalars(ratio), recording=rec)
+                    self._log(f"mse/{var}/probe{p}", rr.Scalars(ratio))
                 ratios.append(ratio)
             fused = np.flatnonzero(np.isfinite(out.fused[:, v]))
             if len(fused):
-                rr.log(f"{var}/fused", rr.Scalars(out.fused[fused[-1], v] * scale), recording=rec)
+                self._log(f"{var}/fused", rr.Scalars(out.fused[fused[-1], v] * scale))
             if slow_due:  # the constant threshold line and the bars need no more than a few Hz
-                rr.log(f"mse/{var}/threshold", rr.Scalars(1.0), recording=rec)
-                rr.log(f"bars/{var}", rr.BarChart(np.nan_to_num(np.array(ratios), nan=0.0)), recording=rec)
+                self._log(f"mse/{var}/threshold", rr.Scalars(1.0))
+                self._log(f"bars/{var}", rr.BarChart(np.nan_to_num(np.array(ratios), nan=0.0)))
         if slow_due:
             self._last_slow = time.monotonic()
 
@@ -278,12 +402,10 @@ class RerunSink:
 
     def _column(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
         if len(t):
-            rr.send_columns(
-                path,
-                indexes=[rr.TimeColumn("t", duration=t)],
-                columns=rr.Scalars.columns(scalars=values),
-                recording=self.rec,
-            )
+            indexes = [rr.TimeColumn("t", duration=t)]
+            columns = rr.Scalars.columns(scalars=values)
+            for stream in self._streams():
+                self._guard(stream, rr.send_columns, path, indexes=indexes, columns=columns, recording=stream)
 
     def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray) -> None:
         # A snapshot every bars_period seconds of source time (and the last row of a live chunk).
@@ -294,27 +416,90 @@ class RerunSink:
                 marks.append(i)
                 next_t = t[i] + self.bars_period
         for i in marks:
-            rr.set_time("t", duration=float(t[i]), recording=self.rec)
-            rr.log(f"bars/{var}", rr.BarChart(np.nan_to_num(ratios[i], nan=0.0)), recording=self.rec)
+            self._set_time(float(t[i]))
+            self._log(f"bars/{var}", rr.BarChart(np.nan_to_num(ratios[i], nan=0.0)))
         if var == self.info.layout.monitored[-1] and marks:
             self._last_bar_t = float(t[marks[-1]])
 
     def event(self, event: Event) -> None:
-        rr.set_time("t", duration=float(event.t), recording=self.rec)
+        self._set_time(float(event.t))
         who = f"{event.variable} probe {event.probe}" if event.probe else event.variable or "filter"
         text = f"{event.t:.2f} s  {event.kind}  {who}"
         if math.isfinite(event.mse) and math.isfinite(event.threshold):
             text += f"  (MSE {event.mse:.3g}, threshold {event.threshold:.3g}, SI)"
         if event.detail:
             text += f"  {event.detail}"
-        rr.log("events", rr.TextLog(text, level=EVENT_LEVEL.get(event.kind, "INFO")), recording=self.rec)
+        self._log("events", rr.TextLog(text, level=EVENT_LEVEL.get(event.kind, "INFO")))
 
     def close(self, counts: dict[str, int]) -> None:
         self._flush()
-        self.rec.flush()
-        self.rec.disconnect()
-        if self._server is not None:
-            os.killpg(self._server.pid, signal.SIGTERM)  # the wrapper and the viewer binary it started
+        self._watch_stop.set()
+        if self.view is not None and not self._connected.is_set():
+            self._lose("it was not reachable during the run")
+        if self.view is not None:
+            try:
+                self.view.flush(timeout_sec=VIEWER_FLUSH_S)
+            except Exception as exc:  # noqa: BLE001 - the viewer went away at the end
+                self._lose(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            else:
+                done = threading.Thread(target=_quiet_disconnect, args=(self.view,), daemon=True)
+                done.start()
+                done.join(VIEWER_FLUSH_S)
+        if self.rec is not None:
+            self.rec.flush()
+            self.rec.disconnect()
+        self._stop_server()
+
+    def abort(self) -> None:
+        """The run failed: keep what the .rrd has, stop the web server."""
+        self._watch_stop.set()
+        if self.rec is not None:
+            with contextlib.suppress(Exception):
+                self.rec.flush(timeout_sec=VIEWER_FLUSH_S)
+        self._stop_server()
+
+    def _stop_server(self) -> None:
+        if self._server is not None and self._server.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self._server.pid, signal.SIGTERM)  # the wrapper and the viewer it started
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._server.wait(5)
+        self._server = None
+
+
+#: Longest wait for a started viewer to listen, for a flush to the viewer at the end, and the
+#: period of the viewer watch, s.
+VIEWER_START_S = 15.0
+VIEWER_FLUSH_S = 3.0
+WATCH_PERIOD_S = 0.5
+
+
+def _quiet_disconnect(stream) -> None:
+    with contextlib.suppress(Exception):
+        stream.disconnect()
+
+
+def _listening(host: str, port: int) -> bool:
+    """Something accepts TCP connections at host:port."""
+    try:
+        with socket.create_connection((host, port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def _port_or_free(host: str, preferred: int, avoid: int | None = None) -> int:
+    """``preferred`` if nothing listens there, else a free port chosen by the system."""
+    if preferred != avoid:
+        with socket.socket() as s:
+            try:
+                s.bind((host, preferred))
+                return preferred
+            except OSError:
+                pass
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
 
 
 #: What ``adsmon evaluate --save`` plots: a grouped bar chart per metric (key of Row.summary()).
