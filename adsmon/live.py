@@ -46,6 +46,8 @@ VEHICLE_MESSAGES = frozenset(
     ("HIGHRES_IMU", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "ATTITUDE")
 )
 AIR_KINDS = ("tas", "eas", "alpha", "beta")
+#: Steps handed to the engine at once while a backlog is read (else at each idle moment).
+STEP_BATCH = 32
 #: Messages kept while waiting for a monitorable stream; beyond it the newest half is kept.
 MAX_BUFFERED = 20000
 
@@ -90,7 +92,8 @@ class ReorderBuffer:
     is passed on once a sample ``window_s`` newer has arrived (or at :meth:`flush`); one that
     arrives behind what was already passed on is counted (``dropped_{kind}_late``) and dropped,
     as offline; samples passed on in another order than they came are counted as
-    ``reordered_{kind}`` (per channel, as offline). Untimed samples (NaN) go straight on (the assembler counts them).
+    ``reordered_{kind}`` (per channel, as offline). Untimed samples (NaN) go straight on (the
+    assembler counts them).
 
     Parameters
     ----------
@@ -275,6 +278,7 @@ class LiveSession:
         self._engine = None
         self._injector = None
         self._last_t = math.nan
+        self._steps_taken = 0
         self._other_senders: set[int] = set()
         self._started_sinks: list = []
         self._closed = False
@@ -324,6 +328,8 @@ class LiveSession:
             self._cleanup()
 
     def _idle(self) -> None:
+        if self.stream is not None:
+            self._step()
         if self.stream is not None and time.monotonic() - self._last_full_gc > 60.0:
             gc.collect()
             self._last_full_gc = time.monotonic()
@@ -355,7 +361,9 @@ class LiveSession:
             return
         if self.stream is not None:
             self._adapter.feed(msg)
-            if self.stream.has_steps:
+            # Steps go to the engine when the socket is idle, or in batches while a backlog is
+            # read (one engine call per step would fall behind a fast link on a busy machine).
+            if self.stream.counts.get("imu", 0) - self._steps_taken >= STEP_BATCH:
                 self._step()
             return
         self._discover(msg)
@@ -479,6 +487,7 @@ class LiveSession:
             return
         if self._injector is not None:
             batch = self._injector(batch)
+        self._steps_taken += len(batch)
         out = self._engine.run(batch)
         for s in self.sinks:
             s.write(batch, out)

@@ -1,9 +1,11 @@
 """A live link in, the same link out with emulated and corrupted probes added.
 
-Every message is forwarded byte for byte. Each VFR_HUD (EAS, converted with the latest
-AIRSPEED_AUTOCAL EAS2TAS) and AOA_SSA also becomes N NAMED_VALUE_FLOAT probes (TASn, AOAn, SSAn),
-sent as the same vehicle, stamped with its latest boot time. Fault times count from the first
-message received.
+Every message is forwarded byte for byte. Each VFR_HUD and AOA_SSA also becomes N
+NAMED_VALUE_FLOAT probes (TASn, AOAn, SSAn), sent as the same vehicle, stamped with its latest boot
+time. VFR_HUD's airspeed is EAS: the TASn probes are true airspeed, converted as adsmon converts
+(the latest AIRSPEED_AUTOCAL EAS2TAS, else SCALED_PRESSURE's static pressure and temperature,
+else the ISA at GLOBAL_POSITION_INT's altitude); before any of these has arrived no TASn is sent
+(counted as ``tas_unconverted``). Fault times count from the first message received.
 """
 
 from __future__ import annotations
@@ -14,9 +16,13 @@ import math
 import os
 import time
 
+import numpy as np
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from adsmon.core.assemble import eas_to_tas_factor  # noqa: E402
 
 from .faults import Corruptor, Fault  # noqa: E402
 from .triplex import TriplexConfig, TriplexEmulator  # noqa: E402
@@ -37,10 +43,11 @@ def run_proxy(
         dst = mavutil.mavlink_connection(out_link, source_system=1)
     emulator = TriplexEmulator(triplex, Corruptor(faults, seed), seed)
     encoders: dict[int, mavlink.MAVLink] = {}
-    stats = {"forwarded": 0, "added": 0}
+    stats = {"forwarded": 0, "added": 0, "tas_unconverted": 0}
     t0: float | None = None
     boot_ms = 0
-    eas2tas = 1.0
+    # The latest value of each source of the EAS-to-TAS factor, best first (as adsmon.core.assemble).
+    conversion: dict[str, tuple[float, ...]] = {}
     end = None if seconds is None else time.monotonic() + seconds
     try:
         while not should_stop() and (end is None or time.monotonic() < end):
@@ -53,11 +60,22 @@ def run_proxy(
             stats["forwarded"] += 1
             mtype = msg.get_type()
             boot_ms = getattr(msg, "time_boot_ms", boot_ms)
-            if mtype == "AIRSPEED_AUTOCAL":
-                eas2tas = msg.EAS2TAS or 1.0
+            if mtype == "AIRSPEED_AUTOCAL" and msg.EAS2TAS > 0:
+                conversion["e2t"] = (msg.EAS2TAS,)
+                continue
+            if mtype == "SCALED_PRESSURE" and msg.press_abs > 0:
+                conversion["pressure"] = (msg.press_abs * 100.0, msg.temperature / 100.0 + 273.15)
+                continue
+            if mtype == "GLOBAL_POSITION_INT":
+                conversion["isa"] = (0.0, msg.alt * 1e-3)
                 continue
             if mtype == "VFR_HUD":
-                readings = {"tas": msg.airspeed * eas2tas}
+                method = next((m for m in ("e2t", "pressure", "isa") if m in conversion), None)
+                if method is None:
+                    stats["tas_unconverted"] += 1
+                    continue
+                factor = float(eas_to_tas_factor(method, np.array([conversion[method]]))[0])
+                readings = {"tas": msg.airspeed * factor}
             elif mtype == "AOA_SSA":
                 readings = {"alpha": math.radians(msg.AOA), "beta": math.radians(msg.SSA)}
             else:

@@ -216,8 +216,7 @@ class LiveLink:
                 break
             if msg.get_type() == "BAD_DATA":
                 bad = True
-            else:
-                conn.post_message(msg)
+            msg._timestamp = time.time()  # what mavutil's post_message adds that a reader uses
             self._pending.append(msg)
             if not mav.buf_len():
                 break
