@@ -1,0 +1,549 @@
+"""`adsmon run` against real senders on 127.0.0.1: re-ordering, bursts, the vehicle's choice, the
+HEARTBEAT on udpout, stopping early, link gaps, viewers that cannot open or die, --serve-web ports.
+
+Every wait is on a condition (a status line on adsmon's stderr, a datagram) with a generous bound;
+senders are paced gently so that a busy machine keeps up.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import random
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from adsmon.live import LiveOptions, LiveSession
+from adsmon.service import analyze_log
+
+from .conftest import ROOT
+from .replay import free_udp_port, send_udp, tlog_packets
+
+LOGS = ROOT / "logs"
+ADSMON = [sys.executable, "-m", "adsmon"]
+RERUN = str(Path(sys.executable).with_name("rerun"))
+START_S = 120.0  # imports and the compiled kernel, on a machine that is fully busy
+
+
+class Adsmon:
+    """``adsmon run`` in a subprocess; its stderr lines collected as they come."""
+
+    def __init__(self, *args: str, env: dict | None = None) -> None:
+        self.proc = subprocess.Popen(
+            [*ADSMON, "run", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, text: str, timeout: float = START_S, count: int = 1) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if sum(text in line for line in self.lines) >= count:
+                return True
+            if self.proc.poll() is not None:
+                self._reader.join(5)
+                return sum(text in line for line in self.lines) >= count
+            time.sleep(0.05)
+        return False
+
+    def stop(self, sig=signal.SIGTERM, timeout: float = 60.0) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        out, _ = self.proc.communicate(timeout=timeout)
+        self._reader.join(5)
+        return out
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
+
+
+def run_and_send(packets, tmp_path, *extra, speed=5.0, sender=None, name="live"):
+    """Start adsmon on a UDP port, send, wait for the quiet after the data, stop; the report."""
+    port = free_udp_port()
+    report = tmp_path / f"{name}.json"
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra)
+    try:
+        assert run.wait_line("listening on"), run.lines
+        (sender or send_udp)(packets, port, speed=speed)
+        assert run.wait_line("data_gap"), run.lines  # everything received has been read
+        run.stop()
+    finally:
+        run.kill()
+    assert run.proc.returncode == 0, run.lines
+    return json.loads(report.read_text()), run
+
+
+def isolations(report):
+    return [
+        (e["variable"], e["probe"], e["t"])
+        for e in report["events"]
+        if e["kind"] in ("isolated", "readmitted")
+    ]
+
+
+def write_tlog(path: Path, packets) -> None:
+    """A .tlog (8-byte big-endian microsecond stamp before each packet) of these packets in this order."""
+    with open(path, "wb") as f:
+        for stamp, data in packets:
+            f.write(struct.pack(">Q", int(stamp * 1e6)) + data)
+
+
+# -- order ---------------------------------------------------------------------------------------
+def test_out_of_order_udp_is_put_back_in_order_live_as_offline(tmp_path):
+    """Messages shuffled within 0.1-0.3 s windows: live keeps every step, as `analyze` on the same bytes."""
+    packets = tlog_packets(LOGS / "b747_table1-2.tlog")
+    rng = random.Random(3)
+    shuffled, i = [], 0
+    while i < len(packets):
+        window = rng.uniform(0.1, 0.3)
+        j = i
+        while j < len(packets) and packets[j][0] - packets[i][0] < window:
+            j += 1
+        block = packets[i : max(j, i + 1)]
+        order = [data for _, data in block]
+        rng.shuffle(order)
+        # Sent in the shuffled order, each at its slot's time (the link re-ordered them).
+        shuffled += [(stamp, data) for (stamp, _), data in zip(block, order)]
+        i = max(j, i + 1)
+    offline_log = tmp_path / "shuffled.tlog"
+    write_tlog(offline_log, shuffled)
+    offline = analyze_log(offline_log)
+    live, _ = run_and_send(shuffled, tmp_path)
+    assert offline["counts"]["imu"] >= 2990  # offline re-orders them
+    assert live["counts"].get("dropped_imu_late", 0) == 0
+    assert live["counts"].get("reordered_imu", 0) > 100
+    assert live["counts"]["imu"] >= offline["counts"]["imu"] - 15  # a busy machine may drop a datagram
+    assert isolations(live) == isolations(offline)
+
+
+def bursts(packets, port, speed=5.0, burst_s=0.5):
+    """Each ``burst_s`` of the log sent at once, then a pause (a link that buffers and bursts)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        start = 0
+        while start < len(packets):
+            end = start
+            while end < len(packets) and packets[end][0] - packets[start][0] < burst_s:
+                end += 1
+            for _, data in packets[start:end]:
+                s.sendto(data, ("127.0.0.1", port))
+            time.sleep(burst_s / speed)
+            start = end
+
+
+def test_bursty_link_loses_no_attitude(tmp_path):
+    log = LOGS / "b747_table1-2.tlog"
+    offline = analyze_log(log)
+    live, _ = run_and_send(tlog_packets(log), tmp_path, sender=bursts)
+    assert offline["counts"].get("dropped_attitude_superseded", 0) == 0
+    assert live["counts"].get("dropped_attitude_superseded", 0) == 0
+    assert live["counts"].get("dropped_air_superseded", 0) == offline["counts"].get(
+        "dropped_air_superseded", 0
+    )
+    assert isolations(live) == isolations(offline)
+
+
+# -- the vehicle ------------------------------------------------------------------------------------
+def as_system(packets, system: int, heartbeat_type: int | None = None):
+    """The same messages re-encoded as another system (HEARTBEAT's type replaced if given)."""
+    enc = mavlink2.MAVLink(None, srcSystem=system, srcComponent=1)
+    parser = mavlink2.MAVLink(None)
+    out = []
+    for stamp, data in packets:
+        msg = parser.parse_char(data)
+        if heartbeat_type is not None and msg.get_type() == "HEARTBEAT":
+            msg.type = heartbeat_type
+        out.append((stamp, bytes(msg.pack(enc))))
+        enc.seq = (enc.seq + 1) % 256
+    return out
+
+
+def merged(first, second, second_after_s: float):
+    """Two streams on one link, the second starting ``second_after_s`` after the first."""
+    a = [(s - first[0][0], d) for s, d in first]
+    b = [(s - second[0][0] + second_after_s, d) for s, d in second]
+    return sorted(a + b, key=lambda p: p[0])
+
+
+def test_the_vehicle_is_chosen_by_its_heartbeat_not_by_who_speaks_first(tmp_path):
+    """A ground station (GCS HEARTBEAT) sending IMU/ATTITUDE 4 s before the vehicle does not take over."""
+    vehicle = tlog_packets(LOGS / "b747_table1-2.tlog")
+    impostor = as_system(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:6000], 2, heartbeat_type=6)
+    live, run = run_and_send(merged(impostor, vehicle, 4.0), tmp_path)
+    offline = analyze_log(LOGS / "b747_table1-2.tlog")
+    assert isolations(live) == isolations(offline)
+    assert live["counts"]["source_other_system"] > 1000
+    assert any("vehicle: MAVLink system 1" in n for n in live["notes"])
+    senders = [e for e in live["events"] if e["kind"] == "other_sender"]
+    assert len(senders) == 1 and "system 2" in senders[0]["detail"]
+    assert sum("system 2 also sends" in line for line in run.lines) == 1  # said once
+
+
+def test_system_id_option_picks_the_vehicle(tmp_path):
+    """Two aircraft on the link: without --system-id the first announced; with it, the one asked for."""
+    vehicle = tlog_packets(LOGS / "b747_table1-2.tlog")
+    other = as_system(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:6000], 2)
+    live, _ = run_and_send(merged(other, vehicle, 4.0), tmp_path, "--system-id", "1")
+    assert isolations(live) == isolations(analyze_log(LOGS / "b747_table1-2.tlog"))
+    assert any("--system-id 1" in n for n in live["notes"])
+
+
+# -- datagrams --------------------------------------------------------------------------------------
+def test_junk_in_one_datagram_does_not_eat_the_next(shared_logs):
+    """A datagram cut short (a header promising more bytes) before every fifth valid one."""
+    from .test_sources_live import Receiver, recorded_stream
+
+    stream = recorded_stream(shared_logs)
+    port = free_udp_port()
+    from adsmon.sources.mavlink import LiveLink
+
+    link = LiveLink(f"udpin:127.0.0.1:{port}", quiet_s=5.0)
+    link.open()
+    rx = Receiver(link)
+    rx.start()
+    junk = 0
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for i, (_, data) in enumerate(stream):
+                if i % 5 == 0:
+                    s.sendto(data[:9], ("127.0.0.1", port))  # a MAVLink 2 header, no payload
+                    junk += 1
+                s.sendto(data, ("127.0.0.1", port))
+                if i % 20 == 19:
+                    time.sleep(0.005)
+        assert rx.wait_for(lambda: len(rx.messages()) >= len(stream), timeout=30)
+        got = [(m.get_type(), bytes(m.get_msgbuf())) for m in rx.messages()]
+        assert got == stream  # every valid datagram, in order, byte for byte
+        assert rx.wait_for(lambda: link.counts.get("bad_datagrams") == junk)
+        bad = [i for i in rx.items if getattr(i, "get_type", lambda: "")() == "BAD_DATA"]
+        assert len(bad) == junk
+    finally:
+        rx.stop.set()
+        rx.join(5)
+        link.close()
+
+
+def test_udpout_sends_a_gcs_heartbeat_and_monitors_the_peer_that_answers(tmp_path):
+    """A peer that waits to be spoken to (MAVProxy's --out=udpin:) hears adsmon, then sends the flight."""
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(START_S)
+    port = peer.getsockname()[1]
+    report = tmp_path / "out.json"
+    run = Adsmon(f"udpout:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1")
+    try:
+        data, address = peer.recvfrom(512)
+        msg = mavlink2.MAVLink(None).parse_char(data)
+        assert msg.get_type() == "HEARTBEAT"
+        assert msg.type == mavutil.mavlink.MAV_TYPE_GCS
+        assert msg.get_srcSystem() not in (0, 255) and msg.get_srcComponent() != 0
+        packets = tlog_packets(LOGS / "b747_table1-2.tlog")[:8000]
+        t0, start = packets[0][0], time.monotonic()
+        for stamp, data in packets:
+            delay = start + (stamp - t0) / 5.0 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            peer.sendto(data, address)
+        assert run.wait_line("data_gap"), run.lines
+        run.stop()
+    finally:
+        run.kill()
+        peer.close()
+    live = json.loads(report.read_text())
+    assert run.proc.returncode == 0
+    assert live["counts"]["imu"] > 900 and live["counts"]["link_heartbeats_sent"] >= 1
+
+
+# -- stopping, gaps ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_before_monitoring_writes_the_report_and_exits_0(tmp_path, sig):
+    port = free_udp_port()
+    report = tmp_path / "early.json"
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report))
+    try:
+        assert run.wait_line("listening on"), run.lines
+        run.stop(sig)
+    finally:
+        run.kill()
+    assert run.proc.returncode == 0, run.lines
+    early = json.loads(report.read_text())
+    assert early["counts"]["imu"] == 0 and early["monitored"] == []
+    assert any("stopped before monitoring began" in n for n in early["notes"])
+
+
+def test_link_gaps_do_not_count_the_quiet_before_the_first_data(tmp_path):
+    port = free_udp_port()
+    report = tmp_path / "gaps.json"
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "0.5")
+    try:
+        assert run.wait_line("nothing received yet"), run.lines  # the quiet before the data
+        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:6000], port, speed=5.0)
+        assert run.wait_line("data_gap"), run.lines
+        run.stop()
+    finally:
+        run.kill()
+    live = json.loads(report.read_text())
+    gaps = [e for e in live["events"] if e["kind"] == "data_gap" and e.get("detail")]
+    assert live["counts"]["link_gaps"] == len(gaps) == 1
+
+
+def test_a_failing_session_still_closes_the_link_and_restores_the_gc(tmp_path):
+    class Broken:
+        def start(self, info):
+            pass
+
+        def write(self, batch, out):
+            raise RuntimeError("sink broke")
+
+        def event(self, event):
+            pass
+
+        def close(self, counts):
+            pass
+
+    port = free_udp_port()
+    threshold, frozen = gc.get_threshold(), gc.get_freeze_count()
+    statuses: list[str] = []
+    session = LiveSession(
+        f"udpin:127.0.0.1:{port}", sinks=[Broken()], live=LiveOptions(quiet_s=1.0), on_status=statuses.append
+    )
+    sender = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from tests.replay import tlog_packets, send_udp\n"
+            "while not sys.stdin.readline(): time.sleep(0.05)\n"
+            f"send_udp(tlog_packets('{LOGS / 'b747_table1-2.tlog'}')[:4000], {port}, speed=5.0)\n",
+        ],
+        stdin=subprocess.PIPE,
+        cwd=ROOT,
+        text=True,
+    )
+    try:
+
+        def go():
+            while not statuses:
+                time.sleep(0.05)
+            sender.stdin.write("go\n")
+            sender.stdin.flush()
+
+        threading.Thread(target=go, daemon=True).start()
+        end = time.monotonic() + START_S
+        with pytest.raises(RuntimeError, match="sink broke"):
+            session.run(lambda: time.monotonic() > end)
+    finally:
+        sender.kill()
+        sender.communicate()
+    assert gc.get_threshold() == threshold and gc.get_freeze_count() == frozen
+    assert session.link.connection_object is None
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", port))  # the link's socket is closed
+
+
+# -- viewers -------------------------------------------------------------------------------------------
+def rrd_ok(path: Path) -> bool:
+    done = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True)
+    return done.returncode == 0
+
+
+def test_spawn_without_a_display_or_the_venv_on_path_does_not_stop_the_run(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PATH"] = "/usr/bin:/bin"  # not the virtual environment's bin
+    rrd = tmp_path / "spawn.rrd"
+    port = free_udp_port()
+    report = tmp_path / "spawn.json"
+    run = Adsmon(
+        f"udpin:127.0.0.1:{port}",
+        "--spawn",
+        "--save",
+        str(rrd),
+        "--report",
+        str(report),
+        "--quiet-after",
+        "1",
+        env=env,
+    )
+    try:
+        assert run.wait_line("listening on"), run.lines
+        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:8000], port, speed=5.0)
+        assert run.wait_line("data_gap"), run.lines
+        assert run.wait_line("Rerun viewer unavailable"), run.lines
+        run.stop()
+    finally:
+        run.kill()
+    assert run.proc.returncode == 0, run.lines
+    assert sum("Rerun viewer unavailable" in line for line in run.lines) == 1
+    assert json.loads(report.read_text())["counts"]["imu"] > 900
+    assert rrd_ok(rrd)
+
+
+def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        grpc = s.getsockname()[1]
+    viewer = subprocess.Popen(
+        [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(grpc)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    port = free_udp_port()
+    report, rrd = tmp_path / "c.json", tmp_path / "c.rrd"
+    run = Adsmon(
+        f"udpin:127.0.0.1:{port}",
+        "--connect",
+        f"rerun+http://127.0.0.1:{grpc}/proxy",
+        "--save",
+        str(rrd),
+        "--report",
+        str(report),
+        "--quiet-after",
+        "1",
+    )
+    try:
+        assert run.wait_line("listening on"), run.lines
+        packets = tlog_packets(LOGS / "b747_table1-2.tlog")
+        send_udp(packets, port, speed=5.0, stop=6000)
+        assert run.wait_line("monitoring"), run.lines
+        viewer.kill()
+        viewer.wait()
+        send_udp(packets, port, speed=5.0, start=6000)
+        assert run.wait_line("data_gap"), run.lines
+        run.stop()
+    finally:
+        run.kill()
+        viewer.kill()
+        viewer.wait()
+    assert run.proc.returncode == 0, run.lines
+    assert sum("Rerun viewer unavailable" in line for line in run.lines) == 1
+    live = json.loads(report.read_text())
+    assert live["counts"]["imu"] > 2900 and isolations(live) == isolations(
+        analyze_log(LOGS / "b747_table1-2.tlog")
+    )
+    assert rrd_ok(rrd)
+
+
+def test_two_serve_web_runs_do_not_collide(tmp_path):
+    packets = tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:4000]
+    runs, ports = [], []
+    try:
+        for k in range(2):
+            port = free_udp_port()
+            ports.append(port)
+            runs.append(
+                Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--report", str(tmp_path / f"w{k}.json"))
+            )
+        for run, port in zip(runs, ports):
+            assert run.wait_line("listening on"), run.lines
+            send_udp(packets, port, speed=10.0)
+            assert run.wait_line("web viewer: http://127.0.0.1:"), run.lines
+        urls = [
+            next(line for line in r.lines if "web viewer:" in line).split("web viewer: ")[1] for r in runs
+        ]
+        assert urls[0] != urls[1]
+        web_ports = [int(u.split(":")[2].split("/")[0]) for u in urls]
+        for p in web_ports:  # both pages are served
+            end = time.monotonic() + 60
+            while time.monotonic() < end and not _accepts(p):
+                time.sleep(0.2)
+            assert _accepts(p)
+        for run in runs:
+            run.stop()
+    finally:
+        for run in runs:
+            run.kill()
+    assert all(r.proc.returncode == 0 for r in runs)
+    assert not any("Rerun viewer unavailable" in line for r in runs for line in r.lines)
+
+
+def _accepts(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+# -- the proxy --------------------------------------------------------------------------------------
+def test_proxy_sends_true_airspeed_not_vfr_hud_eas():
+    """No AIRSPEED_AUTOCAL: the TASn probes are the EAS converted with the ISA at the altitude."""
+    from adsmon.core.assemble import isa_eas_to_tas
+    from fault_injector.proxy import run_proxy
+    from fault_injector.triplex import TriplexConfig
+
+    in_port = free_udp_port()
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    out.bind(("127.0.0.1", 0))
+    out.settimeout(0.2)
+    stop = threading.Event()
+    stats: dict = {}
+    proxy = threading.Thread(
+        target=lambda: stats.update(
+            run_proxy(
+                f"udpin:127.0.0.1:{in_port}",
+                f"udpout:127.0.0.1:{out.getsockname()[1]}",
+                [],
+                1,
+                TriplexConfig(n_probes=3),
+                should_stop=stop.is_set,
+            )
+        ),
+        daemon=True,
+    )
+    proxy.start()
+    enc = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    eas, altitude_m = 151.0, 10000.0
+    tas_values: list[float] = []
+    parser = mavlink2.MAVLink(None)
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            end = time.monotonic() + 60
+            k = 0
+            while time.monotonic() < end and len(tas_values) < 30:
+                k += 1
+                s.sendto(
+                    enc.global_position_int_encode(k * 100, 0, 0, int(altitude_m * 1000), 0, 0, 0, 0, 0).pack(
+                        enc
+                    ),
+                    ("127.0.0.1", in_port),
+                )
+                s.sendto(
+                    enc.vfr_hud_encode(eas, 240.0, 0, 50, float(altitude_m), 0.0).pack(enc),
+                    ("127.0.0.1", in_port),
+                )
+                try:
+                    while True:
+                        data = out.recv(512)
+                        for m in parser.parse_buffer(data) or []:
+                            if m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("TAS"):
+                                tas_values.append(m.value)
+                except TimeoutError:
+                    pass
+    finally:
+        stop.set()
+        proxy.join(10)
+        out.close()
+    expected = eas * float(isa_eas_to_tas(altitude_m))
+    assert len(tas_values) >= 30
+    assert abs(sorted(tas_values)[len(tas_values) // 2] - expected) < 0.05 * expected  # not ~151
