@@ -246,13 +246,13 @@ def _fleet_summary(results) -> None:
     "--web-port",
     type=click.IntRange(1, 65535),
     default=None,
-    help="Port of --serve-web's page [default: 9090 if free, else a free one].",
+    help="Port of --serve-web's page [default: a free one, printed].",
 )
 @click.option(
     "--grpc-port",
     type=click.IntRange(1, 65535),
     default=None,
-    help="gRPC port of --serve-web's server or --spawn's viewer [default: 9876 if free, else a free one].",
+    help="gRPC port of --serve-web's server or --spawn's viewer [default: a free one].",
 )
 @click.option(
     "--system-id",

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.parse
 from pathlib import Path
 
 import pytest
@@ -74,9 +75,14 @@ class Adsmon:
         return out
 
     def kill(self) -> None:
+        """After a failure: SIGTERM first (so that a --serve-web server is stopped), then SIGKILL."""
         if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.communicate()
+            self.proc.terminate()
+            try:
+                self.proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.communicate()
 
 
 def run_and_send(packets, tmp_path, *extra, speed=5.0, sender=None, name="live"):
@@ -407,7 +413,14 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
         [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(grpc)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the rerun wrapper and the server binary it starts, killed together
     )
+
+    def kill_viewer():
+        if viewer.poll() is None:
+            os.killpg(viewer.pid, signal.SIGKILL)
+        viewer.wait()
+
     port = free_udp_port()
     report, rrd = tmp_path / "c.json", tmp_path / "c.rrd"
     run = Adsmon(
@@ -426,15 +439,13 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
         packets = tlog_packets(LOGS / "b747_table1-2.tlog")
         send_udp(packets, port, speed=5.0, stop=6000)
         assert run.wait_line("monitoring"), run.lines
-        viewer.kill()
-        viewer.wait()
+        kill_viewer()
         send_udp(packets, port, speed=5.0, start=6000)
         assert run.wait_line("data_gap"), run.lines
         run.stop()
     finally:
         run.kill()
-        viewer.kill()
-        viewer.wait()
+        kill_viewer()
     assert run.proc.returncode == 0, run.lines
     assert sum("Rerun viewer unavailable" in line for line in run.lines) == 1
     live = json.loads(report.read_text())
@@ -458,12 +469,9 @@ def test_two_serve_web_runs_do_not_collide(tmp_path):
             assert run.wait_line("listening on"), run.lines
             send_udp(packets, port, speed=10.0)
             assert run.wait_line("web viewer: http://127.0.0.1:"), run.lines
-        urls = [
-            next(line for line in r.lines if "web viewer:" in line).split("web viewer: ")[1] for r in runs
-        ]
-        assert urls[0] != urls[1]
-        web_ports = [int(u.split(":")[2].split("/")[0]) for u in urls]
-        for p in web_ports:  # both pages are served
+        urls = [web_viewer_ports(r.lines) for r in runs]
+        assert len({*urls[0], *urls[1]}) == 4  # four different ports
+        for p in (port for pair in urls for port in pair):  # both pages and both servers listen
             end = time.monotonic() + 60
             while time.monotonic() < end and not _accepts(p):
                 time.sleep(0.2)
@@ -475,6 +483,14 @@ def test_two_serve_web_runs_do_not_collide(tmp_path):
             run.kill()
     assert all(r.proc.returncode == 0 for r in runs)
     assert not any("Rerun viewer unavailable" in line for r in runs for line in r.lines)
+
+
+def web_viewer_ports(lines: list[str]) -> tuple[int, int]:
+    """(web page, gRPC) ports from adsmon's "web viewer: http://HOST:PORT/?url=..." line."""
+    url = next(line for line in lines if "web viewer:" in line).split("web viewer: ")[1]
+    page = urllib.parse.urlparse(url)
+    grpc = urllib.parse.urlparse(urllib.parse.parse_qs(page.query)["url"][0])
+    return page.port, grpc.port
 
 
 def _accepts(port: int) -> bool:

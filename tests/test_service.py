@@ -278,20 +278,22 @@ def listening_addresses(port: int) -> set[str]:
 
 
 def test_serve_web_binds_to_loopback_only(tmp_path):
+    from .test_live_session import Adsmon, web_viewer_ports
+
     port = free_udp_port()
-    proc = subprocess.Popen(
-        [*ADSMON, "run", f"udpin:127.0.0.1:{port}", "--serve-web", "--seconds", "12"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(3.0)
-    send_udp(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:3000], port, speed=10.0)
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--quiet-after", "1")
     seen = set()
-    for _ in range(40):
-        seen = listening_addresses(9090) | listening_addresses(9876)
-        if seen:
-            break
-        time.sleep(0.2)
-    proc.communicate(timeout=60)
+    try:
+        assert run.wait_line("listening on"), run.lines
+        send_udp(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:3000], port, speed=10.0)
+        assert run.wait_line("web viewer:"), run.lines
+        ports = web_viewer_ports(run.lines)
+        for _ in range(200):
+            seen = set().union(*(listening_addresses(p) for p in ports))
+            if len(seen) and all(listening_addresses(p) for p in ports):
+                break
+            time.sleep(0.2)
+        run.stop()
+    finally:
+        run.kill()
     assert seen == {"127.0.0.1"}

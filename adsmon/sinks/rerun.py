@@ -99,7 +99,7 @@ class RerunSink:
         Start Rerun's web viewer, bound to ``bind`` (127.0.0.1 unless the user asks otherwise).
     web_port, grpc_port : int or None
         Ports of ``serve_web`` (the web page, the gRPC server) and of ``spawn`` (gRPC); None:
-        9090 and 9876 when free, else free ports chosen by the system.
+        free ports chosen by the system (said through ``on_notice`` for ``serve_web``).
     live : bool
         Rate-limit the sending (``live_hz``) instead of bulk columns per chunk.
     on_notice : callable or None
@@ -134,6 +134,7 @@ class RerunSink:
         self.view: rr.RecordingStream | None = None
         self.viewer_lost: str | None = None
         self._lost_flag: str | None = None
+        self._say_once = threading.Lock()
         self._watch_stop = threading.Event()
         self._connected = threading.Event()
 
@@ -183,8 +184,8 @@ class RerunSink:
     def _open_viewer(self) -> str | None:
         """Start what was asked for; the gRPC URL to stream to, or None (said why)."""
         if self.serve_web:
-            grpc_port = self.grpc_port or _port_or_free(self.bind, 9876)
-            web_port = self.web_port or _port_or_free(self.bind, 9090, avoid=grpc_port)
+            grpc_port = self.grpc_port or _free_port(self.bind)
+            web_port = self.web_port or _free_port(self.bind, avoid=grpc_port)
             self._server = self._start_rerun(
                 [
                     "--serve-web",
@@ -205,7 +206,7 @@ class RerunSink:
             )
             return self.connect or proxy
         if self.spawn:
-            grpc_port = self.grpc_port or _port_or_free("127.0.0.1", 9876)
+            grpc_port = self.grpc_port or _free_port("127.0.0.1")
             self._viewer = self._start_rerun(
                 ["--bind", "127.0.0.1", "--port", str(grpc_port)], "the Rerun viewer"
             )
@@ -242,10 +243,10 @@ class RerunSink:
         deadline = time.monotonic() + VIEWER_START_S
         while proc is not None and host is not None and port is not None and not _listening(host, port):
             if proc.poll() is not None:
-                self._lost_flag = f"it exited at start (code {proc.returncode}; no display?)"
+                self._flag_lost(f"it exited at start (code {proc.returncode}; no display?)")
                 return
             if time.monotonic() > deadline or self._watch_stop.wait(0.1):
-                self._lost_flag = f"it did not listen on {host}:{port} within {VIEWER_START_S:g} s"
+                self._flag_lost(f"it did not listen on {host}:{port} within {VIEWER_START_S:g} s")
                 return
         view = self.view
         if view is None:
@@ -253,21 +254,21 @@ class RerunSink:
         try:
             view.set_sinks(rr.GrpcSink(url), default_blueprint=layout)
         except Exception as exc:  # noqa: BLE001 - a bad URL, a viewer gone: the run goes on
-            self._lost_flag = f"cannot stream to {url}: {exc}"
+            self._flag_lost(f"cannot stream to {url}: {exc}")
             return
         self._connected.set()
         refused = 0
         while not self._watch_stop.wait(WATCH_PERIOD_S):
             if proc is not None:
                 if proc.poll() is not None:
-                    self._lost_flag = f"it exited (code {proc.returncode})"
+                    self._flag_lost(f"it exited (code {proc.returncode})")
                     return
                 continue
             if host is None or port is None:
                 return
             refused = 0 if _listening(host, port) else refused + 1
             if refused >= 2:
-                self._lost_flag = f"{host}:{port} refuses connections"
+                self._flag_lost(f"{host}:{port} refuses connections")
                 return
 
     def _lose(self, reason: str) -> None:
@@ -276,9 +277,19 @@ class RerunSink:
         if view is not None:
             # Its gRPC client may wait seconds for a server that is gone: not on this thread.
             threading.Thread(target=_quiet_disconnect, args=(view,), daemon=True).start()
-        if self.viewer_lost is None:
+        self._say(reason)
+
+    def _flag_lost(self, reason: str) -> None:
+        """From the watch thread: said now; the stream is dropped by the logging thread."""
+        self._lost_flag = reason
+        self._say(reason)
+
+    def _say(self, reason: str) -> None:
+        with self._say_once:
+            if self.viewer_lost is not None:
+                return
             self.viewer_lost = reason
-            self.on_notice(f"Rerun viewer unavailable: {reason}; the run goes on without it")
+        self.on_notice(f"Rerun viewer unavailable: {reason}; the run goes on without it")
 
     def _static_styles(self) -> None:
         lay = self.info.layout
@@ -488,18 +499,14 @@ def _listening(host: str, port: int) -> bool:
         return False
 
 
-def _port_or_free(host: str, preferred: int, avoid: int | None = None) -> int:
-    """``preferred`` if nothing listens there, else a free port chosen by the system."""
-    if preferred != avoid:
+def _free_port(host: str, avoid: int | None = None) -> int:
+    """A TCP port nothing listens on, chosen by the system (so that two runs never collide)."""
+    while True:
         with socket.socket() as s:
-            try:
-                s.bind((host, preferred))
-                return preferred
-            except OSError:
-                pass
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+        if port != avoid:
+            return port
 
 
 #: What ``adsmon evaluate --save`` plots: a grouped bar chart per metric (key of Row.summary()).
