@@ -313,9 +313,9 @@ class LiveSession:
 
         self._discovery_adapter = MavlinkAdapter(self._collector, self._source_counts)
         try:
-            self.link.open()
+            self.link.open()  # first: what arrives while the kernel loads waits in the socket
+            warm_up()  # load the compiled kernel now, not while monitoring
             self._status(f"listening on {self.connection}")
-            warm_up()  # load the compiled kernel now, not while the link's buffer fills
             for item in self.link.messages(should_stop, idle=True):
                 if item is None:
                     self._idle()

@@ -7,6 +7,7 @@ senders are paced gently so that a busy machine keeps up.
 
 from __future__ import annotations
 
+import functools
 import gc
 import json
 import os
@@ -101,6 +102,12 @@ def run_and_send(packets, tmp_path, *extra, speed=5.0, sender=None, name="live")
     return json.loads(report.read_text()), run
 
 
+@functools.cache
+def offline_report(log: Path) -> dict:
+    """``analyze`` of a log, once per test session (the comparisons need it often)."""
+    return analyze_log(log)
+
+
 def isolations(report):
     return [
         (e["variable"], e["probe"], e["t"])
@@ -160,7 +167,7 @@ def bursts(packets, port, speed=5.0, burst_s=0.5):
 
 def test_bursty_link_loses_no_attitude(tmp_path):
     log = LOGS / "b747_table1-2.tlog"
-    offline = analyze_log(log)
+    offline = offline_report(log)
     live, _ = run_and_send(tlog_packets(log), tmp_path, sender=bursts)
     assert offline["counts"].get("dropped_attitude_superseded", 0) == 0
     assert live["counts"].get("dropped_attitude_superseded", 0) == 0
@@ -197,7 +204,7 @@ def test_the_vehicle_is_chosen_by_its_heartbeat_not_by_who_speaks_first(tmp_path
     vehicle = tlog_packets(LOGS / "b747_table1-2.tlog")
     impostor = as_system(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:6000], 2, heartbeat_type=6)
     live, run = run_and_send(merged(impostor, vehicle, 4.0), tmp_path)
-    offline = analyze_log(LOGS / "b747_table1-2.tlog")
+    offline = offline_report(LOGS / "b747_table1-2.tlog")
     assert isolations(live) == isolations(offline)
     assert live["counts"]["source_other_system"] > 1000
     assert any("vehicle: MAVLink system 1" in n for n in live["notes"])
@@ -211,7 +218,7 @@ def test_system_id_option_picks_the_vehicle(tmp_path):
     vehicle = tlog_packets(LOGS / "b747_table1-2.tlog")
     other = as_system(tlog_packets(LOGS / "b747_pitch_nofault.tlog")[:6000], 2)
     live, _ = run_and_send(merged(other, vehicle, 4.0), tmp_path, "--system-id", "1")
-    assert isolations(live) == isolations(analyze_log(LOGS / "b747_table1-2.tlog"))
+    assert isolations(live) == isolations(offline_report(LOGS / "b747_table1-2.tlog"))
     assert any("--system-id 1" in n for n in live["notes"])
 
 
@@ -450,7 +457,7 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
     assert sum("Rerun viewer unavailable" in line for line in run.lines) == 1
     live = json.loads(report.read_text())
     assert live["counts"]["imu"] > 2900 and isolations(live) == isolations(
-        analyze_log(LOGS / "b747_table1-2.tlog")
+        offline_report(LOGS / "b747_table1-2.tlog")
     )
     assert rrd_ok(rrd)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -22,6 +21,7 @@ from adsmon.service import Injection, analyze_log
 
 from .conftest import ROOT
 from .replay import free_udp_port, send_udp, tlog_packets
+from .test_live_session import offline_report
 
 LOGS = ROOT / "logs"
 ADSMON = [sys.executable, "-m", "adsmon"]
@@ -165,32 +165,32 @@ def test_inspect_says_what_is_missing(shared_logs):
 
 
 def start_run(port, tmp_path, *extra):
+    """``adsmon run`` on a UDP port, once it listens (the compiled kernel loaded)."""
+    from .test_live_session import Adsmon
+
     report = tmp_path / "live.json"
-    proc = subprocess.Popen(
-        [*ADSMON, "run", f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    time.sleep(3.0)  # imports and the compiled kernel
-    return proc, report
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra)
+    assert run.wait_line("listening on"), run.lines
+    return run, report
 
 
 def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
     log = LOGS / "b747_table1-2.tlog"
     packets = tlog_packets(log)
     port = free_udp_port()
-    proc, report_path = start_run(port, tmp_path, "--save", str(tmp_path / "live.rrd"))
-    half = len(packets) // 2
-    send_udp(packets, port, speed=10.0, stop=half)
-    time.sleep(2.0)  # the sender is gone: a data_gap
-    send_udp(packets, port, speed=10.0, start=half)  # and back
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    run, report_path = start_run(port, tmp_path, "--save", str(tmp_path / "live.rrd"))
+    try:
+        half = len(packets) // 2
+        send_udp(packets, port, speed=5.0, stop=half)
+        assert run.wait_line("data_gap"), run.lines  # the sender is gone: a data_gap
+        send_udp(packets, port, speed=5.0, start=half)  # and back
+        assert run.wait_line("data_gap", count=2), run.lines
+        run.stop()
+    finally:
+        run.kill()
+    assert run.proc.returncode == 0, run.lines
     live = json.loads(report_path.read_text())
-    offline = analyze_log(log)
+    offline = offline_report(log)
 
     def isolations(r):
         return [
@@ -203,6 +203,7 @@ def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
     gaps = [e for e in live["events"] if e["kind"] == "data_gap"]
     assert gaps and gaps[0]["t"] < 131.0 < live["time"]["last"]  # reported mid-flight, then recovered
     assert live["counts"]["imu"] == 3000  # nothing lost
+    assert live["counts"]["link_gaps"] == 2 == len([e for e in gaps if e.get("detail")])
     rows = rrd_rows(tmp_path / "live.rrd")
     assert 30 < rows["/beta/estimate"] < 3000 and rows["/events"] >= 3  # viewer-rate traces, every event
 
@@ -211,12 +212,14 @@ def test_live_pitot_only_real_flight_uses_the_wind_model_like_offline(tmp_path, 
     """A real ALFA flight (pitot only, GPS) over UDP with two emulated pitots made noisy at 40 s."""
     log = shared_logs / "alfa_2018-07-30-17-36-35.tlog"
     port = free_udp_port()
-    proc, report_path = start_run(port, tmp_path, "--inject", "table1-3", "--fault-at", "40")
-    send_udp(tlog_packets(log), port, speed=20.0)
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    run, report_path = start_run(port, tmp_path, "--inject", "table1-3", "--fault-at", "40")
+    try:
+        send_udp(tlog_packets(log), port, speed=10.0)
+        assert run.wait_line("data_gap"), run.lines
+        run.stop()
+    finally:
+        run.kill()
+    assert run.proc.returncode == 0, run.lines
     live = json.loads(report_path.read_text())
     offline = analyze_log(log, injection=Injection("table1-3", fault_at_s=40.0))
     assert live["model"] == offline["model"] and live["model"].startswith("wind")
@@ -235,6 +238,7 @@ def test_alert_sends_statustext_back_on_the_link(tmp_path):
         port = s.getsockname()[1]
     gcs = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=1)
     texts: list[str] = []
+    senders: set[tuple[int, int]] = set()
     stop = threading.Event()
     packets = tlog_packets(LOGS / "b747_table1-2.tlog")
 
@@ -251,6 +255,7 @@ def test_alert_sends_statustext_back_on_the_link(tmp_path):
             m = gcs.recv_match(type="STATUSTEXT", blocking=not due, timeout=0.001)
             if m is not None:
                 texts.append(m.text)
+                senders.add((m.get_srcSystem(), m.get_srcComponent()))
 
     proc = subprocess.Popen(
         [*ADSMON, "run", f"tcp:127.0.0.1:{port}", "--alert", "--seconds", "14"],
@@ -264,6 +269,7 @@ def test_alert_sends_statustext_back_on_the_link(tmp_path):
     stop.set()
     gs.join(5)
     assert "adsmon: beta probe 1 isolated" in texts and "adsmon: beta probe 2 isolated" in texts
+    assert len(senders) == 1 and all(sysid not in (0, 255) and comp != 0 for sysid, comp in senders)
 
 
 def listening_addresses(port: int) -> set[str]:
