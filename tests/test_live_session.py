@@ -26,7 +26,6 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from adsmon.live import LiveOptions, LiveSession
 from adsmon.service import analyze_log
 
 from .conftest import ROOT
@@ -322,6 +321,8 @@ def test_link_gaps_do_not_count_the_quiet_before_the_first_data(tmp_path):
 
 
 def test_a_failing_session_still_closes_the_link_and_restores_the_gc(tmp_path):
+    from adsmon.live import LiveOptions, LiveSession
+
     class Broken:
         def start(self, info):
             pass
