@@ -444,12 +444,21 @@ class RerunSink:
 
     def close(self, counts: dict[str, int]) -> None:
         self._flush()
+        # A viewer still starting up (an offline analysis is quicker than a viewer's start): wait
+        # for it to connect or to be found gone.
+        end = time.monotonic() + VIEWER_START_S
+        while self.view is not None and not self._connected.is_set() and self._lost_flag is None:
+            if time.monotonic() > end:
+                break
+            self._connected.wait(0.1)
         self._watch_stop.set()
+        if self._lost_flag is not None and self.view is not None:
+            self._lose(self._lost_flag)
         if self.view is not None and not self._connected.is_set():
             self._lose("it was not reachable during the run")
         if self.view is not None:
             try:
-                self.view.flush(timeout_sec=VIEWER_FLUSH_S)
+                self.view.flush(timeout_sec=VIEWER_FLUSH_S if self.live else 10 * VIEWER_FLUSH_S)
             except Exception as exc:  # noqa: BLE001 - the viewer went away at the end
                 self._lose(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
             else:
