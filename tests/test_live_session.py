@@ -571,3 +571,49 @@ def test_proxy_sends_true_airspeed_not_vfr_hud_eas():
     expected = eas * float(isa_eas_to_tas(altitude_m))
     assert len(tas_values) >= 30
     assert abs(sorted(tas_values)[len(tas_values) // 2] - expected) < 0.05 * expected  # not ~151
+
+
+# -- the parts, without sockets ----------------------------------------------------------------------
+def test_reorder_buffer_passes_samples_on_in_time_order_and_counts_late_ones():
+    from adsmon.core.recording import ChannelCollector
+    from adsmon.live import ReorderBuffer
+
+    out = ChannelCollector()
+    buffer = ReorderBuffer(out, window_s=1.0)
+    times = [0.0, 0.3, 0.1, 0.2, 0.6, 0.5, 1.4, 1.2, 2.5, 0.9, 0.2]  # 0.2 at the end: 2.3 s behind
+    for t in times:
+        buffer.add("imu", "RAW_IMU[0]", t, (0.0,) * 6)
+    buffer.flush()
+    (channel,) = out.channels()
+    assert list(channel.t) == [0.0, 0.1, 0.2, 0.3, 0.5, 0.6, 1.2, 1.4, 2.5]
+    assert buffer.counts == {"reordered_imu": 4, "dropped_imu_late": 2}  # 0.9 and the last 0.2
+
+
+def heartbeat(system: int, mav_type: int):
+    enc = mavlink2.MAVLink(None, srcSystem=system, srcComponent=1)
+    packet = enc.heartbeat_encode(mav_type, 3, 0, 0, 4, 3).pack(enc)
+    return mavlink2.MAVLink(None).parse_char(packet)
+
+
+def attitude(system: int, t_s: float):
+    enc = mavlink2.MAVLink(None, srcSystem=system, srcComponent=1)
+    packet = enc.attitude_encode(int(t_s * 1000), 0, 0, 0, 0, 0, 0).pack(enc)
+    return mavlink2.MAVLink(None).parse_char(packet)
+
+
+def test_vehicle_chooser_takes_the_aircraft_a_given_id_or_falls_back_to_a_silent_sender():
+    from adsmon.live import VehicleChooser
+
+    by_heartbeat = VehicleChooser()
+    for m in (heartbeat(2, mavutil.mavlink.MAV_TYPE_GCS), attitude(2, 1.0), attitude(2, 9.0)):
+        by_heartbeat.observe(m)
+    assert by_heartbeat.choose() is None  # a GCS is never the vehicle, however long it talks
+    by_heartbeat.observe(heartbeat(1, mavutil.mavlink.MAV_TYPE_FIXED_WING))
+    assert by_heartbeat.choose() == 1 and "HEARTBEAT" in by_heartbeat.how
+    assert VehicleChooser(system_id=7).choose() == 7
+    silent = VehicleChooser(wait_s=3.0)
+    silent.observe(attitude(4, 10.0))
+    silent.observe(attitude(4, 12.0))
+    assert silent.choose() is None  # still waiting for a HEARTBEAT
+    silent.observe(attitude(4, 13.5))
+    assert silent.choose() == 4 and silent.chosen_without_heartbeat
