@@ -90,6 +90,9 @@ class AssemblyPlan:
     max_age_s: float
     gravity_default: float
     velocity_label: str | None = None
+    min_airspeed_m_s: float | None = None
+    min_airspeed_label: str | None = None
+    not_probes: dict[str, str] = field(default_factory=dict)
     velocity_max_age_s: float = 1.0
     landed_label: str | None = None
 
