@@ -436,7 +436,7 @@ def evaluate(
     tuned (per flight kind and variable, the lowest threshold with no alarm on the campaign's
     fault-free flights). Prints a summary and the full table (markdown), or JSON.
 
-    Example: adsmon evaluate --quick
+    Examples: adsmon evaluate --quick; adsmon evaluate --world --quick
     """
     from .config import load_config
     from .evaluate import (
