@@ -122,7 +122,7 @@ def test_real_log_rows_triplex_emulated(cache):
     assert rows[("plain-ekf", "none")].false_alarms == 0
 
 
-def test_save_writes_an_rrd_with_the_tables_and_a_chart_per_metric(cache, tmp_path):
+def test_save_writes_an_rrd_with_the_tables_and_a_labelled_grid_per_metric(cache, tmp_path):
     out = tmp_path / "campaign.rrd"
     result = CliRunner().invoke(
         cli, ["evaluate", "--quick", "--cache-dir", cache, "--save", str(out), "--scenario", "table1-2"]
@@ -134,17 +134,18 @@ def test_save_writes_an_rrd_with_the_tables_and_a_chart_per_metric(cache, tmp_pa
     for path in (
         "/campaign/summary",
         "/campaign/table",
-        "/campaign/missed_detection_rate/median-voter",
-        "/campaign/false_alarms_per_hour/adaptive-ekf",
+        "/campaign/missed_detection_rate",
+        "/campaign/false_alarms_per_hour",
     ):
         assert path in printed.stdout, path
+    assert "/campaign/rows" not in printed.stdout  # no lookup table of numbered bars
 
 
 def test_unknown_scenario_is_one_line():
     result = CliRunner().invoke(cli, ["evaluate", "--quick", "--scenario", "nope"])
     assert result.exit_code == 2
     assert result.output.strip().splitlines() == [
-        f"adsmon: unknown scenario 'nope' (known: {', '.join(SCENARIOS)})"
+        f"adsmon: --scenario nope: unknown (known: {', '.join(SCENARIOS)})"
     ]
 
 

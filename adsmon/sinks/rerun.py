@@ -317,31 +317,64 @@ class RerunSink:
             os.killpg(self._server.pid, signal.SIGTERM)  # the wrapper and the viewer binary it started
 
 
-#: What ``adsmon evaluate --save`` plots: a grouped bar chart per metric (key of Row.summary()).
+#: What ``adsmon evaluate --save`` draws: per metric (key of Row.summary()), its title and format.
 CAMPAIGN_METRICS = {
-    "missed_detection_rate": "missed detection rate",
-    "delay_median_s": "median detection delay, s",
-    "dtp_p95": "DTP (delay / t_max), 95th percentile",
-    "false_alarms_per_hour": "false alarms per flight hour",
-    "correct_isolation_rate": "correct isolation rate",
-    "rms_tas_m_s": "RMS of fused tas against truth after isolation, m/s",
+    "missed_detection_rate": ("missed detection rate", ".0%"),
+    "delay_median_s": ("median detection delay, s", ".2f"),
+    "dtp_p95": ("DTP (delay / t_max), 95th percentile", ".2f"),
+    "false_alarms_per_hour": ("false alarms per flight hour", ".0f"),
+    "correct_isolation_rate": ("correct isolation rate", ".0%"),
+    "rms_tas_m_s": ("RMS of fused tas against truth after isolation, m/s", ".2f"),
 }
+#: Width of a grid cell's bar, in characters (eighths of one drawn with partial blocks).
+GRID_BAR_CELLS = 12
+_BLOCKS = " \u258f\u258e\u258d\u258c\u258b\u258a\u2589"
+
+
+def text_bar(value: float | None, top: float | None, cells: int = GRID_BAR_CELLS) -> str:
+    """A bar of unicode blocks, ``cells`` characters long at ``top``, in eighths of a character."""
+    if value is None or top is None or top <= 0:
+        return ""
+    eighths = round(8 * cells * min(max(value, 0.0) / top, 1.0))
+    return "\u2588" * (eighths // 8) + (_BLOCKS[eighths % 8] if eighths % 8 else "")
+
+
+def metric_grid(metric: str, rows: list, summaries: list[dict]) -> str:
+    """One metric as a labelled grid (markdown): a row per flight and scenario, a column per method,
+    each cell the value and a bar to the scale of the metric's largest value ("-": no value)."""
+    title, spec = CAMPAIGN_METRICS[metric]
+    methods = list(dict.fromkeys(r.method for r in rows))
+    cell = {(r.flight, r.scenario, r.method): x[metric] for r, x in zip(rows, summaries)}
+    values = [v for v in cell.values() if v is not None]
+    top = max(values) if values else None
+    lines = [
+        f"### {title}",
+        "",
+        "| flight | scenario | " + " | ".join(methods) + " |",
+        "|---|---|" + "---|" * len(methods),
+    ]
+    for flight, scenario in dict.fromkeys((r.flight, r.scenario) for r in rows):
+        cells = []
+        for method in methods:
+            v = cell.get((flight, scenario, method))
+            cells.append("-" if v is None else f"`{text_bar(v, top):<{GRID_BAR_CELLS}}` {format(v, spec)}")
+        lines.append(f"| {flight} | {scenario} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def campaign_blueprint() -> rrb.Blueprint:
-    """Tables on the left, one grouped bar chart per metric on the right."""
-    charts = [
-        rrb.BarChartView(origin=f"campaign/{metric}", name=title)
-        for metric, title in CAMPAIGN_METRICS.items()
+    """Tables on the left; on the right one tab per metric, a labelled scenario x method grid."""
+    grids = [
+        rrb.TextDocumentView(origin=f"campaign/{metric}", name=title)
+        for metric, (title, _) in CAMPAIGN_METRICS.items()
     ]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.TextDocumentView(origin="campaign/summary", name="Summary"),
-                rrb.TextDocumentView(origin="campaign/rows", name="Bars: which row is which"),
                 rrb.TextDocumentView(origin="campaign/table", name="Every row"),
             ),
-            rrb.Grid(*charts),
+            rrb.Tabs(*grids),
             column_shares=[2, 3],
         ),
         collapse_panels=True,
@@ -349,48 +382,24 @@ def campaign_blueprint() -> rrb.Blueprint:
 
 
 def save_campaign(path: str | Path, rows: list, summary_markdown: str, table_markdown: str) -> None:
-    """Write an evaluation campaign into an .rrd: the tables and a bar chart per metric.
+    """Write an evaluation campaign into an .rrd: the tables and a labelled grid per metric.
 
-    Bars are grouped by (flight, scenario), one colour per method, in the order of ``rows``;
-    a missing value (no fault to detect, no alarm possible) is drawn as 0 and listed as "-" in
-    the tables.
+    Each grid names its rows (flight, scenario) and columns (method) and draws each value as a
+    bar beside its number, so no lookup table is needed to tell which bar is which.
     """
     rec = rr.RecordingStream("adsmon", recording_id=f"adsmon-evaluate-{Path(path).stem}")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    methods = list(dict.fromkeys(r.method for r in rows))
     rec.set_sinks(rr.FileSink(str(path)), default_blueprint=campaign_blueprint())
-    groups = list(dict.fromkeys((r.flight, r.scenario) for r in rows))
-    index = {g: i for i, g in enumerate(groups)}
-    legend = "\n".join(f"| {i} | {flight} | {scenario} |" for (flight, scenario), i in index.items())
-    rec.log(
-        "campaign/summary", rr.TextDocument(summary_markdown, media_type=rr.MediaType.MARKDOWN), static=True
-    )
-    rec.log("campaign/table", rr.TextDocument(table_markdown, media_type=rr.MediaType.MARKDOWN), static=True)
-    rec.log(
-        "campaign/rows",
-        rr.TextDocument(
-            "Colours: "
-            + ", ".join(f"{m} ({_hex(PROBE_COLOURS[k])})" for k, m in enumerate(methods))
-            + "\n\n| bar | flight | scenario |\n|---|---|---|\n"
-            + legend,
-            media_type=rr.MediaType.MARKDOWN,
-        ),
-        static=True,
-    )
-    width = 0.8 / max(len(methods), 1)
+    markdown = rr.MediaType.MARKDOWN
+    rec.log("campaign/summary", rr.TextDocument(summary_markdown, media_type=markdown), static=True)
+    rec.log("campaign/table", rr.TextDocument(table_markdown, media_type=markdown), static=True)
     summaries = [r.summary() for r in rows]
     for metric in CAMPAIGN_METRICS:
-        for k, method in enumerate(methods):
-            mine = [(r, x) for r, x in zip(rows, summaries) if r.method == method]
-            values = np.array([x[metric] or 0.0 for _, x in mine], dtype=float)
-            abscissa = np.array([index[(r.flight, r.scenario)] + k * width for r, _ in mine])
-            rec.log(
-                f"campaign/{metric}/{method}",
-                rr.BarChart(
-                    values, abscissa=abscissa, widths=np.full(len(mine), width), color=PROBE_COLOURS[k]
-                ),
-                static=True,
-            )
+        rec.log(
+            f"campaign/{metric}",
+            rr.TextDocument(metric_grid(metric, rows, summaries), media_type=markdown),
+            static=True,
+        )
     rec.flush()
     rec.disconnect()
 
