@@ -150,6 +150,18 @@ class ReorderBuffer:
         """Pass everything on (the link went quiet, or the session ends)."""
         self._release(math.inf)
 
+    def not_a_probe(self, kind: str, label: str, reason: str | None) -> None:
+        """What the adapter says is not a sensor goes straight on."""
+        self.out.not_a_probe(kind, label, reason)
+
+    def new_session(self) -> None:
+        """The vehicle rebooted: what is held goes out first, then the clock starts again."""
+        self.flush()
+        self._newest = -math.inf
+        self._newest_of.clear()
+        self._released = -math.inf
+        self.out.new_session()
+
 
 class VehicleChooser:
     """Which MAVLink system is the vehicle: by HEARTBEAT, by ``--system-id``, else the first sender.

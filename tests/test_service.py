@@ -65,12 +65,12 @@ def test_analyze_command_writes_report_csv_and_rrd(tmp_path):
     entities = rrd_rows(rrd)
     for var in ("tas", "alpha", "beta"):
         assert entities[f"/{var}/estimate"] == 3000
-        assert 2990 <= entities[f"/mse/{var}/probe1"] <= 3000  # from the first innovation on
+        assert 2900 <= entities[f"/mse/{var}/probe1"] <= 3000  # from the monitored phase on (1 s hold)
         for p in (1, 2, 3):
             assert entities[f"/{var}/probe{p}"] == 1500  # air data at 25 Hz
         assert entities[f"/bars/{var}"] > 100
     assert 0 < entities["/beta/isolated/probe1"] < 1500 and "/beta/isolated/probe3" not in entities
-    assert entities["/events"] == 2
+    assert entities["/events"] == len(report["events"])  # monitoring started, the isolations
 
 
 def rrd_rows(path: Path) -> Counter:
