@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble, assemble_sessions
 from .core.config import EngineConfig
-from .core.models import engine_for, model_name, uses_wind_model
+from .core.models import airspeed_only, engine_for, model_name, uses_wind_model
 from .core.recording import SETTING_KINDS, Recording
 from .core.types import StepBatch
 from .sinks import RunInfo, Sink
@@ -94,6 +94,11 @@ def _model_note(assembly: Assembly, layout) -> str | None:
         return (
             f"airspeed probes only: monitored against the ground velocity of {assembly.velocity_label} "
             "and a wind estimate"
+        )
+    if airspeed_only(layout):
+        return (
+            "airspeed probes only and no ground velocity: no model can predict them, so they are "
+            "compared with each other only (a lone probe is not judged)"
         )
     if not layout.counts[1] or not layout.counts[2]:
         return "no angle-of-attack/sideslip probes: alpha and beta are not observed and coast"

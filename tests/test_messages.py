@@ -26,7 +26,7 @@ def imu_tlog(path, n, interval_s):
             t_us = int(i * interval_s * 1e6)
             w.send(i * interval_s, w.mav.raw_imu_encode(t_us, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0))
             w.send(i * interval_s, w.mav.attitude_encode(t_us // 1000, 0.0, 0.0, 0, 0, 0, 0))
-            w.send(i * interval_s, w.mav.vfr_hud_encode(20.0, 20.0, 0, 0, 0, 0))
+            w.send(i * interval_s, w.mav.vfr_hud_encode(20.0, 18.0, 0, 0, 0, 0))  # a pitot: not groundspeed
     return path
 
 

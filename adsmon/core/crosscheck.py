@@ -22,10 +22,13 @@ from .engine import output_views, probe_parameters, run_in_chunks
 from .kernel import MODE_ADAPTIVE, MODE_PLAIN, consolidated
 from .monitor import (
     C_AIR_USED,
+    C_GAPS,
     C_NOT_MONITORED,
     D_LANDED,
     D_SLOW,
+    EV_DATA_GAP,
     MonitorState,
+    event,
     median,
     monitor_variable,
     note_rejected,
@@ -45,11 +48,11 @@ MODEL_NAME = "cross-check (airspeed probes against each other: no ground velocit
 def run_crosscheck_steps(
     mode, t, att, att_fresh, z, z_fresh, landed, prm, fprm, scal, phase, mon, counts, outs, evb
 ):
-    """The cross-check over ``len(t)`` steps; ``fprm = [min_airspeed, phase_hold_s, settle_s]``.
+    """The cross-check over ``len(t)`` steps; ``fprm = [min_airspeed, phase_hold_s, settle_s, gap_s]``.
 
     Returns the number of steps done (fewer when the event buffers are nearly full).
     """
-    min_airspeed, phase_hold_s, settle_s = fprm[0], fprm[1], fprm[2]
+    min_airspeed, phase_hold_s, settle_s, gap_s = fprm[0], fprm[1], fprm[2], fprm[3]
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
     isolated, last_z, last_fresh, last_att, r_eff = mon[5], mon[7], mon[8], mon[23], mon[22]
     n = t.shape[0]
@@ -78,10 +81,16 @@ def run_crosscheck_steps(
         change = update_phase(tk, ok, D_LANDED if landed[k] else D_SLOW, phase, phase_hold_s, evb)
         if phase[0] != 1.0:
             counts[C_NOT_MONITORED] += n_valid
+            scal[0] = tk
             continue
         if change == 1:
             restart_windows(mon, tk)
             restart_calibration(mon)
+        elif not (tk - scal[0] > 0.0) or tk - scal[0] > gap_s:
+            counts[C_GAPS] += 1
+            event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
+            restart_windows(mon, tk)
+        scal[0] = tk
         counts[C_AIR_USED] += n_valid
         if n_valid == 0 and not adaptive:
             continue
@@ -172,7 +181,7 @@ class CrossCheck:
         """Process the steps of ``batch``."""
         m, cfg = self._monitor, self.config
         landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
-        fprm = np.array([cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s])
+        fprm = np.array([cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s, cfg.gap_s])
 
         def advance(out: StepOutputs, start: int) -> int:
             return run_crosscheck_steps(
