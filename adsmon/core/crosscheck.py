@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .config import EngineConfig
-from .engine import output_views, probe_parameters, run_in_chunks
+from .engine import kernel_outputs, probe_parameters, run_in_chunks
 from .kernel import MODE_ADAPTIVE, MODE_PLAIN, consolidated
 from .monitor import (
     C_AIR_USED,
@@ -198,13 +198,7 @@ class CrossCheck:
                 self._phase,
                 m.arrays,
                 m.counts,
-                (
-                    out.state[start:],
-                    out.bias[start:],
-                    *output_views(out, start),
-                    out.isolated[start:],
-                    out.q_gain[start:],
-                ),
+                kernel_outputs(out, start),
                 m.buffers,
             )
 

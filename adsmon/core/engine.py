@@ -94,6 +94,18 @@ def output_views(out: StepOutputs, start: int) -> tuple[np.ndarray, ...]:
     )
 
 
+def kernel_outputs(out: StepOutputs, start: int) -> tuple[np.ndarray, ...]:
+    """Every output array from ``start`` on, in the compiled models' order: state, bias, the
+    monitor's rows (:func:`output_views`), isolated, process-noise gain."""
+    return (
+        out.state[start:],
+        out.bias[start:],
+        *output_views(out, start),
+        out.isolated[start:],
+        out.q_gain[start:],
+    )
+
+
 def run_in_chunks(batch: StepBatch, layout: ProbeLayout, monitor_state: MonitorState, advance) -> StepOutputs:
     """Outputs of ``batch``: ``advance(out, start)`` runs a kernel from step ``start`` and returns the
     steps it did (it stops early when the event buffers are nearly full, and they are drained)."""
@@ -210,13 +222,7 @@ class FdiEngine:
                 self._state,
                 m.arrays,
                 m.counts,
-                (
-                    out.state[start:],
-                    out.bias[start:],
-                    *output_views(out, start),
-                    out.isolated[start:],
-                    out.q_gain[start:],
-                ),
+                kernel_outputs(out, start),
                 m.buffers,
             )
 

@@ -30,7 +30,7 @@ from numba import njit
 
 from . import kernel
 from .config import EngineConfig
-from .engine import output_views, probe_parameters, run_in_chunks
+from .engine import kernel_outputs, probe_parameters, run_in_chunks
 from .monitor import (
     C_AIR_NO_VELOCITY,
     C_AIR_USED,
@@ -314,13 +314,7 @@ class WindEkf:
                 self._phase,
                 m.arrays,
                 m.counts,
-                (
-                    out.state[start:],
-                    out.bias[start:],
-                    *output_views(out, start),
-                    out.isolated[start:],
-                    out.q_gain[start:],
-                ),
+                kernel_outputs(out, start),
                 m.buffers,
             )
 
