@@ -45,6 +45,10 @@ class VariableConfig:
         An isolated probe is re-admitted once its MSE stays below ``hysteresis * T`` ...
     readmit_hold_s : float
         ... for this many seconds.
+    common_mode_limit : float
+        A change of the variable (m/s or rad) that every probe shows while the IMU does not, summed
+        over 20 s, beyond which all its probes are isolated as a common-mode error (every pitot
+        iced, a runaway of all): a gust front or turbulence comes and goes well within it. 0: never.
     """
 
     sigma: float
@@ -53,6 +57,7 @@ class VariableConfig:
     threshold_absolute: float | None = None
     hysteresis: float = 0.5
     readmit_hold_s: float = 1.0
+    common_mode_limit: float = 10.0
 
     def __post_init__(self) -> None:
         _check(self.sigma > 0 and math.isfinite(self.sigma), "sigma", self.sigma, "must be > 0")
@@ -71,6 +76,12 @@ class VariableConfig:
         )
         _check(0 < self.hysteresis <= 1, "hysteresis", self.hysteresis, "must be in (0, 1]")
         _check(self.readmit_hold_s >= 0, "readmit_hold_s", self.readmit_hold_s, "must be >= 0")
+        _check(
+            self.common_mode_limit >= 0 and math.isfinite(self.common_mode_limit),
+            "common_mode_limit",
+            self.common_mode_limit,
+            "must be >= 0",
+        )
 
 
 @dataclass(frozen=True)
@@ -124,8 +135,12 @@ class EngineConfig:
     """
 
     tas: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=0.1))
-    alpha: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
-    beta: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
+    alpha: VariableConfig = field(
+        default_factory=lambda: VariableConfig(sigma=math.radians(0.1), common_mode_limit=math.radians(5.0))
+    )
+    beta: VariableConfig = field(
+        default_factory=lambda: VariableConfig(sigma=math.radians(0.1), common_mode_limit=math.radians(5.0))
+    )
     attitude_sigma_rad: float = math.radians(0.1)
     accel_sigma_m_s2: float = 0.01
     gyro_sigma_rad_s: float = math.radians(0.01)

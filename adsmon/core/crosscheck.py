@@ -163,7 +163,9 @@ class CrossCheck:
             raise ValueError("the cross-check takes airspeed probes only")
         self.layout = layout
         self.config = config or EngineConfig()
-        self._probe_params = probe_parameters(layout, self.config)
+        # Probes against their own median: a common error is invisible, so no common-mode test.
+        prm = probe_parameters(layout, self.config)
+        self._probe_params = (*prm[:-1], np.zeros_like(prm[-1]))
         self.reset()
 
     def reset(self) -> None:

@@ -66,7 +66,8 @@ def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
 def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple:
     """The monitor's parameters in its order: per probe column R (sigma^2, the prior and floor),
     window (samples), threshold multiple, absolute threshold (0: none), hysteresis, re-admission hold
-    (s), each shape (n_probes,); then ``silent_after_s`` and ``stuck_after_s``."""
+    (s), each shape (n_probes,); then ``silent_after_s``, ``stuck_after_s`` and the common-mode
+    limit per probe column (m/s or rad; 0: no test)."""
     per = [config.variable(MONITORED[v]) for v in layout.variable_index]
     return (
         np.array([c.sigma**2 for c in per]),
@@ -77,6 +78,7 @@ def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple:
         np.array([c.readmit_hold_s for c in per]),
         float(config.silent_after_s),
         float(config.stuck_after_s),
+        np.array([c.common_mode_limit for c in per]),
     )
 
 

@@ -96,13 +96,19 @@ MSE_FLOOR_RATIO = 1e-9
 REJECT_EVENT_SPACING_S = 1.0
 #: A probe is silent after max(silent_after_s, SILENT_INTERVALS x its usual interval) without a reading.
 SILENT_INTERVALS = 5.0
-#: Pair statistics learn as a running mean up to this many samples, then as an average over as many.
+#: After the settling period, noise statistics (pair offsets and variances, a lone probe's
+#: innovations) average over this long: a fault decided in seconds never teaches them its error.
+NOISE_TAU_S = 60.0
+#: Single-probe innovation statistics average over at most this many samples while settling.
 NOISE_SAMPLES = 500
 #: After the first window, one pair difference moves the noise estimate by at most this many sigma.
 NOISE_CLIP_SIGMA = 4.0
 #: Two probes disagree when their windowed normalised squared deviation (about 1 when they agree:
 #: each one's noise explains their difference) exceeds this.
-DISAGREE = 4.0
+DISAGREE = 2.0
+#: After settling, a pair's statistics learn only while it agrees this well (a pair that starts to
+#: disagree is a fault in the making, not new noise to learn).
+CALM_DISAGREE = 1.5
 #: Smoothing of the innovation ratio, per air-data sample.
 RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
@@ -115,6 +121,14 @@ STUCK_TOLERANCE = 1e-6
 COMMON_MODE_WINDOW_S = 15.0
 #: A mismatch raises the process-noise gain by this factor.
 MISMATCH_Q_BOOST = 10.0
+#: The common-mode test: every healthy probe's accepted correction of the model (the change of the
+#: variable that the IMU did not explain) summed in buckets of CM_BUCKET_S over a window of
+#: CM_BUCKETS; a sum beyond max(limit, CM_SIGMAS x its own RMS over CM_RMS_BUCKETS buckets) is an
+#: error no motion explains (a gust is zero-mean over the window, a runaway is not).
+CM_BUCKET_S = 1.0
+CM_BUCKETS = 20
+CM_SIGMAS = 4.0
+CM_RMS_BUCKETS = 300
 
 
 @njit(cache=True)
@@ -221,9 +235,11 @@ def restart_windows(mon, t):
 def restart_calibration(mon):
     """Forget the pair statistics and single-probe noise (a new monitored phase: on the ground the
     probes' noise is not the noise in flight)."""
-    pair_n, e2_n = mon[12], mon[11]
+    pair_n, e2_n, cm = mon[12], mon[11], mon[32]
     pair_n[:, :] = 0
     e2_n[:] = 0
+    cm[:, 0] = np.nan
+    cm[:, 3] = 0.0
 
 
 @njit(cache=True)
@@ -291,19 +307,37 @@ def update_lost(var_of_probe, n_per_var, mon, t, evb):
 
 
 @njit(cache=True)
-def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
-    """Pair statistics of variable v's probes read together this step, and each healthy pair's
+def columns(v, var_of_probe, mon):
+    """Variable v's probe columns ``cols[:m]`` and ``m`` (found once, kept in the state)."""
+    cols, ncols = mon[29], mon[30]
+    if ncols[v] < 0:
+        m = 0
+        for j in range(var_of_probe.shape[0]):
+            if var_of_probe[j] == v:
+                cols[v, m] = j
+                m += 1
+        ncols[v] = m
+    return cols[v], ncols[v]
+
+
+@njit(cache=True)
+def _update_pairs(cols, m, z_k, valid, window, mon, r_eff, calibrating):
+    """Pair statistics of one variable's probes read together this step, and each healthy pair's
     disagreement ``pair_dis``: the squared deviation from the pair's usual offset over the sum of the
-    two noise variances, averaged over a window (about 1 when they agree). Returns the largest
+    two noise variances, averaged over a window (about 1 when they agree). While ``calibrating``
+    the offset and variance are plain running means; after it they learn slowly
+    (``NOISE_TAU_S``) and only while the pair agrees (``CALM_DISAGREE``). Returns the largest
     disagreement among the healthy pairs read (NaN when none was)."""
     isolated, pair_n, pair_m, pair_v, pair_dis = mon[5], mon[12], mon[13], mon[14], mon[24]
-    n = var_of_probe.shape[0]
+    last_fresh = mon[8]
     spread, n_spread = 0.0, 0
-    for i in range(n):
-        if var_of_probe[i] != v or not valid[i] or isolated[i]:
+    for p in range(m):
+        i = cols[p]
+        if not valid[i] or isolated[i]:
             continue
-        for j in range(i + 1, n):
-            if var_of_probe[j] != v or not valid[j] or isolated[j]:
+        for q in range(p + 1, m):
+            j = cols[q]
+            if not valid[j] or isolated[j]:
                 continue
             d = z_k[i] - z_k[j]
             c = pair_n[i, j]
@@ -324,7 +358,13 @@ def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
             if c <= window[i]:
                 a = 1.0 / c
             else:
-                a = 1.0 / min(c, NOISE_SAMPLES)
+                if calibrating:
+                    a = 1.0 / c
+                elif pair_dis[i, j] < CALM_DISAGREE:
+                    interval = last_fresh[i, 1]
+                    a = max(1.0 / c, interval / NOISE_TAU_S) if interval == interval else 1.0 / c
+                else:
+                    continue
                 limit = NOISE_CLIP_SIGMA * math.sqrt(max(pair_v[i, j], scale * 1e-4))
                 if dev > limit:
                     dev = limit
@@ -333,7 +373,7 @@ def _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff):
             incr = a * dev
             pair_m[i, j] += incr
             pair_v[i, j] = (1.0 - a) * (pair_v[i, j] + dev * incr)
-    return spread / n_spread if n_spread > 0 else np.nan
+    return spread if n_spread > 0 else np.nan
 
 
 @njit(cache=True)
@@ -344,29 +384,28 @@ def _pair_var(pair_n, pair_v, i, j):
 
 
 @njit(cache=True)
-def _noise_estimate(v, j, n_v, var_of_probe, mon, scratch):
-    """Probe j's noise variance from the pair statistics (NaN while not known)."""
+def _noise_estimate(cols, m, j, mon, scratch):
+    """Probe j's noise variance from its variable's pair statistics (NaN while not known)."""
     pair_n, pair_v = mon[12], mon[14]
-    n = var_of_probe.shape[0]
-    if n_v == 2:
-        for i in range(n):
-            if i != j and var_of_probe[i] == v:
-                return 0.5 * _pair_var(pair_n, pair_v, i, j)
-        return np.nan
-    m = 0
-    for a in range(n):
-        if a == j or var_of_probe[a] != v:
+    if m == 2:
+        i = cols[0] if cols[1] == j else cols[1]
+        return 0.5 * _pair_var(pair_n, pair_v, i, j)
+    k = 0
+    for p in range(m):
+        a = cols[p]
+        if a == j:
             continue
-        for b in range(a + 1, n):
-            if b == j or var_of_probe[b] != v:
+        for q in range(p + 1, m):
+            b = cols[q]
+            if b == j:
                 continue
             s = 0.5 * (_pair_var(pair_n, pair_v, j, a) + _pair_var(pair_n, pair_v, j, b) - pair_v[a, b])
             if pair_n[a, b] >= 2 and math.isfinite(s):
-                scratch[m] = s
-                m += 1
-    if m == 0:
+                scratch[k] = s
+                k += 1
+    if k == 0:
         return np.nan
-    return median(scratch, m)
+    return median(scratch, k)
 
 
 @njit(cache=True)
@@ -386,6 +425,43 @@ def median(values, n):
 
 
 @njit(cache=True)
+def _common_mode(v, tk, correction, mon, limit):
+    """Add a correction of variable v's model (SI); True when the corrections of the last
+    ``CM_BUCKETS`` buckets sum beyond ``max(limit, CM_SIGMAS x their usual RMS)``."""
+    buckets, cm = mon[31], mon[32]
+    if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
+        buckets[v, :] = 0.0
+        cm[v, 0] = tk
+        cm[v, 1] = 0.0
+        cm[v, 4] = 0.0
+        if cm[v, 3] == 0.0:
+            # The prior: the limit is CM_SIGMAS times the usual RMS, worth CM_RMS_BUCKETS of evidence
+            # (a fault's own sums must not raise its threshold within the window).
+            cm[v, 2] = (limit / CM_SIGMAS) ** 2
+            cm[v, 3] = CM_RMS_BUCKETS
+    while tk - cm[v, 0] >= CM_BUCKET_S:
+        n_closed = int(cm[v, 1])
+        buckets[v, n_closed % CM_BUCKETS] = cm[v, 4]
+        cm[v, 4] = 0.0
+        cm[v, 1] = n_closed + 1
+        cm[v, 0] += CM_BUCKET_S
+        if n_closed + 1 >= CM_BUCKETS:
+            total = 0.0
+            for b in range(CM_BUCKETS):
+                total += buckets[v, b]
+            cm[v, 3] += 1.0
+            a = 1.0 / CM_RMS_BUCKETS
+            cm[v, 2] += a * (total * total - cm[v, 2])
+    cm[v, 4] += correction
+    if cm[v, 1] < CM_BUCKETS:
+        return False
+    total = cm[v, 4]
+    for b in range(CM_BUCKETS):
+        total += buckets[v, b]
+    return abs(total) > max(limit, CM_SIGMAS * math.sqrt(cm[v, 2]))
+
+
+@njit(cache=True)
 def monitor_variable(
     v, k, tk, z_k, valid, pred, pvar, var_of_probe, n_per_var, prm, mon, outs, evb, adaptive, decide, scratch
 ):
@@ -401,8 +477,9 @@ def monitor_variable(
         The model's predicted output and its variance ``H P H'`` (plus any error of the model's own
         inputs, e.g. the wind model's ground velocity).
     prm : tuple
-        ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s)``, per probe but
-        the last two.
+        ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s, cm_limit)``,
+        per probe but ``silent_s`` and ``stuck_s``; ``cm_limit`` 0 where the model cannot tell a
+        common-mode error (the cross-check).
     mon, outs, evb : tuple
         :class:`MonitorState` arrays, output rows (see :func:`output_views`), event buffers.
     adaptive : bool
@@ -421,7 +498,7 @@ def monitor_variable(
     consolidated : float
         Mean of the healthy probes read this step (NaN if none).
     """
-    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm
+    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s, cm_limit = prm
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
     isolated, below_since = mon[5], mon[6]
     last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
@@ -430,28 +507,35 @@ def monitor_variable(
     o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median = outs
     ring_cnt, ring_sum, pair_n = mon[2], mon[3], mon[12]
     flag = mon[25]
-    n = var_of_probe.shape[0]
-    n_v = n_per_var[v]
+    cols, n_v = columns(v, var_of_probe, mon)
+    calibrating = not decide
 
     # Noise: pairs first (they need this step's readings), then each probe's estimate.
-    spread = _update_pairs(v, z_k, valid, var_of_probe, window, mon, r_eff)
+    spread = _update_pairs(cols, n_v, z_k, valid, window, mon, r_eff, calibrating)
     if math.isfinite(spread):
         spread_v[v] = spread
-    for j in range(n):
-        if var_of_probe[j] != v:
-            continue
+    for p in range(n_v):
+        j = cols[p]
         est = noise_var[j]
         if n_v >= 2:
-            s = _noise_estimate(v, j, n_v, var_of_probe, mon, scratch)
+            s = _noise_estimate(cols, n_v, j, mon, scratch)
             if math.isfinite(s):
                 est = max(s, 0.0)
         elif valid[j] and not isolated[j] and not mism[v]:
             e = z_k[j] - pred
             c = e2_n[j] + 1
-            e2_n[j] = c
-            a = 1.0 / min(c, NOISE_SAMPLES)
-            e2_single[j] += a * (e * e - pvar - e2_single[j]) if c > 1 else e * e - pvar - e2_single[j]
-            if c >= window[j]:
+            mse_j = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else 0.0
+            if calibrating or c < window[j]:
+                a = 1.0 / min(c, NOISE_SAMPLES)
+            elif mse_j < hysteresis[j] * thr_mult[j] * (pvar + r_eff[j]):
+                interval = last_fresh[j, 1]
+                a = max(1.0 / c, interval / NOISE_TAU_S) if interval == interval else 1.0 / c
+            else:
+                a = 0.0  # off the model: not noise to learn
+            if a > 0.0:
+                e2_n[j] = c
+                e2_single[j] += a * (e * e - pvar - e2_single[j]) if c > 1 else e * e - pvar - e2_single[j]
+            if e2_n[j] >= window[j]:
                 est = max(e2_single[j], 0.0)
         noise_var[j] = est
         r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
@@ -459,9 +543,8 @@ def monitor_variable(
 
     # Windowed MSE and thresholds (eqs. 27-29).
     n_healthy, n_full, n_exceed = 0, 0, 0
-    for j in range(n):
-        if var_of_probe[j] != v:
-            continue
+    for p in range(n_v):
+        j = cols[p]
         thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
         o_thr[j] = thr
         if valid[j]:
@@ -488,40 +571,36 @@ def monitor_variable(
             # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
             # (a vane that no longer follows the flow), seen even in steady flight.
             moving = False
-            for i in range(n):
-                if var_of_probe[i] == v and not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
+            for p in range(n_v):
+                i = cols[p]
+                if not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
                     moving = True
-            for j in range(n):
-                if (
-                    var_of_probe[j] == v
-                    and valid[j]
-                    and not isolated[j]
-                    and tk - run_since[j] >= stuck_s
-                    and moving
-                ):
-                    isolated[j] = True
-                    stuck[j] = True
-                    below_since[j] = np.nan
-                    event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_STUCK)
-            n_healthy, n_full, n_exceed = 0, 0, 0
-            for j in range(n):
-                if var_of_probe[j] == v and not isolated[j]:
-                    n_healthy += 1
-                    if valid[j] and ring_cnt[j] >= window[j]:
-                        n_full += 1
-                        if o_mse[j] > o_thr[j]:
-                            n_exceed += 1
+            if moving:
+                for p in range(n_v):
+                    j = cols[p]
+                    if valid[j] and not isolated[j] and tk - run_since[j] >= stuck_s:
+                        isolated[j] = True
+                        stuck[j] = True
+                        below_since[j] = np.nan
+                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_STUCK)
+                        n_healthy -= 1
+                        if ring_cnt[j] >= window[j]:
+                            n_full -= 1
+                            if o_mse[j] > o_thr[j]:
+                                n_exceed -= 1
         # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
         # has none left to compare with). Every healthy probe off the model while they agree with
         # each other is a model mismatch.
         all_agree = n_healthy >= 2
-        for j in range(n):
+        for p in range(n_v):
+            j = cols[p]
             flag[j] = False
-            if var_of_probe[j] != v or isolated[j]:
+            if isolated[j]:
                 continue
             partners = 0
-            for i in range(n):
-                if i != j and var_of_probe[i] == v and not isolated[i] and valid[i]:
+            for q in range(n_v):
+                i = cols[q]
+                if i != j and not isolated[i] and valid[i]:
                     partners += 1
                     a, b = (i, j) if i < j else (j, i)
                     if pair_n[a, b] >= window[j] and pair_dis[a, b] > DISAGREE:
@@ -533,13 +612,15 @@ def monitor_variable(
         if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
             # Consolidated innovation's sign: the direction in which the model is off.
             s_e = 0.0
-            for j in range(n):
-                if var_of_probe[j] == v and valid[j] and not isolated[j]:
+            for p in range(n_v):
+                j = cols[p]
+                if valid[j] and not isolated[j]:
                     s_e += z_k[j] - pred
             sign = 1.0 if s_e >= 0.0 else -1.0
             if mism_t[v] == mism_t[v] and tk - mism_t[v] < COMMON_MODE_WINDOW_S and sign == mism_sign[v]:
-                for j in range(n):
-                    if var_of_probe[j] == v and not isolated[j]:
+                for p in range(n_v):
+                    j = cols[p]
+                    if not isolated[j]:
                         isolated[j] = True
                         below_since[j] = np.nan
                         event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
@@ -552,13 +633,11 @@ def monitor_variable(
                 mism_sign[v] = sign
                 q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
                 reinit = True
-                for j in range(n):
-                    if var_of_probe[j] == v:
-                        reset_window(mon, j)
+                for p in range(n_v):
+                    reset_window(mon, cols[p])
         else:
-            for j in range(n):
-                if var_of_probe[j] != v:
-                    continue
+            for p in range(n_v):
+                j = cols[p]
                 if valid[j]:
                     if not isolated[j] and n_v >= 2 and not flag[j]:
                         continue  # off the model, but with the others: not this probe's fault
@@ -585,8 +664,9 @@ def monitor_variable(
                     event(evb, tk, EV_ISOLATED, v, j, np.nan, o_thr[j], D_SILENT)
             if mism[v] and n_exceed == 0 and n_full == n_healthy and n_full > 0:
                 all_low = True
-                for j in range(n):
-                    if var_of_probe[j] == v and not isolated[j] and o_mse[j] >= hysteresis[j] * o_thr[j]:
+                for p in range(n_v):
+                    j = cols[p]
+                    if not isolated[j] and o_mse[j] >= hysteresis[j] * o_thr[j]:
                         all_low = False
                 if all_low:
                     mism[v] = False
@@ -594,8 +674,9 @@ def monitor_variable(
 
     # Fusion (eq. 30) over the healthy probes; the median of all readings when none is healthy.
     sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
-    for j in range(n):
-        if var_of_probe[j] != v or not valid[j]:
+    for p in range(n_v):
+        j = cols[p]
+        if not valid[j]:
             continue
         scratch[n_read] = z_k[j]
         n_read += 1
@@ -614,8 +695,9 @@ def monitor_variable(
         n_ok += 1
     innovation, variance, consolidated = np.nan, np.nan, np.nan
     if sw > 0.0:
-        for j in range(n):
-            if var_of_probe[j] == v and valid[j] and not (adaptive and isolated[j]):
+        for p in range(n_v):
+            j = cols[p]
+            if valid[j] and not (adaptive and isolated[j]):
                 o_weight[j] /= sw
         innovation = swe / sw
         variance = sw2r / (sw * sw)
@@ -629,6 +711,28 @@ def monitor_variable(
             if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
                 g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
                 q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
+        limit = cm_limit[cols[0]]
+        if adaptive and decide and limit > 0.0:
+            # What the model accepts from the probes beyond what the IMU explains: a gust comes and
+            # goes, a common error (every pitot iced, a runaway of all) keeps adding up.
+            if reinit:
+                correction = consolidated - pred
+            else:
+                correction = innovation * pvar / (pvar + variance) if pvar + variance > 0.0 else 0.0
+            if _common_mode(v, tk, correction, mon, limit):
+                for p in range(n_v):
+                    j = cols[p]
+                    if not isolated[j]:
+                        isolated[j] = True
+                        below_since[j] = np.nan
+                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
+                mon[32][v, 0] = np.nan  # the window starts again
+                q_gain[v] = 1.0  # coast on the IMU, not on what the probes taught the model
+                mism[v] = False
+                reinit = False
+                innovation, variance = np.nan, np.nan
+                o_fused[v] = median(scratch, n_read)
+                o_median[v] = True
     elif n_read > 0:
         o_fused[v] = median(scratch, n_read)
         o_median[v] = True
@@ -694,7 +798,10 @@ class MonitorState:
     18 sign of the last mismatch, 19 spread, 20 innovation ratio, 21 process-noise gain; 22 the
     effective R per probe; 23 the latest attitude (2,); 24 each pair's windowed disagreement (n, n);
     25 scratch flags (n,); 26/27 each probe's unchanged reading and since when, 28 isolated as
-    stuck (n,).
+    stuck (n,); 29/30 each variable's probe columns (3, n) and their number (3,; -1 until found);
+    31 the common-mode test's buckets of corrections (3, ``CM_BUCKETS``) and 32 its scalars
+    (3, 5: current bucket's start, buckets closed, mean square of the window sum, its count, the
+    current bucket's sum).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -730,6 +837,10 @@ class MonitorState:
             np.full(n, np.nan),
             np.full(n, np.nan),
             np.zeros(n, dtype=np.bool_),
+            np.zeros((3, max(n, 1)), dtype=np.int64),
+            np.full(3, -1, dtype=np.int64),
+            np.zeros((3, CM_BUCKETS)),
+            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0]] * 3),
         )
         self.buffers = event_buffers()
 
