@@ -933,12 +933,10 @@ def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig 
     for v, name in enumerate(MONITORED):
         if not run.layout.counts[v]:
             continue
-        on_v = [f for f in s["faults"] if f["variable"] == name]
-        if on_v:
-            hits = [f["t_start"] + f["delay_s"] for f in on_v if f["detected"]]
-            t_from = min(hits) if hits else min(f["t_start"] for f in on_v)
-        else:
-            t_from = first_onset
+        # The same stretch for every method: from the variable's first fault (its probes' error
+        # before a method isolates them counts against it), else from the flight's first fault.
+        on_v = [f["t_start"] for f in s["faults"] if f["variable"] == name]
+        t_from = min(on_v) if on_v else first_onset
         # What the crew is given: the fused value, or the estimate while every probe is out.
         given = np.where(np.isfinite(out.fused[:, v]), out.fused[:, v], out.state[:, v])
         err = given - run.truth[:, v]

@@ -46,9 +46,11 @@ class VariableConfig:
     readmit_hold_s : float
         ... for this many seconds.
     common_mode_limit : float
-        A change of the variable (m/s or rad) that every probe shows while the IMU does not, summed
-        over 20 s, beyond which all its probes are isolated as a common-mode error (every pitot
-        iced, a runaway of all): a gust front or turbulence comes and goes well within it. 0: never.
+        A change that every probe of the variable shows while the IMU does not, summed over 20 s,
+        beyond which all its probes are isolated as a common-mode error (every pitot iced, a runaway
+        of all); m/s: for alpha and beta the wind across the airflow that would explain it (the
+        angle times the airspeed), so one limit fits every aircraft. A gust front or turbulence
+        comes and goes well within it. 0: never (also for alpha and beta without an airspeed).
     """
 
     sigma: float
@@ -135,12 +137,8 @@ class EngineConfig:
     """
 
     tas: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=0.1))
-    alpha: VariableConfig = field(
-        default_factory=lambda: VariableConfig(sigma=math.radians(0.1), common_mode_limit=math.radians(5.0))
-    )
-    beta: VariableConfig = field(
-        default_factory=lambda: VariableConfig(sigma=math.radians(0.1), common_mode_limit=math.radians(5.0))
-    )
+    alpha: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
+    beta: VariableConfig = field(default_factory=lambda: VariableConfig(sigma=math.radians(0.1)))
     attitude_sigma_rad: float = math.radians(0.1)
     accel_sigma_m_s2: float = 0.01
     gyro_sigma_rad_s: float = math.radians(0.01)

@@ -604,6 +604,12 @@ def run_steps(
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], ws)
             scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], ws)
         x[3] = _wrap(x[3])
+        if adaptive and decide:
+            # What the updates changed beyond the IMU's prediction, for the common-mode test.
+            for v in range(3):
+                if n_per_var[v] > 0:
+                    corr = x[v] - xp[v]
+                    mon_.common_mode(v, tk, corr, var_of_probe, prm, mon, z[k], valid, rows, evb, scratch)
 
         healthy = _is_spd(P, ws.L)
         for i in range(NX):

@@ -9,17 +9,23 @@ needs beyond them):
 - **Noise from the data.** With two or more probes the pairwise differences cancel the true value,
   gusts and manoeuvres: ``var(z_i - z_j) = s_i^2 + s_j^2``, solved per probe (three or more probes:
   the median over the pairs of the others, so one faulty probe does not spoil the rest). A single
-  probe learns from its own innovations. Pairs with an isolated probe are frozen; after the first
-  window the updates are clipped at 4 sigma, so a probe whose noise grows is caught before its
-  estimate follows it. The configured sigma is the prior and the floor.
+  probe learns from its own innovations. While the filter settles the statistics are plain means;
+  after it they learn slowly (``NOISE_TAU_S``), clipped at 4 sigma, and only while the pair agrees:
+  a probe whose noise grows or that drifts away is caught before its estimate follows it, and a
+  faulty probe never inflates its partners' noise. Pairs with an isolated probe are frozen. The
+  configured sigma is the prior and the floor.
 - **Model mismatch, not isolation.** A probe off the model is isolated only if it also disagrees
   with another healthy probe (their windowed difference beyond what their noise explains), or has
   none left to compare with. When every healthy probe of a variable exceeds its threshold while they
   agree with each other, the model is the first suspect (its noise, an IMU bias, a gust): a
   ``model_mismatch`` event, the variable's state re-initialised from the probes and its process
-  noise raised, no probe isolated. A mismatch that comes back within ``COMMON_MODE_WINDOW_S`` with
-  the same sign is an error no motion explains: every probe is isolated with ``detail:
-  common_mode``.
+  noise raised, no probe isolated.
+- **Common mode.** What the model accepts from the probes beyond what the IMU explains (each
+  step's correction by the updates, each re-initialisation's jump) is summed over 20 s, less its
+  usual rate (an IMU bias not yet learnt): a gust or turbulence comes and goes, a common error
+  (every pitot iced, a runaway of all) keeps adding up. Beyond the variable's
+  ``common_mode_limit`` (for the angles as the wind across the airflow, m/s), every probe is
+  isolated with ``detail: common_mode``; in turbulence the limit grows with the corrections' RMS.
 - **Stuck.** A reading that has not changed for ``stuck_after_s`` while another probe of the
   variable moves is isolated with ``detail: stuck`` (a frozen vane, even in steady flight), and comes
   back once it moves.
@@ -117,18 +123,18 @@ Q_GAIN_MAX = 1e6
 #: A reading that has not changed by more than this fraction of itself is the same reading (a frozen
 #: vane repeats its value; a float32 log keeps it exactly, arithmetic within an ulp).
 STUCK_TOLERANCE = 1e-6
-#: A second mismatch of the same sign this soon after the first is a common-mode fault.
-COMMON_MODE_WINDOW_S = 15.0
 #: A mismatch raises the process-noise gain by this factor.
 MISMATCH_Q_BOOST = 10.0
-#: The common-mode test: every healthy probe's accepted correction of the model (the change of the
-#: variable that the IMU did not explain) summed in buckets of CM_BUCKET_S over a window of
-#: CM_BUCKETS; a sum beyond max(limit, CM_SIGMAS x its own RMS over CM_RMS_BUCKETS buckets) is an
-#: error no motion explains (a gust is zero-mean over the window, a runaway is not).
+#: The common-mode test: the model's corrections by the probes (the change of the variable that the
+#: IMU did not explain) summed in buckets of CM_BUCKET_S over a window of CM_BUCKETS, less their
+#: usual rate (learnt over about CM_BASE_BUCKETS buckets that left the window): beyond the limit,
+#: an error no motion explains (a gust comes and goes within the window, a runaway does not).
 CM_BUCKET_S = 1.0
 CM_BUCKETS = 20
-CM_SIGMAS = 4.0
-CM_RMS_BUCKETS = 300
+CM_BASE_BUCKETS = 120
+#: In bumpy air the test waits until the usual rate has learnt from this many buckets.
+CM_BASE_MIN = 20
+CM_TURBULENCE_SIGMAS = 2.5
 
 
 @njit(cache=True)
@@ -239,7 +245,9 @@ def restart_calibration(mon):
     pair_n[:, :] = 0
     e2_n[:] = 0
     cm[:, 0] = np.nan
+    cm[:, 2] = 0.0
     cm[:, 3] = 0.0
+    cm[:, 6] = 0.0
 
 
 @njit(cache=True)
@@ -427,43 +435,69 @@ def median(values, n):
 @njit(cache=True)
 def _common_mode(v, tk, correction, mon, limit):
     """Add a correction of variable v's model (SI); True when the corrections of the last
-    ``CM_BUCKETS`` buckets sum beyond ``max(limit, CM_SIGMAS x their usual RMS)``."""
+    ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
+
+    The usual rate (an IMU bias the filter has not learnt, a model error) is learnt from the
+    buckets that leave the window, so a new common error cannot teach it before it is judged. In
+    turbulence (buckets spread about their mean; a runaway's are steady) the limit grows with that
+    spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets would sum to), and the test
+    waits for the usual rate.
+    """
     buckets, cm = mon[31], mon[32]
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
         cm[v, 0] = tk
         cm[v, 1] = 0.0
         cm[v, 4] = 0.0
-        if cm[v, 3] == 0.0:
-            # The prior: the limit is CM_SIGMAS times the usual RMS, worth CM_RMS_BUCKETS of evidence
-            # (a fault's own sums must not raise its threshold within the window).
-            cm[v, 2] = (limit / CM_SIGMAS) ** 2
-            cm[v, 3] = CM_RMS_BUCKETS
     while tk - cm[v, 0] >= CM_BUCKET_S:
         n_closed = int(cm[v, 1])
-        buckets[v, n_closed % CM_BUCKETS] = cm[v, 4]
+        i = n_closed % CM_BUCKETS
+        if n_closed >= CM_BUCKETS:
+            cm[v, 3] += 1.0
+            cm[v, 2] += (buckets[v, i] - cm[v, 2]) / min(cm[v, 3], CM_BASE_BUCKETS)
+        buckets[v, i] = cm[v, 4]
         cm[v, 4] = 0.0
         cm[v, 1] = n_closed + 1
         cm[v, 0] += CM_BUCKET_S
-        if n_closed + 1 >= CM_BUCKETS:
-            total = 0.0
-            for b in range(CM_BUCKETS):
-                total += buckets[v, b]
-            cm[v, 3] += 1.0
-            a = 1.0 / CM_RMS_BUCKETS
-            cm[v, 2] += a * (total * total - cm[v, 2])
+        # The buckets' spread about their mean over the window: turbulence, not a steady runaway.
+        m = min(n_closed + 1, CM_BUCKETS)
+        mean, sq = 0.0, 0.0
+        for b in range(m):
+            mean += buckets[v, b]
+        mean /= m
+        for b in range(m):
+            sq += (buckets[v, b] - mean) ** 2
+        cm[v, 6] = sq / max(m - 1, 1)
     cm[v, 4] += correction
     if cm[v, 1] < CM_BUCKETS:
         return False
-    total = cm[v, 4]
+    turbulence = CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+    if cm[v, 3] < CM_BASE_MIN and turbulence > 0.5 * limit:
+        return False  # bumpy air: judge once the usual rate is known
+    total = cm[v, 4] - cm[v, 2] * (CM_BUCKETS + (tk - cm[v, 0]) / CM_BUCKET_S)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
-    return abs(total) > max(limit, CM_SIGMAS * math.sqrt(cm[v, 2]))
+    return abs(total) > max(limit, turbulence)
 
 
 @njit(cache=True)
 def monitor_variable(
-    v, k, tk, z_k, valid, pred, pvar, var_of_probe, n_per_var, prm, mon, outs, evb, adaptive, decide, scratch
+    v,
+    k,
+    tk,
+    z_k,
+    valid,
+    pred,
+    pvar,
+    var_of_probe,
+    n_per_var,
+    prm,
+    mon,
+    outs,
+    evb,
+    adaptive,
+    decide,
+    scratch,
 ):
     """Monitor variable ``v``'s probes at step ``k`` and form its consolidated measurement.
 
@@ -498,7 +532,7 @@ def monitor_variable(
     consolidated : float
         Mean of the healthy probes read this step (NaN if none).
     """
-    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s, cm_limit = prm
+    r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
     isolated, below_since = mon[5], mon[6]
     last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
@@ -616,25 +650,17 @@ def monitor_variable(
                 j = cols[p]
                 if valid[j] and not isolated[j]:
                     s_e += z_k[j] - pred
-            sign = 1.0 if s_e >= 0.0 else -1.0
-            if mism_t[v] == mism_t[v] and tk - mism_t[v] < COMMON_MODE_WINDOW_S and sign == mism_sign[v]:
-                for p in range(n_v):
-                    j = cols[p]
-                    if not isolated[j]:
-                        isolated[j] = True
-                        below_since[j] = np.nan
-                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
-                mism_t[v] = np.nan
-            else:
-                if not mism[v]:
-                    event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
-                mism[v] = True
-                mism_t[v] = tk
-                mism_sign[v] = sign
-                q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
-                reinit = True
-                for p in range(n_v):
-                    reset_window(mon, cols[p])
+            # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
+            # the common-mode test below judges what persists.
+            if not mism[v]:
+                event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
+            mism[v] = True
+            mism_t[v] = tk
+            mism_sign[v] = 1.0 if s_e >= 0.0 else -1.0
+            q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
+            reinit = True
+            for p in range(n_v):
+                reset_window(mon, cols[p])
         else:
             for p in range(n_v):
                 j = cols[p]
@@ -703,6 +729,8 @@ def monitor_variable(
         variance = sw2r / (sw * sw)
         consolidated = s_ok / n_ok
         o_fused[v] = pred + innovation
+        if v == 0:
+            mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
         if adaptive and not reinit:
             # Innovation covariance matching, only while the probes agree (a fault is differential).
             expected = pvar + variance
@@ -711,32 +739,56 @@ def monitor_variable(
             if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
                 g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
                 q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
-        limit = cm_limit[cols[0]]
-        if adaptive and decide and limit > 0.0:
-            # What the model accepts from the probes beyond what the IMU explains: a gust comes and
-            # goes, a common error (every pitot iced, a runaway of all) keeps adding up.
-            if reinit:
-                correction = consolidated - pred
-            else:
-                correction = innovation * pvar / (pvar + variance) if pvar + variance > 0.0 else 0.0
-            if _common_mode(v, tk, correction, mon, limit):
-                for p in range(n_v):
-                    j = cols[p]
-                    if not isolated[j]:
-                        isolated[j] = True
-                        below_since[j] = np.nan
-                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
-                mon[32][v, 0] = np.nan  # the window starts again
-                q_gain[v] = 1.0  # coast on the IMU, not on what the probes taught the model
-                mism[v] = False
-                reinit = False
-                innovation, variance = np.nan, np.nan
-                o_fused[v] = median(scratch, n_read)
-                o_median[v] = True
     elif n_read > 0:
         o_fused[v] = median(scratch, n_read)
         o_median[v] = True
     return innovation, variance, reinit, consolidated
+
+
+@njit(cache=True)
+def common_mode(v, tk, correction, var_of_probe, prm, mon, z_k, valid, outs, evb, scratch):
+    """The common-mode test of variable v after the model's update at ``tk``.
+
+    ``correction`` is what the step's measurement updates (or a re-initialisation) changed in the
+    model's value of the variable beyond its prediction from the IMU: a gust comes and goes, a
+    common error (every pitot iced, a runaway of all) keeps adding up. Beyond the variable's limit
+    (``prm[8]``; for the angles as the wind across the airflow, m/s) every healthy probe is
+    isolated (``detail: common_mode``), the output row becomes their median and the process-noise
+    gain returns to 1 (the model coasts on the IMU). Returns True when it isolated.
+    """
+    cols, n_v = columns(v, var_of_probe, mon)
+    limit = prm[8][cols[0]] if n_v > 0 else 0.0
+    isolated, below_since, q_gain = mon[5], mon[6], mon[21]
+    healthy = 0
+    for p in range(n_v):
+        if not isolated[cols[p]]:
+            healthy += 1
+    if limit <= 0.0 or healthy == 0:
+        return False
+    if v > 0:
+        # Angles as the wind across the airflow that would explain them (m/s): one limit, whatever
+        # the aircraft flies at.
+        correction *= mon[32][0, 5]
+    if not math.isfinite(correction) or not _common_mode(v, tk, correction, mon, limit):
+        return False
+    o_fused, o_mse, o_thr, o_median = outs[0], outs[2], outs[3], outs[6]
+    n_read = 0
+    for p in range(n_v):
+        j = cols[p]
+        if valid[j]:
+            scratch[n_read] = z_k[j]
+            n_read += 1
+        if not isolated[j]:
+            isolated[j] = True
+            below_since[j] = np.nan
+            event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
+    mon[32][v, 0] = np.nan  # the window starts again
+    mon[16][v] = False  # no longer a model mismatch: a fault
+    q_gain[v] = 1.0
+    if n_read > 0:
+        o_fused[v] = median(scratch, n_read)
+        o_median[v] = True
+    return True
 
 
 @njit(cache=True)
@@ -800,8 +852,9 @@ class MonitorState:
     25 scratch flags (n,); 26/27 each probe's unchanged reading and since when, 28 isolated as
     stuck (n,); 29/30 each variable's probe columns (3, n) and their number (3,; -1 until found);
     31 the common-mode test's buckets of corrections (3, ``CM_BUCKETS``) and 32 its scalars
-    (3, 5: current bucket's start, buckets closed, mean square of the window sum, its count, the
-    current bucket's sum).
+    (3, 7: current bucket's start, buckets closed, the corrections' usual rate per bucket, buckets
+    it has learnt from, the current bucket's sum, in row 0 the latest consolidated airspeed, the
+    variance of the window's buckets).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -840,7 +893,7 @@ class MonitorState:
             np.zeros((3, max(n, 1)), dtype=np.int64),
             np.full(3, -1, dtype=np.int64),
             np.zeros((3, CM_BUCKETS)),
-            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0]] * 3),
+            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0]] * 3),
         )
         self.buffers = event_buffers()
 

@@ -262,6 +262,7 @@ class ReferenceEngine:
                 self.q_air_base * q_gain,
                 self.q_bias,
             )
+            x_prior = x.copy()
             rows = tuple(a[k] for a in output_views(out, 0))
             results = []
             decide = monitor.settled(tk, self.phase, self.settle_s)
@@ -307,6 +308,11 @@ class ReferenceEngine:
             if H_rows:
                 x, P = update(x, P, np.eye(11)[H_rows], np.array(innovations), np.diag(variances))
             x[3] = wrap_angle(x[3])
+            if not self.plain and decide:
+                for v in range(3):
+                    if self.n_per_var[v]:
+                        z_k, corr, prm, scratch = batch.probes[k], x[v] - x_prior[v], self.prm, self.scratch
+                        monitor.common_mode(v, tk, corr, self.var, prm, m, z_k, valid, rows, evb, scratch)
             if not (np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(P) > 0)):
                 counts[monitor.C_RESETS] += 1
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)

@@ -41,6 +41,7 @@ from .monitor import (
     D_LANDED,
     EV_DATA_GAP,
     MonitorState,
+    common_mode,
     event,
     monitor_variable,
     note_rejected,
@@ -209,6 +210,7 @@ def run_wind_steps(
         h = airspeed_jacobian(x, v, H)
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
         rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
+        decide = settled(tk, phase, settle_s)
         innov, var_f, reinit, cons = monitor_variable(
             0,
             k,
@@ -224,7 +226,7 @@ def run_wind_steps(
             rows,
             evb,
             adaptive,
-            settled(tk, phase, settle_s),
+            decide,
             scratch,
         )
         if adaptive:
@@ -233,6 +235,9 @@ def run_wind_steps(
             _start_wind(x, P, v, cons, p0_wind)
         elif math.isfinite(innov):
             _update(x, P, H, innov, var_f + r_vel, K)
+        if adaptive and decide:
+            # The airspeed the update moved beyond the prediction (a wind change the data forced).
+            common_mode(0, tk, airspeed(x, v) - h, var_of_probe, prm, mon, z[k], valid, rows, evb, scratch)
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
