@@ -132,7 +132,7 @@ MISMATCH_Q_BOOST = 10.0
 CM_BUCKET_S = 1.0
 CM_BUCKETS = 20
 CM_BASE_BUCKETS = 120
-#: In bumpy air the test waits until the usual rate has learnt from this many buckets.
+#: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits.
 CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 2.5
 
@@ -474,7 +474,8 @@ def _common_mode(v, tk, correction, mon, limit):
     turbulence = CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
     if cm[v, 3] < CM_BASE_MIN and turbulence > 0.5 * limit:
         return False  # bumpy air: judge once the usual rate is known
-    total = cm[v, 4] - cm[v, 2] * (CM_BUCKETS + (tk - cm[v, 0]) / CM_BUCKET_S)
+    rate = cm[v, 2] if cm[v, 3] >= CM_BASE_MIN else 0.0  # a few buckets are not a usual rate
+    total = cm[v, 4] - rate * (CM_BUCKETS + (tk - cm[v, 0]) / CM_BUCKET_S)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
     return abs(total) > max(limit, turbulence)
