@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.autopilot_baselines import ArduPilotAirspeedHealth, Px4AirspeedValidator
 from .core.baselines import MedianVoter, VoterConfig
 from .core.config import MONITORED, EngineConfig
 from .core.engine import FdiEngine, PlainEkf
@@ -33,8 +34,11 @@ from .core.types import ProbeLayout, StepBatch
 #: The voter with thresholds tuned to the campaign: per flight kind and variable, the lowest that
 #: raises no alarm on the campaign's fault-free flights (see :func:`tuned_voter_thresholds`).
 TUNED_VOTER = "median-voter-tuned"
+#: What drone autopilots run today (PX4's airspeed validation, ArduPilot's airspeed health): they
+#: judge airspeed probes only, so their rows hold the runs with an airspeed fault or none.
+AUTOPILOT_METHODS = (Px4AirspeedValidator.name, ArduPilotAirspeedHealth.name)
 #: The methods compared (each runs on the flight's model, see :func:`_engine`).
-METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name, TUNED_VOTER)
+METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name, TUNED_VOTER, *AUTOPILOT_METHODS)
 
 #: Maximum detection time per fault type (s), the t_max of the paper's DTP = t_detect / t_max. Fast
 #: faults within 2 s (a voter's 1 s confirmation and a window); a bias or spikes within 5 s; a stuck
@@ -490,6 +494,9 @@ class _Run:
     layout: ProbeLayout
     manifest: dict
     truth: np.ndarray  # shape (n, 3): tas, alpha, beta at batch.t (NaN where unknown)
+    #: The GPS ground velocity at batch.t for the autopilot baselines where the batch has none (a
+    #: flight with vanes: the EKFs do not use it, an autopilot always has it).
+    gps: np.ndarray | None = None
 
 
 def _draw_faults(scenario: Scenario, rng: np.random.Generator, onset: float, monitored: tuple[str, ...]):
@@ -819,9 +826,23 @@ def simulated_run(campaign: Campaign, aircraft: str, scenario_name: str, seed: i
         assembly = tlog_batch(streams, campaign.config)
         batch, layout = assembly.batch, assembly.layout
         at = np.clip(np.searchsorted(truth[:, 0], batch.t - 1e-4), 0, len(truth) - 1)
-        return _Run(batch, layout, {**manifest, "path": "tlog"}, truth[at, 1:4])
+        gps = None if batch.velocity is not None else autopilot_gps(streams, batch.t, seed)
+        return _Run(batch, layout, {**manifest, "path": "tlog"}, truth[at, 1:4], gps)
     batch, layout = streams_batch(streams, gravity, pitot_only)
-    return _Run(batch, layout, manifest, truth[:, 1:4])
+    gps = None if batch.velocity is not None else autopilot_gps(streams, batch.t, seed)
+    return _Run(batch, layout, manifest, truth[:, 1:4], gps)
+
+
+def autopilot_gps(streams, t: np.ndarray, seed: int) -> np.ndarray:
+    """The GPS ground velocity an autopilot would have on a flight whose batch carries none (the
+    flights with vanes, whose streams' ground velocity is noise-free): with the pitot-only flights'
+    GPS noise (:data:`GPS_VELOCITY_SIGMA_M_S`, drawn per seed), held 1 s at each step."""
+    from .core.assemble import held_velocity
+
+    velocity = streams.ground_velocity
+    rng = np.random.default_rng([seed, zlib.crc32(b"autopilot-gps")])
+    velocity = velocity + rng.normal(0.0, GPS_VELOCITY_SIGMA_M_S, velocity.shape)
+    return held_velocity(streams.t_slow, velocity, t, 1.0)
 
 
 @lru_cache(maxsize=8)
@@ -921,8 +942,21 @@ def _confirmed_distance(t: np.ndarray, distance: np.ndarray, confirmation_s: flo
     return float(np.where(inside, windows, np.inf).min(axis=1).max())
 
 
-def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None) -> dict:
-    out = _engine(method, run, config, voter).run(run.batch)
+def _score_run(
+    method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None
+) -> dict | None:
+    """One method on one run, scored; None for an autopilot baseline on a run whose faults are all
+    on vanes (it does not judge them)."""
+    batch = run.batch
+    if method in AUTOPILOT_METHODS:
+        faults = run.manifest["faults"]
+        on_airspeed = [f for f in faults if f["variable"] == "tas"]
+        if faults and not on_airspeed:
+            return None
+        run = replace(run, manifest={**run.manifest, "faults": on_airspeed})
+        if batch.velocity is None and run.gps is not None:
+            batch = replace(batch, velocity=run.gps)
+    out = _engine(method, run, config, voter).run(batch)
     t = run.batch.t
     s = score(run.manifest, [e.as_dict() for e in out.events], float(t[-1]), _probe_counts(run.layout))
     onsets = [f["t_start"] for f in run.manifest["faults"]]
@@ -931,7 +965,7 @@ def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig 
     var_of_column = run.layout.variable_index
     fresh_any = [run.batch.probes_fresh[:, var_of_column == v].any(axis=1) for v in range(3)]
     for v, name in enumerate(MONITORED):
-        if not run.layout.counts[v]:
+        if not run.layout.counts[v] or (method in AUTOPILOT_METHODS and name != "tas"):
             continue
         on_v = [f for f in s["faults"] if f["variable"] == name]
         if on_v:
@@ -967,6 +1001,10 @@ def _engine(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | N
         return MedianVoter(run.layout)
     if method == TUNED_VOTER:
         return MedianVoter(run.layout, voter)
+    if method == Px4AirspeedValidator.name:
+        return Px4AirspeedValidator(run.layout)
+    if method == ArduPilotAirspeedHealth.name:
+        return ArduPilotAirspeedHealth(run.layout)
     return engine_for(run.layout, run.batch.velocity is not None, config, plain=method == PlainEkf.name)
 
 
@@ -1011,6 +1049,8 @@ def _run_task(
             need = np.fmax(need, voter_threshold_needed(run.batch, run.layout, voter.confirmation_s))
         for method in campaign.methods:
             r = _score_run(method, run, campaign.config, voter)
+            if r is None:
+                continue
             if method == TUNED_VOTER and voters is not None:
                 r["voter"] = {name: getattr(voter, name) for name in MONITORED}
             results.append((method, label, task.scenario, r))
