@@ -596,7 +596,13 @@ def _default_cache_dir() -> str:
     multiple=True,
     help="Only this simulated aircraft, repeatable (B747, c172p; NAME:pitot: airspeed probes and GPS only).",
 )
-@click.option("--method", "methods", multiple=True, help="Only this method (repeatable).")
+@click.option(
+    "--method",
+    "methods",
+    multiple=True,
+    help="Only this method (repeatable): adaptive-ekf, plain-ekf, median-voter, median-voter-tuned, "
+    "px4-airspeed-validator, ardupilot-airspeed-health.",
+)
 @click.option(
     "--real-log",
     "real_logs",
@@ -651,7 +657,10 @@ def evaluate(
     after isolation, and the share of flight time in model mismatch. Methods: the adaptive EKF, the
     plain 3-channel EKF, the median voter with a 1 s confirmation (5 m/s, 2 deg) and the same voter
     tuned (per flight kind and variable, the lowest threshold with no alarm on the campaign's
-    fault-free flights). Prints a summary and the full table (markdown), or JSON.
+    fault-free flights), and what drone autopilots run today: PX4's airspeed validation
+    (px4-airspeed-validator) and ArduPilot's airspeed health checks (ardupilot-airspeed-health),
+    which judge airspeed probes only (their rows: the runs with an airspeed fault or none). Prints
+    a summary and the full table (markdown), or JSON.
 
     Examples: adsmon evaluate --quick; adsmon evaluate --world --quick
     """

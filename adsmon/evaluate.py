@@ -942,9 +942,7 @@ def _confirmed_distance(t: np.ndarray, distance: np.ndarray, confirmation_s: flo
     return float(np.where(inside, windows, np.inf).min(axis=1).max())
 
 
-def _score_run(
-    method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None
-) -> dict | None:
+def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None) -> dict | None:
     """One method on one run, scored; None for an autopilot baseline on a run whose faults are all
     on vanes (it does not judge them)."""
     batch = run.batch

@@ -609,7 +609,7 @@ class ArduPilotAirspeedHealth(_Base):
                     else:
                         self._wind.fuse(v, z)
                     self._t_ekf = t
-            if t - self._t_check >= c.check_period_s:
+            if t - self._t_check >= c.check_period_s - 1e-6:
                 self._t_check = t
                 self._health_check(out, t, v)
                 self._primary = self._select()
