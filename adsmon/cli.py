@@ -601,7 +601,8 @@ def _default_cache_dir() -> str:
     "methods",
     multiple=True,
     help="Only this method (repeatable): adaptive-ekf, plain-ekf, median-voter, median-voter-tuned, "
-    "px4-airspeed-validator, ardupilot-airspeed-health.",
+    "px4-airspeed-validator, ardupilot-airspeed-health; adaptive-ekf-airspeed: the adaptive EKF "
+    "scored on airspeed alone, as those two are [default: all but adaptive-ekf-airspeed].",
 )
 @click.option(
     "--real-log",
@@ -666,7 +667,7 @@ def evaluate(
     """
     from .config import load_config
     from .evaluate import (
-        METHODS,
+        KNOWN_METHODS,
         SCENARIOS,
         Campaign,
         markdown_table,
@@ -678,7 +679,7 @@ def evaluate(
     from .outputs import OutputError, Outputs
 
     _require_jsbsim("adsmon evaluate")
-    for option, given, known in (("--scenario", scenarios, SCENARIOS), ("--method", methods, METHODS)):
+    for option, given, known in (("--scenario", scenarios, SCENARIOS), ("--method", methods, KNOWN_METHODS)):
         unknown = [g for g in given if g not in known]
         if unknown:
             fail(f"{option} {unknown[0]}: unknown (known: {', '.join(known)})")

@@ -37,8 +37,15 @@ TUNED_VOTER = "median-voter-tuned"
 #: What drone autopilots run today (PX4's airspeed validation, ArduPilot's airspeed health): they
 #: judge airspeed probes only, so their rows hold the runs with an airspeed fault or none.
 AUTOPILOT_METHODS = (Px4AirspeedValidator.name, ArduPilotAirspeedHealth.name)
-#: The methods compared (each runs on the flight's model, see :func:`_engine`).
+#: The adaptive EKF scored as the autopilot baselines are: on airspeed only (its runs, faults and
+#: isolations on airspeed), to compare like with like. Not in the default campaign (``--method``).
+AIRSPEED_EKF = f"{FdiEngine.name}-airspeed"
+#: Methods scored on airspeed alone.
+AIRSPEED_ONLY = (*AUTOPILOT_METHODS, AIRSPEED_EKF)
+#: The methods compared by default (each runs on the flight's model, see :func:`_engine`).
 METHODS = (FdiEngine.name, PlainEkf.name, MedianVoter.name, TUNED_VOTER, *AUTOPILOT_METHODS)
+#: Every method a campaign can run.
+KNOWN_METHODS = (*METHODS, AIRSPEED_EKF)
 
 #: Maximum detection time per fault type (s), the t_max of the paper's DTP = t_detect / t_max. Fast
 #: faults within 2 s (a voter's 1 s confirmation and a window); a bias or spikes within 5 s; a stuck
@@ -338,9 +345,9 @@ class Campaign:
         unknown = [s for s in self.scenarios if s not in SCENARIOS]
         if unknown:
             raise ValueError(f"unknown scenario '{unknown[0]}' (known: {', '.join(SCENARIOS)})")
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if m not in KNOWN_METHODS]
         if unknown:
-            raise ValueError(f"unknown method '{unknown[0]}' (known: {', '.join(METHODS)})")
+            raise ValueError(f"unknown method '{unknown[0]}' (known: {', '.join(KNOWN_METHODS)})")
         if self.tlog_every < 0:
             raise ValueError(f"tlog_every must be >= 0, got {self.tlog_every}")
 
@@ -943,27 +950,29 @@ def _confirmed_distance(t: np.ndarray, distance: np.ndarray, confirmation_s: flo
 
 
 def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None) -> dict | None:
-    """One method on one run, scored; None for an autopilot baseline on a run whose faults are all
-    on vanes (it does not judge them)."""
+    """One method on one run, scored; None for a method scored on airspeed alone
+    (:data:`AIRSPEED_ONLY`) on a run whose faults are all on vanes."""
     batch = run.batch
-    if method in AUTOPILOT_METHODS:
+    airspeed_only = method in AIRSPEED_ONLY
+    if airspeed_only:
         faults = run.manifest["faults"]
         on_airspeed = [f for f in faults if f["variable"] == "tas"]
         if faults and not on_airspeed:
             return None
         run = replace(run, manifest={**run.manifest, "faults": on_airspeed})
-        if batch.velocity is None and run.gps is not None:
-            batch = replace(batch, velocity=run.gps)
-    out = _engine(method, run, config, voter).run(batch)
+    if method in AUTOPILOT_METHODS and batch.velocity is None and run.gps is not None:
+        batch = replace(batch, velocity=run.gps)
+    out = _engine(FdiEngine.name if method == AIRSPEED_EKF else method, run, config, voter).run(batch)
     t = run.batch.t
-    s = score(run.manifest, [e.as_dict() for e in out.events], float(t[-1]), _probe_counts(run.layout))
+    events = [e.as_dict() for e in out.events if not airspeed_only or e.variable == "tas"]
+    s = score(run.manifest, events, float(t[-1]), _probe_counts(run.layout))
     onsets = [f["t_start"] for f in run.manifest["faults"]]
     first_onset = min(onsets) if onsets else -math.inf
     sq, n = {}, {}
     var_of_column = run.layout.variable_index
     fresh_any = [run.batch.probes_fresh[:, var_of_column == v].any(axis=1) for v in range(3)]
     for v, name in enumerate(MONITORED):
-        if not run.layout.counts[v] or (method in AUTOPILOT_METHODS and name != "tas"):
+        if not run.layout.counts[v] or (airspeed_only and name != "tas"):
             continue
         on_v = [f for f in s["faults"] if f["variable"] == name]
         if on_v:

@@ -20,7 +20,14 @@ from adsmon.core.autopilot_baselines import (
     Px4Config,
 )
 from adsmon.core.types import ProbeLayout, StepBatch
-from adsmon.evaluate import AUTOPILOT_METHODS, Campaign, _score_run, simulated_run
+from adsmon.evaluate import (
+    AIRSPEED_EKF,
+    AIRSPEED_ONLY,
+    AUTOPILOT_METHODS,
+    Campaign,
+    _score_run,
+    simulated_run,
+)
 from fault_injector.faults import Bias, Stuck, span
 
 ONSET_S = 15.0  # after the first step
@@ -141,13 +148,15 @@ def test_evaluate_accepts_the_baselines_and_gives_them_airspeed_rows_only(cache)
     args = ["evaluate", "--quick", "--json", "--cache-dir", cache]
     for scenario in ("table1-2", "table1-3", "clean-pitch"):
         args += ["--scenario", scenario]
-    for method in AUTOPILOT_METHODS:
+    for method in AIRSPEED_ONLY:
         args += ["--method", method]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     rows = {(r["method"], r["scenario"]): r for r in json.loads(result.output)}
-    assert set(rows) == {(m, s) for m in AUTOPILOT_METHODS for s in ("table1-3", "clean-pitch")}
-    for method in AUTOPILOT_METHODS:
+    # table1-2 is a sideslip runaway: not theirs, no row.
+    assert set(rows) == {(m, s) for m in AIRSPEED_ONLY for s in ("table1-3", "clean-pitch")}
+    assert rows[(AIRSPEED_EKF, "table1-3")]["detected"] == 4
+    for method in AIRSPEED_ONLY:
         assert rows[(method, "table1-3")]["faults"] == 4  # two pitots, two seeds
         assert rows[(method, "table1-3")]["rms_alpha_deg"] is None
         assert rows[(method, "clean-pitch")]["false_alarms"] == 0
