@@ -13,8 +13,8 @@ Both judge airspeed probes only: PX4 and ArduPilot have no angle-of-attack or si
 checks. On ``alpha`` and ``beta`` they pass the probes' median through and never raise an event.
 Both compare each pitot with the GPS ground velocity minus a wind estimate; where a step has no
 ground velocity (NaN, or a batch without one) they run only the checks that need none (PX4: data
-missing and data stuck; ArduPilot: none, a sensor is disabled on no GPS-free check, and a
-disabled one is re-enabled, as ArduPilot does when the GPS is lost). Neither autopilot has the
+missing and data stuck; ArduPilot: only the no-data health, and a sensor it disabled is re-enabled
+as the fall-back, as ArduPilot does when the GPS fix is lost). Neither autopilot has the
 heading here: a batch carries roll and pitch only, so the wind estimators start from the ground
 track (zero sideslip, no crab), and PX4's sideslip fusion (``ASPD_BETA_NOISE``, ``ASPD_BETA_GATE``)
 is left out.
