@@ -7,11 +7,16 @@ they must be there and such a test fails instead.
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import inspect
 import os
 from pathlib import Path
 
 import pytest
+
+import adsmon.service
+import adsmon.sources
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_LOGS = Path(os.environ.get("ADSMON_SHARED_LOGS") or ROOT.parent / "shared" / "flightlogs")
@@ -60,3 +65,35 @@ def shared_logs() -> Path:
             pytest.fail(f"missing {SHARED_LOGS}: CI must have the shared flight logs beside the checkout")
         pytest.skip(MISSING_SHARED_LOGS)
     return SHARED_LOGS
+
+
+# -- one parse per log and session ------------------------------------------------------------------
+# Parsing a log with pymavlink takes seconds, and many tests analyse the same few logs (the samples,
+# the ALFA flights). The first read of a file's bytes is the product's own; later reads of the same
+# bytes at the same path get a deep copy of that Recording. A read with a progress callback, and a
+# read that raises, are never cached; the reader's own tests import ``read_log`` directly and always
+# parse.
+_READ_LOG = adsmon.sources.read_log
+_RECORDINGS: dict = {}
+
+
+def read_log_cached(path, progress=None):
+    """``adsmon.sources.read_log``, parsed once per (path, content) in a session."""
+    if progress is not None:
+        return _READ_LOG(path, progress)
+    try:
+        key = (os.fspath(path), hashlib.sha1(Path(path).read_bytes()).hexdigest())
+    except OSError:
+        return _READ_LOG(path)  # let the reader say what is wrong
+    if key not in _RECORDINGS:
+        _RECORDINGS[key] = _READ_LOG(path)
+    return copy.deepcopy(_RECORDINGS[key])
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_parse_per_log():
+    mp = pytest.MonkeyPatch()
+    mp.setattr(adsmon.sources, "read_log", read_log_cached)
+    mp.setattr(adsmon.service, "read_log", read_log_cached)
+    yield
+    mp.undo()

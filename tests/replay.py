@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import os
 import socket
 import time
 
@@ -9,13 +11,21 @@ from pymavlink import mavutil
 
 
 def tlog_packets(path) -> list[tuple[float, bytes]]:
-    """(receive stamp s, raw packet bytes) of every valid message of a .tlog."""
-    log = mavutil.mavlink_connection(str(path))
+    """(receive stamp s, raw packet bytes) of every valid message of a .tlog (a new list each call;
+    the file is parsed once per process and content)."""
+    st = os.stat(path)
+    return list(_tlog_packets(os.fspath(path), st.st_size, st.st_mtime_ns))
+
+
+@functools.cache
+def _tlog_packets(path: str, size: int, mtime_ns: int) -> tuple[tuple[float, bytes], ...]:
+    log = mavutil.mavlink_connection(path)
     out = []
     while (m := log.recv_match()) is not None:
         if m.get_type() != "BAD_DATA":
             out.append((m._timestamp, bytes(m.get_msgbuf())))
-    return out
+    log.close()
+    return tuple(out)
 
 
 def send_udp(packets, port: int, speed: float = 10.0, start: int = 0, stop: int | None = None) -> int:

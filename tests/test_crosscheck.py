@@ -10,11 +10,11 @@ from adsmon.core.assemble import assemble
 from adsmon.core.crosscheck import MODEL_NAME, CrossCheck
 from adsmon.core.models import engine_for, model_name
 from adsmon.core.types import ProbeLayout
-from adsmon.sources import read_log
 from fault_injector.faults import FAULT_TYPES
 from fault_injector.inject import BatchInjector
 
 from .conftest import SHARED_LOGS
+from .conftest import read_log_cached as read_log
 
 ALFA = SHARED_LOGS / "alfa_2018-07-30-17-36-35.tlog"
 

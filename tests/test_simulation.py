@@ -14,10 +14,11 @@ from pymavlink import mavutil
 
 from adsmon.core.assemble import assemble
 from adsmon.core.kinematics import state_derivative
-from adsmon.sources import read_log
 from fault_injector.cli import main as cli
 from fault_injector.scenarios import builtin
 from fault_injector.simulate import FlightSpec, SimulationError, simulate
+
+from .conftest import read_log_cached as read_log
 
 
 def integrate(flight):

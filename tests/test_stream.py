@@ -11,11 +11,11 @@ from pymavlink import mavutil
 
 from adsmon.core.assemble import assemble
 from adsmon.core.stream import StreamingAssembler
-from adsmon.sources import read_log
 from adsmon.sources.adapter import MavlinkAdapter
 from adsmon.sources.mavlink import READ_TYPES
 
 from .conftest import ROOT, SHARED_LOGS
+from .conftest import read_log_cached as read_log
 
 LOGS = [
     ROOT / "logs" / "b747_table1-2.tlog",
