@@ -28,16 +28,54 @@ def _tlog_packets(path: str, size: int, mtime_ns: int) -> tuple[tuple[float, byt
     return tuple(out)
 
 
+# Flow control: the receiver's socket is never let fill up, however busy the machine is (a
+# datagram sent into a full buffer is lost). Linux shows each socket's queued bytes in
+# /proc/net/udp; where it cannot be read, the pacing alone is all there is.
+QUEUE_LIMIT_BYTES = 128 * 1024  # well under the smallest receive buffer (Linux's default 208 KiB)
+CHECK_EVERY = 16  # datagrams between looks at the queue
+DRAIN_WAIT_S = 120.0  # a receiver that reads nothing for this long has failed: send on, let it show
+
+
+def rx_queue(port: int) -> int | None:
+    """Bytes waiting in the IPv4 UDP socket bound to 127.0.0.1:port (or any address), if known."""
+    try:
+        with open("/proc/net/udp") as f:
+            lines = f.read().splitlines()[1:]
+    except OSError:
+        return None
+    wanted = f":{port:04X}"
+    for line in lines:
+        fields = line.split()
+        if len(fields) > 4 and fields[1].endswith(wanted):
+            return int(fields[4].split(":")[1], 16)
+    return None
+
+
+def wait_for_room(port: int) -> None:
+    """Until the receiver on ``port`` has drained its socket below QUEUE_LIMIT_BYTES."""
+    end = time.monotonic() + DRAIN_WAIT_S
+    while (queued := rx_queue(port)) is not None and queued > QUEUE_LIMIT_BYTES:
+        if time.monotonic() > end:
+            return
+        time.sleep(0.002)
+
+
 def send_udp(packets, port: int, speed: float = 10.0, start: int = 0, stop: int | None = None) -> int:
-    """Send packets[start:stop] to 127.0.0.1:port, paced at ``speed`` times their recorded rate."""
+    """Send packets[start:stop] to 127.0.0.1:port, paced at ``speed`` times their recorded rate at
+    most, and never faster than the receiver reads (see ``wait_for_room``)."""
     chosen = packets[start:stop]
     if not chosen:
         return 0
     t0_log = chosen[0][0]
     t0 = time.monotonic()
+    lag = 0.0  # time spent waiting for the receiver: the schedule moves on by as much
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for stamp, data in chosen:
-            due = t0 + (stamp - t0_log) / speed
+        for i, (stamp, data) in enumerate(chosen):
+            if i % CHECK_EVERY == 0:
+                before = time.monotonic()
+                wait_for_room(port)
+                lag += time.monotonic() - before
+            due = t0 + lag + (stamp - t0_log) / speed
             delay = due - time.monotonic()
             if delay > 0:
                 time.sleep(delay)

@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from adsmon.service import analyze_log
 
 from .conftest import ROOT
-from .replay import free_udp_port, send_udp, tlog_packets
+from .replay import free_udp_port, send_udp, tlog_packets, wait_for_room
 
 LOGS = ROOT / "logs"
 ADSMON = [sys.executable, "-m", "adsmon"]
@@ -85,7 +85,7 @@ class Adsmon:
                 self.proc.communicate()
 
 
-def run_and_send(packets, tmp_path, *extra, speed=5.0, sender=None, name="live"):
+def run_and_send(packets, tmp_path, *extra, speed=40.0, sender=None, name="live"):
     """Start adsmon on a UDP port, send, wait for the quiet after the data, stop; the report."""
     port = free_udp_port()
     report = tmp_path / f"{name}.json"
@@ -151,13 +151,15 @@ def test_out_of_order_udp_is_put_back_in_order_live_as_offline(tmp_path):
 
 
 def bursts(packets, port, speed=5.0, burst_s=0.5):
-    """Each ``burst_s`` of the log sent at once, then a pause (a link that buffers and bursts)."""
+    """Each ``burst_s`` of the log sent at once, then a pause (a link that buffers and bursts).
+    A burst is sent only once the receiver has room for it (a full socket would lose datagrams)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         start = 0
         while start < len(packets):
             end = start
             while end < len(packets) and packets[end][0] - packets[start][0] < burst_s:
                 end += 1
+            wait_for_room(port)
             for _, data in packets[start:end]:
                 s.sendto(data, ("127.0.0.1", port))
             time.sleep(burst_s / speed)
@@ -310,7 +312,7 @@ def test_link_gaps_do_not_count_the_quiet_before_the_first_data(tmp_path):
     run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "0.5")
     try:
         assert run.wait_line("nothing received yet"), run.lines  # the quiet before the data
-        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:6000], port, speed=5.0)
+        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:6000], port, speed=20.0)
         assert run.wait_line("data_gap"), run.lines
         run.stop()
     finally:
@@ -401,7 +403,7 @@ def test_spawn_without_a_display_or_the_venv_on_path_does_not_stop_the_run(tmp_p
     )
     try:
         assert run.wait_line("listening on"), run.lines
-        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:8000], port, speed=5.0)
+        send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:8000], port, speed=20.0)
         assert run.wait_line("data_gap"), run.lines
         # Whether a viewer with no display dies at once, or only later, depends on the machine: the
         # run must go on and end cleanly either way, and say a loss at most once.

@@ -182,9 +182,9 @@ def test_live_run_matches_offline_and_survives_a_sender_restart(tmp_path):
     run, report_path = start_run(port, tmp_path, "--save", str(tmp_path / "live.rrd"))
     try:
         half = len(packets) // 2
-        send_udp(packets, port, speed=5.0, stop=half)
+        send_udp(packets, port, speed=20.0, stop=half)
         assert run.wait_line("data_gap"), run.lines  # the sender is gone: a data_gap
-        send_udp(packets, port, speed=5.0, start=half)  # and back
+        send_udp(packets, port, speed=20.0, start=half)  # and back
         assert run.wait_line("data_gap", count=2), run.lines
         run.stop()
     finally:
@@ -215,7 +215,7 @@ def test_live_pitot_only_real_flight_uses_the_wind_model_like_offline(tmp_path, 
     port = free_udp_port()
     run, report_path = start_run(port, tmp_path, "--inject", "table1-3", "--fault-at", "40")
     try:
-        send_udp(tlog_packets(log), port, speed=10.0)
+        send_udp(tlog_packets(log), port, speed=40.0)
         assert run.wait_line("data_gap"), run.lines
         run.stop()
     finally:
@@ -259,16 +259,27 @@ def test_alert_sends_statustext_back_on_the_link(tmp_path):
                 senders.add((m.get_srcSystem(), m.get_srcComponent()))
 
     proc = subprocess.Popen(
-        [*ADSMON, "run", f"tcp:127.0.0.1:{port}", "--alert", "--seconds", "14"],
+        [*ADSMON, "run", f"tcp:127.0.0.1:{port}", "--alert"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
     gs = threading.Thread(target=ground_station, daemon=True)
     gs.start()
-    proc.communicate(timeout=60)
-    stop.set()
-    gs.join(5)
+    wanted = ("adsmon: beta probe 1 isolated", "adsmon: beta probe 2 isolated")
+    try:  # until both alerts have come back (or the run ended, or a generous bound)
+        end = time.monotonic() + 120.0
+        while time.monotonic() < end and proc.poll() is None and not all(w in texts for w in wanted):
+            time.sleep(0.05)
+    finally:
+        proc.terminate()
+        try:
+            proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+        stop.set()
+        gs.join(5)
     assert "adsmon: beta probe 1 isolated" in texts and "adsmon: beta probe 2 isolated" in texts
     assert len(senders) == 1 and all(sysid not in (0, 255) and comp != 0 for sysid, comp in senders)
 
