@@ -178,6 +178,9 @@ def test_proxy_adds_corrupted_probes_to_a_live_udp_link(shared_logs):
     from fault_injector.proxy import run_proxy
     from fault_injector.triplex import TriplexConfig
 
+    from .replay import rx_queue
+
+    stop = threading.Event()
     proxy = threading.Thread(
         target=lambda: stats.update(
             run_proxy(
@@ -186,31 +189,49 @@ def test_proxy_adds_corrupted_probes_to_a_live_udp_link(shared_logs):
                 faults,
                 1,
                 TriplexConfig(),
-                seconds=4.0,
+                should_stop=stop.is_set,
             )
         ),
         daemon=True,
     )
+    got = []
+
+    def receive():  # read as it comes (a socket left unread fills up and drops datagrams)
+        while True:
+            m = receiver.recv_match(blocking=True, timeout=0.2)
+            if m is not None:
+                got.append(m)
+            elif stop.is_set() and not proxy.is_alive():
+                return  # the proxy has ended and nothing more came
+
+    reader = threading.Thread(target=receive, daemon=True)
+    reader.start()
     proxy.start()
-    time.sleep(0.3)
+    end = time.monotonic() + 60
+    while rx_queue(p_in) is None and time.monotonic() < end:  # until the proxy listens
+        time.sleep(0.02)
     log = mavutil.mavlink_connection(str(shared_logs / "alfa_2018-07-30-17-36-35.tlog"))
     sent = 0
+    kinds = ["RAW_IMU", "ATTITUDE", "VFR_HUD", "AIRSPEED_AUTOCAL", "GLOBAL_POSITION_INT"]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        kinds = ["RAW_IMU", "ATTITUDE", "VFR_HUD", "AIRSPEED_AUTOCAL", "GLOBAL_POSITION_INT"]
         while sent < 600 and (m := log.recv_match(type=kinds)) is not None:
             s.sendto(m.get_msgbuf(), ("127.0.0.1", p_in))
             sent += 1
             if sent % 20 == 0:
                 time.sleep(0.003)
-    got = []
-    end = time.monotonic() + 5
-    while time.monotonic() < end:
-        m = receiver.recv_match(blocking=True, timeout=0.2)
-        if m is None and not proxy.is_alive():
-            break
-        if m is not None:
-            got.append(m)
+
+    def all_back():
+        names = [m.name for m in got if m.get_type() == "NAMED_VALUE_FLOAT"]
+        n_vfr = sum(m.get_type() == "VFR_HUD" for m in got)
+        forwarded = sum(m.get_type() in kinds for m in got)
+        return forwarded >= sent and all(names.count(f"TAS{p}") >= n_vfr for p in (1, 2, 3))
+
+    end = time.monotonic() + 60  # everything forwarded and added has come back, or a generous bound
+    while not all_back() and time.monotonic() < end:
+        time.sleep(0.05)
+    stop.set()
     proxy.join(5)
+    reader.join(5)  # and whatever the proxy sent before it ended is read too
     names = [m.name for m in got if m.get_type() == "NAMED_VALUE_FLOAT"]
     vfr = [m for m in got if m.get_type() == "VFR_HUD"]
     assert stats["forwarded"] == sent
