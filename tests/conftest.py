@@ -7,16 +7,23 @@ they must be there and such a test fails instead.
 
 from __future__ import annotations
 
-import copy
-import hashlib
-import inspect
 import os
-from pathlib import Path
 
-import pytest
+# Small matrices, many times (the reference engine's expm, the filters' numpy): OpenBLAS's thread
+# pool only costs there, and on a busy machine its spinning threads make each call up to ten times
+# slower. Set before numpy is first imported (this file is); subprocesses inherit it; a value the
+# caller set wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import adsmon.service
-import adsmon.sources
+import copy  # noqa: E402
+import hashlib  # noqa: E402
+import inspect  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+import adsmon.sources  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_LOGS = Path(os.environ.get("ADSMON_SHARED_LOGS") or ROOT.parent / "shared" / "flightlogs")
@@ -92,6 +99,8 @@ def read_log_cached(path, progress=None):
 
 @pytest.fixture(scope="session", autouse=True)
 def _one_parse_per_log():
+    import adsmon.service  # here, not at collection: a run that only skips need not import it
+
     mp = pytest.MonkeyPatch()
     mp.setattr(adsmon.sources, "read_log", read_log_cached)
     mp.setattr(adsmon.service, "read_log", read_log_cached)
