@@ -274,8 +274,12 @@ def test_udpout_sends_a_gcs_heartbeat_and_monitors_the_peer_that_answers(tmp_pat
         assert msg.get_srcSystem() not in (0, 255) and msg.get_srcComponent() != 0
         packets = tlog_packets(LOGS / "b747_table1-2.tlog")[:8000]
         t0, start = packets[0][0], time.monotonic()
-        for stamp, data in packets:
-            delay = start + (stamp - t0) / 5.0 - time.monotonic()
+        for i, (stamp, data) in enumerate(packets):
+            if i % 16 == 0:
+                waited = time.monotonic()
+                wait_for_room(address[1])  # adsmon's socket never left to fill up
+                start += time.monotonic() - waited
+            delay = start + (stamp - t0) / 20.0 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             peer.sendto(data, address)
@@ -449,7 +453,7 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
     try:
         assert run.wait_line("listening on"), run.lines
         packets = tlog_packets(LOGS / "b747_table1-2.tlog")
-        send_udp(packets, port, speed=5.0, stop=6000)
+        send_udp(packets, port, speed=20.0, stop=6000)
         assert run.wait_line("monitoring"), run.lines
         kill_viewer()
         send_udp(packets, port, speed=5.0, start=6000)
