@@ -18,12 +18,12 @@ from adsmon.cli import summary_lines
 from adsmon.core.assemble import NotMonitorableError, assemble, assemble_sessions
 from adsmon.core.stream import StreamingAssembler
 from adsmon.service import analyze_log, inspect_log
-from adsmon.sources import read_log
 from adsmon.sources.adapter import ULOG_TOPICS, MavlinkAdapter, ulog_channels
 from adsmon.sources.mavlink import READ_TYPES
 from fault_injector.tlog import TlogWriter
 
 from .conftest import ROOT
+from .conftest import read_log_cached as read_log
 
 SITL_BIN = "ardupilot_plane_sitl_flight_simtruth.bin"
 MAV_LANDED_STATE = {"on_ground": 1, "in_air": 2, "takeoff": 3}
