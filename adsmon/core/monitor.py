@@ -127,8 +127,8 @@ STUCK_TOLERANCE = 1e-6
 MISMATCH_Q_BOOST = 10.0
 #: The common-mode test: the model's corrections by the probes (the change of the variable that the
 #: IMU did not explain) summed in buckets of CM_BUCKET_S over a window of CM_BUCKETS, less their
-#: usual rate (learnt over about CM_BASE_BUCKETS buckets that left the window): beyond the limit,
-#: an error no motion explains (a gust comes and goes within the window, a runaway does not).
+#: usual rate (the median of the last CM_BASE_BUCKETS buckets that left the window): beyond the
+#: limit, an error no motion explains (a gust comes and goes within the window, a runaway does not).
 CM_BUCKET_S = 1.0
 CM_BUCKETS = 20
 CM_BASE_BUCKETS = 120
@@ -437,11 +437,11 @@ def _common_mode(v, tk, correction, mon, limit):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
-    The usual rate (an IMU bias the filter has not learnt, a model error) is learnt from the
-    buckets that leave the window, so a new common error cannot teach it before it is judged. In
-    turbulence (buckets spread about their mean; a runaway's are steady) the limit grows with that
-    spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets would sum to), and the test
-    waits for the usual rate.
+    The usual rate (an IMU bias the filter has not learnt, a model error) is the median of the
+    last ``CM_BASE_BUCKETS`` buckets that left the window, so a new common error cannot teach it
+    before it is judged. In turbulence (buckets spread about their mean; a runaway's are steady)
+    the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
+    would sum to), and the test waits for the usual rate.
     """
     buckets, cm = mon[31], mon[32]
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
@@ -453,8 +453,14 @@ def _common_mode(v, tk, correction, mon, limit):
         n_closed = int(cm[v, 1])
         i = n_closed % CM_BUCKETS
         if n_closed >= CM_BUCKETS:
-            cm[v, 3] += 1.0
-            cm[v, 2] += (buckets[v, i] - cm[v, 2]) / min(cm[v, 3], CM_BASE_BUCKETS)
+            # The usual rate: the median of the buckets that left the window (a gust front's bucket
+            # is an outlier there, not a rate).
+            base = mon[33]
+            n_base = int(cm[v, 3])
+            base[v, n_base % CM_BASE_BUCKETS] = buckets[v, i]
+            cm[v, 3] = n_base + 1
+            m = min(n_base + 1, CM_BASE_BUCKETS)
+            cm[v, 2] = median(base[v, :m].copy(), m)
         buckets[v, i] = cm[v, 4]
         cm[v, 4] = 0.0
         cm[v, 1] = n_closed + 1
@@ -855,7 +861,7 @@ class MonitorState:
     31 the common-mode test's buckets of corrections (3, ``CM_BUCKETS``) and 32 its scalars
     (3, 7: current bucket's start, buckets closed, the corrections' usual rate per bucket, buckets
     it has learnt from, the current bucket's sum, in row 0 the latest consolidated airspeed, the
-    variance of the window's buckets).
+    variance of the window's buckets); 33 the buckets that left the window (3, ``CM_BASE_BUCKETS``).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -895,6 +901,7 @@ class MonitorState:
             np.full(3, -1, dtype=np.int64),
             np.zeros((3, CM_BUCKETS)),
             np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0]] * 3),
+            np.zeros((3, CM_BASE_BUCKETS)),
         )
         self.buffers = event_buffers()
 

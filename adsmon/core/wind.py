@@ -57,6 +57,10 @@ from .types import ProbeLayout, StepBatch, StepOutputs
 MODEL_NAME = "wind (GPS ground velocity and a wind estimate predict the pitots)"
 
 
+#: The pitot-only model's common-mode limit, as a multiple of ``tas.common_mode_limit``.
+WIND_COMMON_MODE_FACTOR = 1.5
+
+
 @njit(cache=True)
 def airspeed(wind, velocity):
     """True airspeed predicted from the wind ``[w_N, w_E]`` and ground velocity ``[v_N, v_E, v_D]``, m/s."""
@@ -268,7 +272,11 @@ class WindEkf:
             raise ValueError("the wind model takes airspeed probes only")
         self.layout = layout
         self.config = config or EngineConfig()
-        self._probe_params = probe_parameters(layout, self.config)
+        prm = probe_parameters(layout, self.config)
+        # The wind model's corrections also carry its wind estimate settling through the turns
+        # after a gust front (a wind change it observes only as the heading moves): half as much
+        # again before a common error is called.
+        self._probe_params = (*prm[:-1], prm[-1] * WIND_COMMON_MODE_FACTOR)
         self.reset()
 
     def reset(self) -> None:
