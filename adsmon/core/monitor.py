@@ -773,6 +773,8 @@ def common_mode(v, tk, correction, var_of_probe, prm, mon, z_k, valid, outs, evb
     if limit <= 0.0 or healthy == 0:
         return False
     if v > 0:
+        if mon[15][0]:
+            return False  # airspeed lost: the angles' kinematics and their scale are not known
         # Angles as the wind across the airflow that would explain them (m/s): one limit, whatever
         # the aircraft flies at.
         correction *= mon[32][0, 5]
