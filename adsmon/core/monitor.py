@@ -134,7 +134,7 @@ CM_BUCKETS = 20
 CM_BASE_BUCKETS = 120
 #: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits.
 CM_BASE_MIN = 20
-CM_TURBULENCE_SIGMAS = 2.5
+CM_TURBULENCE_SIGMAS = 4.0
 
 
 @njit(cache=True)
