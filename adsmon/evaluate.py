@@ -393,8 +393,8 @@ class Row:
 
     ``sq_error``/``n_error`` pool the squared error against the truth (per variable, SI) of the
     fused value (the estimate at steps where every probe is out), at air-data steps from the
-    method's isolation of a fault on that variable (its onset when missed; the first onset for the
-    other variables; the whole flight when fault-free). ``mismatch_hours`` pools the flight time
+    variable's first fault on, the same stretch for every method (the first onset for the other
+    variables; the whole flight when fault-free). ``mismatch_hours`` pools the flight time
     with a variable in ``model_mismatch`` (not a false alarm), ``via_tlog`` the runs that went
     through the production path, ``voter`` the tuned voter's thresholds (SI).
     """
