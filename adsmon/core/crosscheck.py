@@ -128,7 +128,7 @@ def run_crosscheck_steps(
             rows,
             evb,
             adaptive,
-            settled(tk, phase, settle_s),
+            settled(tk, phase, settle_s) and ok,
             scratch,
         )
         if adaptive:

@@ -562,7 +562,8 @@ def run_steps(
 
         # The shared monitor judges every variable against the prediction (eqs. 27-30) ...
         rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
-        decide = mon_.settled(tk, phase, settle_s)
+        # Judged once settled, and not while the phase is ending (landing: the condition is off).
+        decide = mon_.settled(tk, phase, settle_s) and ok
         for v in range(3):
             ws.res_c[v] = False
             ws.res_i[v] = np.nan

@@ -265,7 +265,7 @@ class ReferenceEngine:
             x_prior = x.copy()
             rows = tuple(a[k] for a in output_views(out, 0))
             results = []
-            decide = monitor.settled(tk, self.phase, self.settle_s)
+            decide = monitor.settled(tk, self.phase, self.settle_s) and ok
             for v in range(3):
                 if self.n_per_var[v]:
                     results.append(

@@ -214,7 +214,7 @@ def run_wind_steps(
         h = airspeed_jacobian(x, v, H)
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
         rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
-        decide = settled(tk, phase, settle_s)
+        decide = settled(tk, phase, settle_s) and ok  # not while the phase is ending
         innov, var_f, reinit, cons = monitor_variable(
             0,
             k,
