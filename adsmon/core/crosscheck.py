@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .config import EngineConfig
-from .engine import kernel_outputs, probe_parameters, run_in_chunks
+from .engine import MonitoredModel, kernel_outputs, landed_steps, probe_parameters, run_in_chunks
 from .kernel import MODE_ADAPTIVE, MODE_PLAIN, consolidated
 from .monitor import (
     C_AIR_USED,
@@ -27,7 +27,6 @@ from .monitor import (
     D_LANDED,
     D_SLOW,
     EV_DATA_GAP,
-    MonitorState,
     event,
     median,
     monitor_variable,
@@ -139,7 +138,7 @@ def run_crosscheck_steps(
     return n
 
 
-class CrossCheck:
+class CrossCheck(MonitoredModel):
     """Airspeed probes judged against each other (no model); see the module docstring.
 
     Parameters
@@ -164,25 +163,19 @@ class CrossCheck:
         self.layout = layout
         self.config = config or EngineConfig()
         # Probes against their own median: a common error is invisible, so no common-mode test.
-        prm = probe_parameters(layout, self.config)
-        self._probe_params = (*prm[:-1], np.zeros_like(prm[-1]))
+        self._probe_params = probe_parameters(layout, self.config, common_mode_factor=0.0)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next step starts a new flight."""
         self._scal = np.array([np.nan, 0.0, -np.inf])
         self._phase = np.array([0.0, np.nan, np.nan])
-        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
-        self.isolated = self._monitor.isolated
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return self._monitor.count_dict()
+        self._new_monitor()
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch``."""
         m, cfg = self._monitor, self.config
-        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+        landed = landed_steps(batch)
         fprm = np.array([cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s, cfg.gap_s])
 
         def advance(out: StepOutputs, start: int) -> int:

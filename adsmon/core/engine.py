@@ -63,11 +63,12 @@ def drain_events(layout: ProbeLayout, buffers: tuple) -> list[Event]:
     return events
 
 
-def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple:
+def probe_parameters(layout: ProbeLayout, config: EngineConfig, common_mode_factor: float = 1.0) -> tuple:
     """The monitor's parameters in its order: per probe column R (sigma^2, the prior and floor),
     window (samples), threshold multiple, absolute threshold (0: none), hysteresis, re-admission hold
     (s), each shape (n_probes,); then ``silent_after_s``, ``stuck_after_s`` and the common-mode
-    limit per probe column (m/s or rad; 0: no test)."""
+    limit per probe column (m/s; ``common_mode_limit`` times ``common_mode_factor``, which a model
+    sets to 0 when it cannot see a common error)."""
     per = [config.variable(MONITORED[v]) for v in layout.variable_index]
     return (
         np.array([c.sigma**2 for c in per]),
@@ -78,7 +79,7 @@ def probe_parameters(layout: ProbeLayout, config: EngineConfig) -> tuple:
         np.array([c.readmit_hold_s for c in per]),
         float(config.silent_after_s),
         float(config.stuck_after_s),
-        np.array([c.common_mode_limit for c in per]),
+        np.array([c.common_mode_limit * common_mode_factor for c in per]),
     )
 
 
@@ -146,7 +147,26 @@ def decode_events(layout: ProbeLayout, t, kind, var, col) -> list[tuple[float, s
     return out
 
 
-class FdiEngine:
+def landed_steps(batch: StepBatch) -> np.ndarray:
+    """The batch's landed state per step, all False when its source has none."""
+    return batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+
+
+class MonitoredModel:
+    """What the compiled models' classes share: their monitor's state and counts (the subclass sets
+    ``layout`` and ``_probe_params``)."""
+
+    def _new_monitor(self) -> None:
+        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
+        self.isolated = self._monitor.isolated
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
+        return self._monitor.count_dict()
+
+
+class FdiEngine(MonitoredModel):
     """Adaptive EKF of Van Eykeren & Chu (equations 12-30) for any number of probes per variable,
     with IMU-bias states, self-calibrated noise, model-mismatch handling and flight phases.
 
@@ -175,7 +195,6 @@ class FdiEngine:
 
     def reset(self) -> None:
         """Forget everything: the next step starts a new flight."""
-        n = self.layout.n_probes
         p0 = self._filter_params[4]
         self.x = np.zeros(kernel.NX)
         self.P = np.diag(p0)
@@ -188,13 +207,7 @@ class FdiEngine:
             np.zeros(6),
             np.zeros(1, dtype=np.int64),
         )
-        self._monitor = MonitorState(n, int(self._probe_params[1].max(initial=2)))
-        self.isolated = self._monitor.isolated
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Samples used and rejected so far, by :data:`COUNT_NAMES`."""
-        return self._monitor.count_dict()
+        self._new_monitor()
 
     @property
     def bias(self) -> np.ndarray:
@@ -204,7 +217,7 @@ class FdiEngine:
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (shape checks, then the compiled kernel)."""
         m = self._monitor
-        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+        landed = landed_steps(batch)
 
         def advance(out: StepOutputs, start: int) -> int:
             return kernel.run_steps(

@@ -543,7 +543,7 @@ def monitor_variable(
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
     isolated, below_since = mon[5], mon[6]
     last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
-    mism, mism_t, mism_sign, spread_v, ratio_v, q_gain = mon[16], mon[17], mon[18], mon[19], mon[20], mon[21]
+    mism, spread_v, ratio_v, q_gain = mon[16], mon[19], mon[20], mon[21]
     r_eff = mon[22]
     o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median = outs
     ring_cnt, ring_sum, pair_n = mon[2], mon[3], mon[12]
@@ -651,19 +651,11 @@ def monitor_variable(
             if flag[j]:
                 all_agree = False
         if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
-            # Consolidated innovation's sign: the direction in which the model is off.
-            s_e = 0.0
-            for p in range(n_v):
-                j = cols[p]
-                if valid[j] and not isolated[j]:
-                    s_e += z_k[j] - pred
             # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
             # the common-mode test below judges what persists.
             if not mism[v]:
                 event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
             mism[v] = True
-            mism_t[v] = tk
-            mism_sign[v] = 1.0 if s_e >= 0.0 else -1.0
             q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
             reinit = True
             for p in range(n_v):
@@ -855,15 +847,16 @@ class MonitorState:
     1 position, 2 count, 3 running sum, 4 pushes since the exact re-sum), 5 ``isolated``,
     6 ``below_since``, 7 ``last_z``, 8 ``last_fresh`` (n, 2: last reading's time, mean interval),
     9 noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count,
-    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 time and
-    18 sign of the last mismatch, 19 spread, 20 innovation ratio, 21 process-noise gain; 22 the
-    effective R per probe; 23 the latest attitude (2,); 24 each pair's windowed disagreement (n, n);
-    25 scratch flags (n,); 26/27 each probe's unchanged reading and since when, 28 isolated as
-    stuck (n,); 29/30 each variable's probe columns (3, n) and their number (3,; -1 until found);
-    31 the common-mode test's buckets of corrections (3, ``CM_BUCKETS``) and 32 its scalars
-    (3, 7: current bucket's start, buckets closed, the corrections' usual rate per bucket, buckets
-    it has learnt from, the current bucket's sum, in row 0 the latest consolidated airspeed, the
-    variance of the window's buckets); 33 the buckets that left the window (3, ``CM_BASE_BUCKETS``).
+    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 and 18 unused
+    (the repeated-mismatch rule's; kept so that the indices hold), 19 spread, 20 innovation ratio,
+    21 process-noise gain; 22 the effective R per probe; 23 the latest attitude (2,); 24 each pair's
+    windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's unchanged reading and
+    since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns (3, n) and their
+    number (3,; -1 until found); 31 the common-mode test's buckets of corrections (3,
+    ``CM_BUCKETS``) and 32 its scalars (3, 7: current bucket's start, buckets closed, the
+    corrections' usual rate per bucket, buckets it has learnt from, the current bucket's sum, in
+    row 0 the latest consolidated airspeed, the variance of the window's buckets); 33 the buckets
+    that left the window (3, ``CM_BASE_BUCKETS``).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:

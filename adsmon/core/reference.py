@@ -15,7 +15,7 @@ from scipy.linalg import expm
 
 from . import kernel, monitor
 from .config import EngineConfig
-from .engine import drain_events, filter_parameters, output_views, probe_parameters
+from .engine import drain_events, filter_parameters, landed_steps, output_views, probe_parameters
 from .kinematics import input_matrix, state_derivative, state_jacobian, wrap_angle
 from .monitor import MonitorState
 from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
@@ -177,7 +177,7 @@ class ReferenceEngine:
         out = empty_outputs(batch.t, self.layout.n_probes)
         m, counts, evb = self.mon.arrays, self.mon.counts, self.mon.buffers
         isolated, last_z, last_fresh, last_att, q_gain = m[5], m[7], m[8], m[23], m[21]
-        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=bool)
+        landed = landed_steps(batch)
         valid = np.zeros(self.layout.n_probes, dtype=bool)
         events: list[Event] = []
 

@@ -30,7 +30,7 @@ from numba import njit
 
 from . import kernel
 from .config import EngineConfig
-from .engine import kernel_outputs, probe_parameters, run_in_chunks
+from .engine import MonitoredModel, kernel_outputs, landed_steps, probe_parameters, run_in_chunks
 from .monitor import (
     C_AIR_NO_VELOCITY,
     C_AIR_USED,
@@ -40,7 +40,6 @@ from .monitor import (
     D_GROUND_SLOW,
     D_LANDED,
     EV_DATA_GAP,
-    MonitorState,
     common_mode,
     event,
     monitor_variable,
@@ -248,7 +247,7 @@ def run_wind_steps(
     return n
 
 
-class WindEkf:
+class WindEkf(MonitoredModel):
     """The adaptive FDI on the pitot-only model (airspeed probes only).
 
     Parameters
@@ -272,11 +271,10 @@ class WindEkf:
             raise ValueError("the wind model takes airspeed probes only")
         self.layout = layout
         self.config = config or EngineConfig()
-        prm = probe_parameters(layout, self.config)
         # The wind model's corrections also carry its wind estimate settling through the turns
         # after a gust front (a wind change it observes only as the heading moves): half as much
         # again before a common error is called.
-        self._probe_params = (*prm[:-1], prm[-1] * WIND_COMMON_MODE_FACTOR)
+        self._probe_params = probe_parameters(layout, self.config, WIND_COMMON_MODE_FACTOR)
         self.reset()
 
     def reset(self) -> None:
@@ -285,18 +283,13 @@ class WindEkf:
         self.P = np.diag(np.full(2, self.config.wind_initial_sigma_m_s**2))
         self._scal = np.array([np.nan, 0.0, -np.inf])
         self._phase = np.array([0.0, np.nan, np.nan])
-        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
-        self.isolated = self._monitor.isolated
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return self._monitor.count_dict()
+        self._new_monitor()
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (which must carry ``velocity``)."""
         m, cfg = self._monitor, self.config
         velocity = batch.velocity if batch.velocity is not None else np.full((len(batch), 3), np.nan)
-        landed = batch.landed if batch.landed is not None else np.zeros(len(batch), dtype=np.bool_)
+        landed = landed_steps(batch)
         fprm = np.array(
             [
                 cfg.wind_sigma_m_s**2,
