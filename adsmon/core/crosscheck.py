@@ -29,13 +29,12 @@ from .monitor import (
     EV_DATA_GAP,
     event,
     median,
-    monitor_variable,
+    monitor_variables,
     note_rejected,
     restart_calibration,
     restart_windows,
     settled,
     take_air_and_attitude,
-    update_lost,
     update_phase,
 )
 from .types import ProbeLayout, StepBatch, StepOutputs
@@ -43,7 +42,7 @@ from .types import ProbeLayout, StepBatch, StepOutputs
 MODEL_NAME = "cross-check (airspeed probes against each other: no ground velocity, no model)"
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_crosscheck_steps(
     mode, t, att, att_fresh, z, z_fresh, landed, prm, fprm, scal, phase, mon, counts, outs, evb
 ):
@@ -63,6 +62,9 @@ def run_crosscheck_steps(
     n_per_var[0] = n_probes
     valid = np.zeros(n_probes, dtype=np.bool_)
     scratch = np.zeros(max(n_probes * n_probes, 4))
+    pred_v, pvar_v = np.zeros(3), np.zeros(3)
+    res = np.zeros((4, 3))
+    mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     adaptive = mode == MODE_ADAPTIVE and n_probes >= 2
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
@@ -111,27 +113,27 @@ def run_crosscheck_steps(
                 r_mean += r_eff[j]
                 n_r += 1
         pvar = r_mean / n_r if n_r > 0 else prm[0][0]
-        rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
-        monitor_variable(
-            0,
+        pred_v[0] = pred
+        pvar_v[0] = pvar
+        decide = settled(tk, phase, settle_s) and ok
+        monitor_variables(
             k,
             tk,
             z[k],
             valid,
-            pred,
-            pvar,
+            pred_v,
+            pvar_v,
             var_of_probe,
             n_per_var,
             prm,
             mon,
-            rows,
+            mon_outs,
             evb,
             adaptive,
-            settled(tk, phase, settle_s) and ok,
+            decide,
             scratch,
+            res,
         )
-        if adaptive:
-            update_lost(var_of_probe, n_per_var, mon, tk, evb)
         o_state[k, 0] = o_fused[k, 0]
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]

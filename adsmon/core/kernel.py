@@ -55,14 +55,14 @@ NX = 11
 COS_FLOOR = 1e-3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _guard_cos(c):
     if abs(c) >= COS_FLOOR:
         return c
     return COS_FLOOR if c >= 0.0 else -COS_FLOOR
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def _derivative(x, u, g, v_min, out):
     """out = f(x) + G(x) u (eqs. 12-16)."""
     v = max(x[0], v_min)
@@ -86,7 +86,7 @@ def _derivative(x, u, g, v_min, out):
     out[4] = q * cp - r * sp
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def _jacobians(x, u, g, v_min, F, G):
     """F = d(f + G u)/dx (eq. 20) and G(x), written into F (5, 5) and G (5, 6)."""
     v = max(x[0], v_min)
@@ -142,7 +142,7 @@ def _jacobians(x, u, g, v_min, F, G):
     G[4, 5] = -sp
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def _matmul5(A, B, out):
     for i in range(5):
         for j in range(5):
@@ -152,7 +152,7 @@ def _matmul5(A, B, out):
             out[i, j] = s
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def transition(F, dt, Phi, Psi, term, tmp):
     """Phi = expm(F dt) and Psi = int_0^dt expm(F s) ds by scaled Taylor series (see module doc).
 
@@ -207,12 +207,12 @@ def transition(F, dt, Phi, Psi, term, tmp):
                 Phi[i, j] = tmp[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, q_bias, v_min, ws):
     """Time update (eqs. 17-22) of the augmented state in place: x <- x_{k|k-1}, P <- P_{k|k-1}.
 
@@ -278,10 +278,12 @@ def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, q_bias, v_min, ws):
         P[5 + i, 5 + i] += q_bias[i] * dt
 
 
-@njit(cache=True, fastmath=_ARITHMETIC)
-def scalar_update(x, P, j, innovation, r, ws):
-    """Measurement update of state ``j`` (h = e_j) in Joseph form (eqs. 23-25), in place."""
-    K, AP = ws.K, ws.AP
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
+def scalar_update(x, P, j, innovation, r, K, AP):
+    """Measurement update of state ``j`` (h = e_j) in Joseph form (eqs. 23-25), in place.
+
+    ``K`` (11,) and ``AP`` (11, 11) are workspace.
+    """
     s = P[j, j] + r
     for i in range(NX):
         K[i] = P[i, j] / s
@@ -298,7 +300,7 @@ def scalar_update(x, P, j, innovation, r, ws):
             P[m, i] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _is_spd(P, L):
     """Cholesky test of symmetric positive definiteness (and finiteness)."""
     n = P.shape[0]
@@ -317,11 +319,11 @@ def _is_spd(P, L):
 
 
 _Ws = namedtuple(
-    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res_i res_v res_r res_c qd"
+    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd"
 )  # preallocated scratch arrays of one kernel call
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _make_workspace(n_probes):
     return _Ws(
         np.empty(5),
@@ -345,15 +347,15 @@ def _make_workspace(n_probes):
         np.empty((NX, NX)),
         np.empty((NX, NX)),
         np.empty(NX),
+        np.empty((4, 3)),
         np.empty(3),
         np.empty(3),
         np.empty(3),
-        np.zeros(3, dtype=np.bool_),
         np.empty(6),
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def consolidated(v, last_z, var_of_probe, isolated, scratch):
     """Median of variable v's latest readings, healthy probes first (NaN if none)."""
     for healthy_only in (True, False):
@@ -367,7 +369,7 @@ def consolidated(v, last_z, var_of_probe, isolated, scratch):
     return np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, keep_bias, scratch):
     """Filter state from the latest measurements: per variable the median of its healthy probes.
 
@@ -388,7 +390,7 @@ def reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, keep_b
             x[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def restart_variable(x, P, v, value, p0_diag):
     """A model mismatch on variable v: its state restarts at ``value`` with its initial uncertainty."""
     x[v] = value
@@ -398,7 +400,7 @@ def restart_variable(x, P, v, value, p0_diag):
     P[v, v] = p0_diag[v]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ready(last_z, last_att, var_of_probe, n_per_var):
     """True once attitude and at least one reading of every monitored variable are known."""
     if not (math.isfinite(last_att[0]) and math.isfinite(last_att[1])):
@@ -415,7 +417,7 @@ def _ready(last_z, last_att, var_of_probe, n_per_var):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_steps(
     mode,
     t,
@@ -443,7 +445,7 @@ def run_steps(
     landed : ndarray of bool, shape (n,)
         The source's landed state (all False when it has none).
     prm : tuple
-        The monitor's per-probe parameters (:func:`adsmon.core.monitor.monitor_variable`).
+        The monitor's per-probe parameters (:func:`adsmon.core.monitor.monitor_variables`).
     fprm : tuple
         ``(r_att (2,), q_diag (6,), q_air (3,), q_bias (6,), p0_diag (11,), scalars)`` with scalars
         ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s]``.
@@ -468,6 +470,7 @@ def run_steps(
     x, P, u_prev, scal, phase, imu_var, imu_count = state
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
     isolated, last_z, last_fresh, last_att, q_gain = mon[5], mon[7], mon[8], mon[23], mon[21]
+    mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     n = t.shape[0]
     n_probes = var_of_probe.shape[0]
     cap = evb[0].shape[0]
@@ -561,56 +564,51 @@ def run_steps(
             xp[i] = x[i]
 
         # The shared monitor judges every variable against the prediction (eqs. 27-30) ...
-        rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
+        pred, pvar, res, K, AP = ws.pred, ws.pvar, ws.res, ws.K, ws.AP
+        for v in range(3):
+            pred[v] = xp[v]
+            pvar[v] = P[v, v]
         # Judged once settled, and not while the phase is ending (landing: the condition is off).
         decide = mon_.settled(tk, phase, settle_s) and ok
-        for v in range(3):
-            ws.res_c[v] = False
-            ws.res_i[v] = np.nan
-            if n_per_var[v] == 0:
-                continue
-            innov_v, var_v, reinit, cons = mon_.monitor_variable(
-                v,
-                k,
-                tk,
-                z[k],
-                valid,
-                xp[v],
-                P[v, v],
-                var_of_probe,
-                n_per_var,
-                prm,
-                mon,
-                rows,
-                evb,
-                adaptive,
-                decide,
-                scratch,
-            )
-            ws.res_i[v] = innov_v
-            ws.res_r[v] = var_v
-            ws.res_c[v] = reinit
-            ws.res_v[v] = cons
-        if adaptive:
-            mon_.update_lost(var_of_probe, n_per_var, mon, tk, evb)
+        z_k = z[k]
+        mon_.monitor_variables(
+            k,
+            tk,
+            z_k,
+            valid,
+            pred,
+            pvar,
+            var_of_probe,
+            n_per_var,
+            prm,
+            mon,
+            mon_outs,
+            evb,
+            adaptive,
+            decide,
+            scratch,
+            res,
+        )
 
         # ... and the model takes the consolidated measurements (eqs. 23-25).
         for v in range(3):
-            if ws.res_c[v]:
-                restart_variable(x, P, v, ws.res_v[v], p0_diag)
-            elif math.isfinite(ws.res_i[v]):
+            if res[2, v] != 0.0:
+                restart_variable(x, P, v, res[3, v], p0_diag)
+            elif math.isfinite(res[0, v]):
                 # x[v] may already hold earlier scalar updates: the innovation is against it.
-                scalar_update(x, P, v, xp[v] + ws.res_i[v] - x[v], ws.res_r[v], ws)
+                scalar_update(x, P, v, xp[v] + res[0, v] - x[v], res[1, v], K, AP)
         if att_ok:
-            scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], ws)
-            scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], ws)
+            scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
+            scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], K, AP)
         x[3] = _wrap(x[3])
         if adaptive and decide:
             # What the updates changed beyond the IMU's prediction, for the common-mode test.
+            corr = ws.corr
             for v in range(3):
-                if n_per_var[v] > 0:
-                    corr = x[v] - xp[v]
-                    mon_.common_mode(v, tk, corr, var_of_probe, prm, mon, z[k], valid, rows, evb, scratch)
+                corr[v] = x[v] - xp[v]
+            mon_.common_mode(
+                k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
+            )
 
         healthy = _is_spd(P, ws.L)
         for i in range(NX):
@@ -627,7 +625,7 @@ def run_steps(
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q):
     for i in range(5):
         o_state[k, i] = x[i]

@@ -137,7 +137,7 @@ CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def event(evb, t, kind, var, probe_col, mse, thr, detail):
     """Append an event to the buffers ``evb`` = (t, kind, variable, probe column, MSE, threshold,
     detail code, count)."""
@@ -153,7 +153,7 @@ def event(evb, t, kind, var, probe_col, mse, thr, detail):
     ev_n[0] = i + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def note_fresh(last_fresh, j, t):
     """Probe j read at ``t``: ``last_fresh[j] = [t, mean interval]`` (an exponential average)."""
     prev = last_fresh[j, 0]
@@ -164,7 +164,7 @@ def note_fresh(last_fresh, j, t):
     last_fresh[j, 0] = t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def is_silent(last_fresh, j, t, silent_s):
     """No reading of probe j for ``silent_s`` or five of its usual intervals, whichever is longer
     (a 1 Hz airspeed topic is not silent after a second); five times ``silent_s`` while its rate
@@ -177,7 +177,7 @@ def is_silent(last_fresh, j, t, silent_s):
     return t - last_fresh[j, 0] > limit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def take_air_and_attitude(k, t, z, z_fresh, att, att_fresh, valid, last_fresh, last_att, last_z, counts):
     """The readings of step ``k``: ``valid[j]`` for each fresh, finite probe (noted fresh, kept in
     ``last_z``), the attitude taken into ``last_att`` if fresh and finite; non-finite ones counted
@@ -208,7 +208,7 @@ def take_air_and_attitude(k, t, z, z_fresh, att, att_fresh, valid, last_fresh, l
     return n_valid, att_ok, rejected
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def note_rejected(t, scal, evb):
     """A ``rejected_input`` event, at most one per ``REJECT_EVENT_SPACING_S`` (``scal[2]``: the last)."""
     if not (t - scal[2] < REJECT_EVENT_SPACING_S):
@@ -216,7 +216,7 @@ def note_rejected(t, scal, evb):
         scal[2] = t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reset_window(mon, j):
     """Empty probe j's MSE window (a decision then needs a full window of new readings)."""
     ring_pos, ring_cnt, ring_sum, ring_pushes, below_since = mon[1], mon[2], mon[3], mon[4], mon[6]
@@ -227,7 +227,7 @@ def reset_window(mon, j):
     below_since[j] = np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def restart_windows(mon, t):
     """After a data gap or a new monitored phase: every window empty, silence counted from ``t``."""
     last_fresh = mon[8]
@@ -237,7 +237,7 @@ def restart_windows(mon, t):
             last_fresh[j, 0] = t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def restart_calibration(mon):
     """Forget the pair statistics and single-probe noise (a new monitored phase: on the ground the
     probes' noise is not the noise in flight)."""
@@ -250,10 +250,9 @@ def restart_calibration(mon):
     cm[:, 6] = 0.0
 
 
-@njit(cache=True)
-def push(mon, window, j, value):
+@njit(cache=True, error_model="numpy")
+def push(ring, ring_pos, ring_cnt, ring_sum, ring_pushes, window, j, value):
     """Add one squared innovation to probe j's window, O(1); exact re-sum once per window length."""
-    ring, ring_pos, ring_cnt, ring_sum, ring_pushes = mon[0], mon[1], mon[2], mon[3], mon[4]
     w = window[j]
     pos = ring_pos[j]
     if ring_cnt[j] < w:
@@ -275,7 +274,7 @@ def push(mon, window, j, value):
         ring_sum[j] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresis, hold_s):
     """Isolation / re-admission decision for one probe (eq. 29 against T, with hysteresis).
 
@@ -297,7 +296,7 @@ def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresi
     return True, np.nan, -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_lost(var_of_probe, n_per_var, mon, t, evb):
     """``variable_lost`` when every probe of a variable is out, ``variable_restored`` when one is back."""
     isolated, lost = mon[5], mon[15]
@@ -314,10 +313,9 @@ def update_lost(var_of_probe, n_per_var, mon, t, evb):
             event(evb, t, kind, v, -1, np.nan, np.nan, D_NONE)
 
 
-@njit(cache=True)
-def columns(v, var_of_probe, mon):
+@njit(cache=True, error_model="numpy")
+def columns(v, var_of_probe, cols, ncols):
     """Variable v's probe columns ``cols[:m]`` and ``m`` (found once, kept in the state)."""
-    cols, ncols = mon[29], mon[30]
     if ncols[v] < 0:
         m = 0
         for j in range(var_of_probe.shape[0]):
@@ -328,16 +326,16 @@ def columns(v, var_of_probe, mon):
     return cols[v], ncols[v]
 
 
-@njit(cache=True)
-def _update_pairs(cols, m, z_k, valid, window, mon, r_eff, calibrating):
+@njit(cache=True, error_model="numpy")
+def _update_pairs(
+    cols, m, z_k, valid, window, isolated, pair_n, pair_m, pair_v, pair_dis, last_fresh, r_eff, calibrating
+):
     """Pair statistics of one variable's probes read together this step, and each healthy pair's
     disagreement ``pair_dis``: the squared deviation from the pair's usual offset over the sum of the
     two noise variances, averaged over a window (about 1 when they agree). While ``calibrating``
     the offset and variance are plain running means; after it they learn slowly
     (``NOISE_TAU_S``) and only while the pair agrees (``CALM_DISAGREE``). Returns the largest
     disagreement among the healthy pairs read (NaN when none was)."""
-    isolated, pair_n, pair_m, pair_v, pair_dis = mon[5], mon[12], mon[13], mon[14], mon[24]
-    last_fresh = mon[8]
     spread, n_spread = 0.0, 0
     for p in range(m):
         i = cols[p]
@@ -384,17 +382,16 @@ def _update_pairs(cols, m, z_k, valid, window, mon, r_eff, calibrating):
     return spread if n_spread > 0 else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pair_var(pair_n, pair_v, i, j):
     """Variance of z_i - z_j (NaN while fewer than 2 samples)."""
     a, b = (i, j) if i < j else (j, i)
     return pair_v[a, b] if pair_n[a, b] >= 2 else np.nan
 
 
-@njit(cache=True)
-def _noise_estimate(cols, m, j, mon, scratch):
+@njit(cache=True, error_model="numpy")
+def _noise_estimate(cols, m, j, pair_n, pair_v, scratch):
     """Probe j's noise variance from its variable's pair statistics (NaN while not known)."""
-    pair_n, pair_v = mon[12], mon[14]
     if m == 2:
         i = cols[0] if cols[1] == j else cols[1]
         return 0.5 * _pair_var(pair_n, pair_v, i, j)
@@ -416,7 +413,7 @@ def _noise_estimate(cols, m, j, mon, scratch):
     return median(scratch, k)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def median(values, n):
     """Median of ``values[:n]``, sorted in place (insertion sort: a handful of probes, no allocation)."""
     s = values
@@ -432,8 +429,8 @@ def median(values, n):
     return 0.5 * (s[n // 2 - 1] + s[n // 2])
 
 
-@njit(cache=True)
-def _common_mode(v, tk, correction, mon, limit):
+@njit(cache=True, error_model="numpy")
+def _common_mode(v, tk, correction, buckets, cm, base, limit):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
@@ -443,7 +440,6 @@ def _common_mode(v, tk, correction, mon, limit):
     the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
     would sum to), and the test waits for the usual rate.
     """
-    buckets, cm = mon[31], mon[32]
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
         cm[v, 0] = tk
@@ -455,7 +451,6 @@ def _common_mode(v, tk, correction, mon, limit):
         if n_closed >= CM_BUCKETS:
             # The usual rate: the median of the buckets that left the window (a gust front's bucket
             # is an outlier there, not a rate).
-            base = mon[33]
             n_base = int(cm[v, 3])
             base[v, n_base % CM_BASE_BUCKETS] = buckets[v, i]
             cm[v, 3] = n_base + 1
@@ -487,15 +482,14 @@ def _common_mode(v, tk, correction, mon, limit):
     return abs(total) > max(limit, turbulence)
 
 
-@njit(cache=True)
-def monitor_variable(
-    v,
+@njit(cache=True, error_model="numpy")
+def monitor_variables(
     k,
     tk,
     z_k,
     valid,
-    pred,
-    pvar,
+    pred_v,
+    pvar_v,
     var_of_probe,
     n_per_var,
     prm,
@@ -505,39 +499,38 @@ def monitor_variable(
     adaptive,
     decide,
     scratch,
+    res,
 ):
-    """Monitor variable ``v``'s probes at step ``k`` and form its consolidated measurement.
+    """Monitor every variable's probes at step ``k`` and form their consolidated measurements.
+
+    One call per step for all variables: the state tuples are handed over once (each hand-over
+    costs the compiled code a reference count per array).
 
     Parameters
     ----------
-    v : int
-        0 tas, 1 alpha, 2 beta.
     z_k : ndarray, shape (n_probes,)
         This step's readings (read only where ``valid``).
-    pred, pvar : float
-        The model's predicted output and its variance ``H P H'`` (plus any error of the model's own
-        inputs, e.g. the wind model's ground velocity).
+    pred_v, pvar_v : ndarray, shape (3,)
+        Per variable (0 tas, 1 alpha, 2 beta): the model's predicted output and its variance
+        ``H P H'`` (plus any error of the model's own inputs, e.g. the wind model's ground velocity).
+        Variables without probes are skipped.
     prm : tuple
         ``(r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s, cm_limit)``,
         per probe but ``silent_s`` and ``stuck_s``; ``cm_limit`` 0 where the model cannot tell a
         common-mode error (the cross-check).
     mon, outs, evb : tuple
-        :class:`MonitorState` arrays, output rows (see :func:`output_views`), event buffers.
+        :class:`MonitorState` arrays, the output arrays (see :func:`adsmon.core.engine.output_views`;
+        row ``k`` is written), event buffers.
     adaptive : bool
         False: the plain EKF (every valid probe fused with equal weight, nothing judged).
     decide : bool
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
-
-    Returns
-    -------
-    innovation, variance : float
-        The consolidated measurement minus ``pred`` and its noise variance, for the model's update
-        (NaN: no update this step).
-    reinit : bool
-        A model mismatch: the model should restart this variable's state from ``consolidated``.
-    consolidated : float
-        Mean of the healthy probes read this step (NaN if none).
+    res : ndarray, shape (4, 3)
+        Written per variable: the consolidated measurement minus the prediction and its noise
+        variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
+        asks the model to restart the variable's state from the consolidated value (else 0.0); the
+        consolidated value, the mean of the healthy probes read this step (NaN if none).
     """
     r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
@@ -545,254 +538,292 @@ def monitor_variable(
     last_fresh, noise_var, e2_single, e2_n = mon[8], mon[9], mon[10], mon[11]
     mism, spread_v, ratio_v, q_gain = mon[16], mon[19], mon[20], mon[21]
     r_eff = mon[22]
+    ring, ring_pos, ring_cnt, ring_sum, ring_pushes = mon[0], mon[1], mon[2], mon[3], mon[4]
+    pair_n, pair_m, pair_v, pair_dis = mon[12], mon[13], mon[14], mon[24]
+    flag, all_cols, n_cols = mon[25], mon[29], mon[30]
     o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median = outs
-    ring_cnt, ring_sum, pair_n = mon[2], mon[3], mon[12]
-    flag = mon[25]
-    cols, n_v = columns(v, var_of_probe, mon)
     calibrating = not decide
+    for v in range(3):
+        res[0, v] = np.nan
+        res[1, v] = np.nan
+        res[2, v] = 0.0
+        res[3, v] = np.nan
+        if n_per_var[v] == 0:
+            continue
+        cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
+        pred = pred_v[v]
+        pvar = pvar_v[v]
 
-    # Noise: pairs first (they need this step's readings), then each probe's estimate.
-    spread = _update_pairs(cols, n_v, z_k, valid, window, mon, r_eff, calibrating)
-    if math.isfinite(spread):
-        spread_v[v] = spread
-    for p in range(n_v):
-        j = cols[p]
-        est = noise_var[j]
-        if n_v >= 2:
-            s = _noise_estimate(cols, n_v, j, mon, scratch)
-            if math.isfinite(s):
-                est = max(s, 0.0)
-        elif valid[j] and not isolated[j] and not mism[v]:
-            e = z_k[j] - pred
-            c = e2_n[j] + 1
-            mse_j = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else 0.0
-            if calibrating or c < window[j]:
-                a = 1.0 / min(c, NOISE_SAMPLES)
-            elif mse_j < hysteresis[j] * thr_mult[j] * (pvar + r_eff[j]):
-                interval = last_fresh[j, 1]
-                a = max(1.0 / c, interval / NOISE_TAU_S) if interval == interval else 1.0 / c
-            else:
-                a = 0.0  # off the model: not noise to learn
-            if a > 0.0:
-                e2_n[j] = c
-                e2_single[j] += a * (e * e - pvar - e2_single[j]) if c > 1 else e * e - pvar - e2_single[j]
-            if e2_n[j] >= window[j]:
-                est = max(e2_single[j], 0.0)
-        noise_var[j] = est
-        r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
-        o_noise[j] = math.sqrt(est) if math.isfinite(est) else np.nan
-
-    # Windowed MSE and thresholds (eqs. 27-29).
-    n_healthy, n_full, n_exceed = 0, 0, 0
-    for p in range(n_v):
-        j = cols[p]
-        thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
-        o_thr[j] = thr
-        if valid[j]:
-            e = z_k[j] - pred
-            o_innov[j] = e
-            push(mon, window, j, e * e)
-            if not abs(z_k[j] - run_value[j]) <= STUCK_TOLERANCE * abs(z_k[j]) + 1e-12:
-                run_value[j] = z_k[j]
-                run_since[j] = tk
-                stuck[j] = False
-        mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
-        o_mse[j] = mse
-        if not isolated[j]:
-            n_healthy += 1
-            if valid[j] and ring_cnt[j] >= window[j]:
-                n_full += 1
-                if mse > thr:
-                    n_exceed += 1
-
-    reinit = False
-    if adaptive and decide:
-        pair_dis = mon[24]
-        if stuck_s > 0.0 and n_v >= 2:
-            # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
-            # (a vane that no longer follows the flow), seen even in steady flight.
-            moving = False
-            for p in range(n_v):
-                i = cols[p]
-                if not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
-                    moving = True
-            if moving:
-                for p in range(n_v):
-                    j = cols[p]
-                    if valid[j] and not isolated[j] and tk - run_since[j] >= stuck_s:
-                        isolated[j] = True
-                        stuck[j] = True
-                        below_since[j] = np.nan
-                        event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_STUCK)
-                        n_healthy -= 1
-                        if ring_cnt[j] >= window[j]:
-                            n_full -= 1
-                            if o_mse[j] > o_thr[j]:
-                                n_exceed -= 1
-        # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
-        # has none left to compare with). Every healthy probe off the model while they agree with
-        # each other is a model mismatch.
-        all_agree = n_healthy >= 2
+        # Noise: pairs first (they need this step's readings), then each probe's estimate.
+        spread = _update_pairs(
+            cols,
+            n_v,
+            z_k,
+            valid,
+            window,
+            isolated,
+            pair_n,
+            pair_m,
+            pair_v,
+            pair_dis,
+            last_fresh,
+            r_eff,
+            calibrating,
+        )
+        if math.isfinite(spread):
+            spread_v[v] = spread
         for p in range(n_v):
             j = cols[p]
-            flag[j] = False
-            if isolated[j]:
-                continue
-            partners = 0
-            for q in range(n_v):
-                i = cols[q]
-                if i != j and not isolated[i] and valid[i]:
-                    partners += 1
-                    a, b = (i, j) if i < j else (j, i)
-                    if pair_n[a, b] >= window[j] and pair_dis[a, b] > DISAGREE:
-                        flag[j] = True
-            if partners == 0:
-                flag[j] = True
-            if flag[j]:
-                all_agree = False
-        if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
-            # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
-            # the common-mode test below judges what persists.
-            if not mism[v]:
-                event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
-            mism[v] = True
-            q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
-            reinit = True
-            for p in range(n_v):
-                reset_window(mon, cols[p])
-        else:
+            est = noise_var[j]
+            if n_v >= 2:
+                s = _noise_estimate(cols, n_v, j, pair_n, pair_v, scratch)
+                if math.isfinite(s):
+                    est = max(s, 0.0)
+            elif valid[j] and not isolated[j] and not mism[v]:
+                e = z_k[j] - pred
+                c = e2_n[j] + 1
+                mse_j = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else 0.0
+                if calibrating or c < window[j]:
+                    a = 1.0 / min(c, NOISE_SAMPLES)
+                elif mse_j < hysteresis[j] * thr_mult[j] * (pvar + r_eff[j]):
+                    interval = last_fresh[j, 1]
+                    a = max(1.0 / c, interval / NOISE_TAU_S) if interval == interval else 1.0 / c
+                else:
+                    a = 0.0  # off the model: not noise to learn
+                if a > 0.0:
+                    e2_n[j] = c
+                    e2_single[j] += (
+                        a * (e * e - pvar - e2_single[j]) if c > 1 else e * e - pvar - e2_single[j]
+                    )
+                if e2_n[j] >= window[j]:
+                    est = max(e2_single[j], 0.0)
+            noise_var[j] = est
+            r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
+            o_noise[k, j] = math.sqrt(est) if math.isfinite(est) else np.nan
+
+        # Windowed MSE and thresholds (eqs. 27-29).
+        n_healthy, n_full, n_exceed = 0, 0, 0
+        for p in range(n_v):
+            j = cols[p]
+            thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
+            o_thr[k, j] = thr
+            if valid[j]:
+                e = z_k[j] - pred
+                o_innov[k, j] = e
+                push(ring, ring_pos, ring_cnt, ring_sum, ring_pushes, window, j, e * e)
+                if not abs(z_k[j] - run_value[j]) <= STUCK_TOLERANCE * abs(z_k[j]) + 1e-12:
+                    run_value[j] = z_k[j]
+                    run_since[j] = tk
+                    stuck[j] = False
+            mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+            o_mse[k, j] = mse
+            if not isolated[j]:
+                n_healthy += 1
+                if valid[j] and ring_cnt[j] >= window[j]:
+                    n_full += 1
+                    if mse > thr:
+                        n_exceed += 1
+
+        reinit = False
+        if adaptive and decide:
+            if stuck_s > 0.0 and n_v >= 2:
+                # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
+                # (a vane that no longer follows the flow), seen even in steady flight.
+                moving = False
+                for p in range(n_v):
+                    i = cols[p]
+                    if not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
+                        moving = True
+                if moving:
+                    for p in range(n_v):
+                        j = cols[p]
+                        if valid[j] and not isolated[j] and tk - run_since[j] >= stuck_s:
+                            isolated[j] = True
+                            stuck[j] = True
+                            below_since[j] = np.nan
+                            event(evb, tk, EV_ISOLATED, v, j, o_mse[k, j], o_thr[k, j], D_STUCK)
+                            n_healthy -= 1
+                            if ring_cnt[j] >= window[j]:
+                                n_full -= 1
+                                if o_mse[k, j] > o_thr[k, j]:
+                                    n_exceed -= 1
+            # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
+            # has none left to compare with). Every healthy probe off the model while they agree with
+            # each other is a model mismatch.
+            all_agree = n_healthy >= 2
             for p in range(n_v):
                 j = cols[p]
-                if valid[j]:
-                    if not isolated[j] and n_v >= 2 and not flag[j]:
-                        continue  # off the model, but with the others: not this probe's fault
-                    if isolated[j] and stuck[j]:
-                        continue  # a stuck probe comes back once its reading moves again
-                    iso, bs, ev = next_health(
-                        isolated[j],
-                        below_since[j],
-                        o_mse[j],
-                        o_thr[j],
-                        ring_cnt[j] >= window[j],
-                        tk,
-                        hysteresis[j],
-                        hold_s[j],
-                    )
-                    isolated[j] = iso
-                    below_since[j] = bs
-                    if ev >= 0:
-                        event(evb, tk, ev, v, j, o_mse[j], o_thr[j], D_NONE)
-                elif not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
-                    # A silent probe (dropout) is out; re-admission needs a full window of new readings.
-                    isolated[j] = True
-                    reset_window(mon, j)
-                    event(evb, tk, EV_ISOLATED, v, j, np.nan, o_thr[j], D_SILENT)
-            if mism[v] and n_exceed == 0 and n_full == n_healthy and n_full > 0:
-                all_low = True
+                flag[j] = False
+                if isolated[j]:
+                    continue
+                partners = 0
+                for q in range(n_v):
+                    i = cols[q]
+                    if i != j and not isolated[i] and valid[i]:
+                        partners += 1
+                        a, b = (i, j) if i < j else (j, i)
+                        if pair_n[a, b] >= window[j] and pair_dis[a, b] > DISAGREE:
+                            flag[j] = True
+                if partners == 0:
+                    flag[j] = True
+                if flag[j]:
+                    all_agree = False
+            if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
+                # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
+                # the common-mode test below judges what persists.
+                if not mism[v]:
+                    event(evb, tk, EV_MODEL_MISMATCH, v, -1, np.nan, np.nan, D_PROBES_AGREE)
+                mism[v] = True
+                q_gain[v] = min(q_gain[v] * MISMATCH_Q_BOOST, Q_GAIN_MAX)
+                reinit = True
+                for p in range(n_v):
+                    reset_window(mon, cols[p])
+            else:
                 for p in range(n_v):
                     j = cols[p]
-                    if not isolated[j] and o_mse[j] >= hysteresis[j] * o_thr[j]:
-                        all_low = False
-                if all_low:
-                    mism[v] = False
-                    event(evb, tk, EV_MODEL_RESTORED, v, -1, np.nan, np.nan, D_NONE)
+                    if valid[j]:
+                        if not isolated[j] and n_v >= 2 and not flag[j]:
+                            continue  # off the model, but with the others: not this probe's fault
+                        if isolated[j] and stuck[j]:
+                            continue  # a stuck probe comes back once its reading moves again
+                        iso, bs, ev = next_health(
+                            isolated[j],
+                            below_since[j],
+                            o_mse[k, j],
+                            o_thr[k, j],
+                            ring_cnt[j] >= window[j],
+                            tk,
+                            hysteresis[j],
+                            hold_s[j],
+                        )
+                        isolated[j] = iso
+                        below_since[j] = bs
+                        if ev >= 0:
+                            event(evb, tk, ev, v, j, o_mse[k, j], o_thr[k, j], D_NONE)
+                    elif not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
+                        # A silent probe (dropout) is out; re-admission needs a full window of new readings.
+                        isolated[j] = True
+                        reset_window(mon, j)
+                        event(evb, tk, EV_ISOLATED, v, j, np.nan, o_thr[k, j], D_SILENT)
+                if mism[v] and n_exceed == 0 and n_full == n_healthy and n_full > 0:
+                    all_low = True
+                    for p in range(n_v):
+                        j = cols[p]
+                        if not isolated[j] and o_mse[k, j] >= hysteresis[j] * o_thr[k, j]:
+                            all_low = False
+                    if all_low:
+                        mism[v] = False
+                        event(evb, tk, EV_MODEL_RESTORED, v, -1, np.nan, np.nan, D_NONE)
 
-    # Fusion (eq. 30) over the healthy probes; the median of all readings when none is healthy.
-    sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
-    for p in range(n_v):
-        j = cols[p]
-        if not valid[j]:
-            continue
-        scratch[n_read] = z_k[j]
-        n_read += 1
-        if adaptive and isolated[j]:
-            continue
-        if adaptive:
-            basis = o_mse[j] if ring_cnt[j] > 0 else pvar + r_eff[j]
-            w = 1.0 / max(basis, MSE_FLOOR_RATIO * r_eff[j])
-        else:
-            w = 1.0
-        o_weight[j] = w
-        sw += w
-        swe += w * (z_k[j] - pred)
-        sw2r += w * w * r_eff[j]
-        s_ok += z_k[j]
-        n_ok += 1
-    innovation, variance, consolidated = np.nan, np.nan, np.nan
-    if sw > 0.0:
+        # Fusion (eq. 30) over the healthy probes; the median of all readings when none is healthy.
+        sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
-            if valid[j] and not (adaptive and isolated[j]):
-                o_weight[j] /= sw
-        innovation = swe / sw
-        variance = sw2r / (sw * sw)
-        consolidated = s_ok / n_ok
-        o_fused[v] = pred + innovation
-        if v == 0:
-            mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
-        if adaptive and not reinit:
-            # Innovation covariance matching, only while the probes agree (a fault is differential).
-            expected = pvar + variance
-            r = innovation * innovation / expected if expected > 0.0 else 1.0
-            ratio_v[v] += RATIO_GAIN * (r - ratio_v[v])
-            if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
-                g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
-                q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
-    elif n_read > 0:
-        o_fused[v] = median(scratch, n_read)
-        o_median[v] = True
-    return innovation, variance, reinit, consolidated
+            if not valid[j]:
+                continue
+            scratch[n_read] = z_k[j]
+            n_read += 1
+            if adaptive and isolated[j]:
+                continue
+            if adaptive:
+                basis = o_mse[k, j] if ring_cnt[j] > 0 else pvar + r_eff[j]
+                w = 1.0 / max(basis, MSE_FLOOR_RATIO * r_eff[j])
+            else:
+                w = 1.0
+            o_weight[k, j] = w
+            sw += w
+            swe += w * (z_k[j] - pred)
+            sw2r += w * w * r_eff[j]
+            s_ok += z_k[j]
+            n_ok += 1
+        innovation, variance, consolidated = np.nan, np.nan, np.nan
+        if sw > 0.0:
+            for p in range(n_v):
+                j = cols[p]
+                if valid[j] and not (adaptive and isolated[j]):
+                    o_weight[k, j] /= sw
+            innovation = swe / sw
+            variance = sw2r / (sw * sw)
+            consolidated = s_ok / n_ok
+            o_fused[k, v] = pred + innovation
+            if v == 0:
+                mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
+            if adaptive and not reinit:
+                # Innovation covariance matching, only while the probes agree (a fault is differential).
+                expected = pvar + variance
+                r = innovation * innovation / expected if expected > 0.0 else 1.0
+                ratio_v[v] += RATIO_GAIN * (r - ratio_v[v])
+                if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
+                    g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
+                    q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
+        elif n_read > 0:
+            o_fused[k, v] = median(scratch, n_read)
+            o_median[k, v] = True
+        res[0, v] = innovation
+        res[1, v] = variance
+        res[2, v] = 1.0 if reinit else 0.0
+        res[3, v] = consolidated
+    if adaptive:
+        update_lost(var_of_probe, n_per_var, mon, tk, evb)
 
 
-@njit(cache=True)
-def common_mode(v, tk, correction, var_of_probe, prm, mon, z_k, valid, outs, evb, scratch):
-    """The common-mode test of variable v after the model's update at ``tk``.
+@njit(cache=True, error_model="numpy")
+def common_mode(k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, valid, outs, evb, scratch):
+    """The common-mode test of every variable after the model's update at step ``k``, time ``tk``.
 
-    ``correction`` is what the step's measurement updates (or a re-initialisation) changed in the
-    model's value of the variable beyond its prediction from the IMU: a gust comes and goes, a
+    ``correction_v`` (3,) is what the step's measurement updates (or a re-initialisation) changed in
+    the model's value of each variable beyond its prediction from the IMU: a gust comes and goes, a
     common error (every pitot iced, a runaway of all) keeps adding up. Beyond the variable's limit
     (``prm[8]``; for the angles as the wind across the airflow, m/s) every healthy probe is
     isolated (``detail: common_mode``), the output row becomes their median and the process-noise
-    gain returns to 1 (the model coasts on the IMU). Returns True when it isolated.
+    gain returns to 1 (the model coasts on the IMU). Returns the number of variables isolated.
     """
-    cols, n_v = columns(v, var_of_probe, mon)
-    limit = prm[8][cols[0]] if n_v > 0 else 0.0
-    isolated, below_since, q_gain = mon[5], mon[6], mon[21]
-    healthy = 0
-    for p in range(n_v):
-        if not isolated[cols[p]]:
-            healthy += 1
-    if limit <= 0.0 or healthy == 0:
-        return False
-    if v > 0:
-        if mon[15][0]:
-            return False  # airspeed lost: the angles' kinematics and their scale are not known
-        # Angles as the wind across the airflow that would explain them (m/s): one limit, whatever
-        # the aircraft flies at.
-        correction *= mon[32][0, 5]
-    if not math.isfinite(correction) or not _common_mode(v, tk, correction, mon, limit):
-        return False
+    isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
+    buckets, cm, base = mon[31], mon[32], mon[33]
+    all_cols, n_cols, cm_limit = mon[29], mon[30], prm[8]
     o_fused, o_mse, o_thr, o_median = outs[0], outs[2], outs[3], outs[6]
-    n_read = 0
-    for p in range(n_v):
-        j = cols[p]
-        if valid[j]:
-            scratch[n_read] = z_k[j]
-            n_read += 1
-        if not isolated[j]:
-            isolated[j] = True
-            below_since[j] = np.nan
-            event(evb, tk, EV_ISOLATED, v, j, o_mse[j], o_thr[j], D_COMMON_MODE)
-    mon[32][v, 0] = np.nan  # the window starts again
-    mon[16][v] = False  # no longer a model mismatch: a fault
-    q_gain[v] = 1.0
-    if n_read > 0:
-        o_fused[v] = median(scratch, n_read)
-        o_median[v] = True
-    return True
+    found = 0
+    for v in range(3):
+        if n_per_var[v] == 0:
+            continue
+        cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
+        limit = cm_limit[cols[0]]
+        healthy = 0
+        for p in range(n_v):
+            if not isolated[cols[p]]:
+                healthy += 1
+        if limit <= 0.0 or healthy == 0:
+            continue
+        correction = correction_v[v]
+        if v > 0:
+            if lost[0]:
+                continue  # airspeed lost: the angles' kinematics and their scale are not known
+            # Angles as the wind across the airflow that would explain them (m/s): one limit,
+            # whatever the aircraft flies at.
+            correction *= cm[0, 5]
+        if not math.isfinite(correction) or not _common_mode(v, tk, correction, buckets, cm, base, limit):
+            continue
+        found += 1
+        n_read = 0
+        for p in range(n_v):
+            j = cols[p]
+            if valid[j]:
+                scratch[n_read] = z_k[j]
+                n_read += 1
+            if not isolated[j]:
+                isolated[j] = True
+                below_since[j] = np.nan
+                event(evb, tk, EV_ISOLATED, v, j, o_mse[k, j], o_thr[k, j], D_COMMON_MODE)
+        cm[v, 0] = np.nan  # the window starts again
+        mism[v] = False  # no longer a model mismatch: a fault
+        q_gain[v] = 1.0
+        if n_read > 0:
+            o_fused[k, v] = median(scratch, n_read)
+            o_median[k, v] = True
+    return found
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_phase(t, ok, reason, scal_phase, hold_s, evb):
     """Monitored-phase switch with a hold: ``scal_phase = [monitoring, t_condition_changed,
     t_monitoring_started]``.
@@ -819,13 +850,13 @@ def update_phase(t, ok, reason, scal_phase, hold_s, evb):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def settled(t, scal_phase, settle_s):
     """True once monitoring has run ``settle_s`` since it started: decisions may be taken."""
     return scal_phase[0] == 1.0 and t - scal_phase[2] >= settle_s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def imu_noise(u, u_prev, est, count):
     """Per-axis IMU white-noise variance from successive differences, ``var(u_k - u_k-1) / 2``.
 

@@ -263,36 +263,30 @@ class ReferenceEngine:
                 self.q_bias,
             )
             x_prior = x.copy()
-            rows = tuple(a[k] for a in output_views(out, 0))
-            results = []
+            outs = output_views(out, 0)
             decide = monitor.settled(tk, self.phase, self.settle_s) and ok
-            for v in range(3):
-                if self.n_per_var[v]:
-                    results.append(
-                        (
-                            v,
-                            *monitor.monitor_variable(
-                                v,
-                                k,
-                                tk,
-                                batch.probes[k],
-                                valid,
-                                x[v],
-                                P[v, v],
-                                self.var,
-                                self.n_per_var,
-                                self.prm,
-                                m,
-                                rows,
-                                evb,
-                                not self.plain,
-                                decide,
-                                self.scratch,
-                            ),
-                        )
-                    )
-            if not self.plain:
-                monitor.update_lost(self.var, self.n_per_var, m, tk, evb)
+            res = np.zeros((4, 3))
+            monitor.monitor_variables(
+                k,
+                tk,
+                batch.probes[k],
+                valid,
+                x[:3].copy(),
+                np.diag(P)[:3].copy(),
+                self.var,
+                self.n_per_var,
+                self.prm,
+                m,
+                outs,
+                evb,
+                not self.plain,
+                decide,
+                self.scratch,
+                res,
+            )
+            results = [
+                (v, res[0, v], res[1, v], res[2, v] != 0.0, res[3, v]) for v in range(3) if self.n_per_var[v]
+            ]
             H_rows, innovations, variances = [], [], []
             for v, innov, var, reinit, cons in results:
                 if reinit:
@@ -309,10 +303,21 @@ class ReferenceEngine:
                 x, P = update(x, P, np.eye(11)[H_rows], np.array(innovations), np.diag(variances))
             x[3] = wrap_angle(x[3])
             if not self.plain and decide:
-                for v in range(3):
-                    if self.n_per_var[v]:
-                        z_k, corr, prm, scratch = batch.probes[k], x[v] - x_prior[v], self.prm, self.scratch
-                        monitor.common_mode(v, tk, corr, self.var, prm, m, z_k, valid, rows, evb, scratch)
+                corrections = x[:3] - x_prior[:3]
+                monitor.common_mode(
+                    k,
+                    tk,
+                    corrections,
+                    self.var,
+                    self.n_per_var,
+                    self.prm,
+                    m,
+                    batch.probes[k],
+                    valid,
+                    outs,
+                    evb,
+                    self.scratch,
+                )
             if not (np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(P) > 0)):
                 counts[monitor.C_RESETS] += 1
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)

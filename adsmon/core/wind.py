@@ -42,13 +42,12 @@ from .monitor import (
     EV_DATA_GAP,
     common_mode,
     event,
-    monitor_variable,
+    monitor_variables,
     note_rejected,
     restart_calibration,
     restart_windows,
     settled,
     take_air_and_attitude,
-    update_lost,
     update_phase,
 )
 from .types import ProbeLayout, StepBatch, StepOutputs
@@ -60,7 +59,7 @@ MODEL_NAME = "wind (GPS ground velocity and a wind estimate predict the pitots)"
 WIND_COMMON_MODE_FACTOR = 1.5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def airspeed(wind, velocity):
     """True airspeed predicted from the wind ``[w_N, w_E]`` and ground velocity ``[v_N, v_E, v_D]``, m/s."""
     a_n = velocity[0] - wind[0]
@@ -68,7 +67,7 @@ def airspeed(wind, velocity):
     return math.sqrt(a_n * a_n + a_e * a_e + velocity[2] * velocity[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def airspeed_jacobian(wind, velocity, out):
     """``d airspeed / d wind`` into ``out`` (shape (2,)); returns the airspeed."""
     h = airspeed(wind, velocity)
@@ -81,7 +80,7 @@ def airspeed_jacobian(wind, velocity, out):
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _update(x, P, H, innovation, r, K):
     """Scalar update, Joseph form, 2 states."""
     ph0 = P[0, 0] * H[0] + P[0, 1] * H[1]
@@ -104,7 +103,7 @@ def _update(x, P, H, innovation, r, K):
     P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p00, p01, p01, p11
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _start_wind(x, P, v, mean, p0_wind):
     """Wind along the track that explains the mean reading ``mean``: the cross component is not
     observed yet (it barely changes the airspeed)."""
@@ -116,7 +115,7 @@ def _start_wind(x, P, v, mean, p0_wind):
     P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_wind_steps(
     mode, t, att, att_fresh, z, z_fresh, vel, landed, prm, fprm, x, P, scal, phase, mon, counts, outs, evb
 ):
@@ -143,6 +142,9 @@ def run_wind_steps(
     H = np.zeros(2)
     K = np.zeros(2)
     v = np.zeros(3)
+    pred, pvar, corr = np.zeros(3), np.zeros(3), np.zeros(3)
+    res = np.zeros((4, 3))
+    mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     adaptive = mode == kernel.MODE_ADAPTIVE
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
@@ -212,35 +214,36 @@ def run_wind_steps(
 
         h = airspeed_jacobian(x, v, H)
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
-        rows = (o_fused[k], o_innov[k], o_mse[k], o_thr[k], o_weight[k], o_noise[k], o_median[k])
         decide = settled(tk, phase, settle_s) and ok  # not while the phase is ending
-        innov, var_f, reinit, cons = monitor_variable(
-            0,
+        pred[0] = h
+        pvar[0] = hph + r_vel
+        z_k = z[k]
+        monitor_variables(
             k,
             tk,
-            z[k],
+            z_k,
             valid,
-            h,
-            hph + r_vel,
+            pred,
+            pvar,
             var_of_probe,
             n_per_var,
             prm,
             mon,
-            rows,
+            mon_outs,
             evb,
             adaptive,
             decide,
             scratch,
+            res,
         )
-        if adaptive:
-            update_lost(var_of_probe, n_per_var, mon, tk, evb)
-        if reinit:
-            _start_wind(x, P, v, cons, p0_wind)
-        elif math.isfinite(innov):
-            _update(x, P, H, innov, var_f + r_vel, K)
+        if res[2, 0] != 0.0:
+            _start_wind(x, P, v, res[3, 0], p0_wind)
+        elif math.isfinite(res[0, 0]):
+            _update(x, P, H, res[0, 0], res[1, 0] + r_vel, K)
         if adaptive and decide:
             # The airspeed the update moved beyond the prediction (a wind change the data forced).
-            common_mode(0, tk, airspeed(x, v) - h, var_of_probe, prm, mon, z[k], valid, rows, evb, scratch)
+            corr[0] = airspeed(x, v) - h
+            common_mode(k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch)
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
