@@ -654,9 +654,10 @@ def evaluate(
     Monte Carlo over scenarios and seeds (faulty probes, variable and onset drawn per seed),
     scored with DESIGN.md's rules: missed detection rate, detection delay (median, 95th
     percentile, DTP = delay / t_max per fault type), false alarms per flight hour and the share of
-    flights with any, correct isolation, the RMS error of the fused value against the truth from
-    the first fault on (the same stretch for every method), and the share of flight time in model
-    mismatch. Methods: the adaptive EKF, the plain 3-channel EKF, the median voter with a 1 s
+    flights with any, correct isolation, the RMS error of the value given (the estimate once settled,
+    else the fused value) against the truth from the first fault on (the same stretch for every
+    method), and the share of flight time in model mismatch. Methods: the adaptive EKF, the plain
+    3-channel EKF, the median voter with a 1 s
     confirmation (5 m/s, 2 deg) and the same voter tuned (per flight kind and variable, the lowest
     threshold with no alarm on the campaign's fault-free flights), and what drone autopilots run
     today: PX4's airspeed validation (px4-airspeed-validator) and ArduPilot's airspeed health checks

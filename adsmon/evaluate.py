@@ -29,7 +29,7 @@ from .core.config import MONITORED, EngineConfig
 from .core.engine import FdiEngine, PlainEkf
 from .core.models import engine_for
 from .core.score import score
-from .core.types import ProbeLayout, StepBatch
+from .core.types import ProbeLayout, StepBatch, StepOutputs
 
 #: The voter with thresholds tuned to the campaign: per flight kind and variable, the lowest that
 #: raises no alarm on the campaign's fault-free flights (see :func:`tuned_voter_thresholds`).
@@ -978,8 +978,7 @@ def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig 
         # before a method isolates them counts against it), else from the flight's first fault.
         on_v = [f["t_start"] for f in s["faults"] if f["variable"] == name]
         t_from = min(on_v) if on_v else first_onset
-        # What the crew is given: the fused value, or the estimate while every probe is out.
-        given = np.where(np.isfinite(out.fused[:, v]), out.fused[:, v], out.state[:, v])
+        given = given_value(out, v, config.settle_s)
         err = given - run.truth[:, v]
         keep = (t >= t_from) & np.isfinite(err) & fresh_any[v]
         sq[name], n[name] = float(np.sum(err[keep] ** 2)), int(keep.sum())
@@ -995,6 +994,27 @@ def _score_run(method: str, run: _Run, config: EngineConfig, voter: VoterConfig 
         "sq": sq,
         "n": n,
     }
+
+
+def given_value(out: StepOutputs, v: int, settle_s: float = 0.0) -> np.ndarray:
+    """What the crew is given for variable ``v``, shape (n,): the five-state model's estimate once it
+    has settled (``settle_s`` after monitoring started: before that its IMU biases are still being
+    learnt), else the fused value; the probes' median (``fused``, flagged) while no probe is healthy.
+    Models without IMU states (the wind model's airspeed is a wind estimate's, not filtered by
+    the kinematics; the voters) give their fused value."""
+    fused, state = out.fused[:, v], out.state[:, v]
+    if not np.isfinite(out.bias).any():
+        return np.where(np.isfinite(fused), fused, state)
+    settled = np.zeros(len(out.t), dtype=bool)
+    starts = [e.t for e in out.events if e.kind == "monitoring_started"]
+    stops = [e.t for e in out.events if e.kind == "monitoring_stopped"]
+    for start in starts:
+        end = min((t for t in stops if t > start), default=np.inf)
+        settled |= (out.t >= start + settle_s) & (out.t < end)
+    if not starts:  # a method without a monitored phase (the voters): its estimate throughout
+        settled[:] = True
+    use_fused = ((out.median[:, v] | ~settled) & np.isfinite(fused)) | ~np.isfinite(state)
+    return np.where(use_fused, fused, state)
 
 
 def _engine(method: str, run: _Run, config: EngineConfig, voter: VoterConfig | None = None):

@@ -61,9 +61,11 @@ def test_quick_campaign_adaptive_ekf_isolates_the_pairs_and_the_voter_fails_doub
         assert plain["detected"] == 0  # no isolation at all
     assert rows[("median-voter", "table1-2")]["false_alarms"] > 0  # it votes out the healthy probe
     assert all(r["false_alarms"] == 0 for (m, s), r in rows.items() if s == "clean-pitch")
-    # After isolation the adaptive EKF's fused airspeed stays near the truth; the others follow the pair.
-    assert rows[("adaptive-ekf", "table1-3")]["rms_tas_m_s"] < 0.3
-    assert rows[("plain-ekf", "table1-3")]["rms_tas_m_s"] > 1.0
+    # After isolation the adaptive EKF's airspeed stays near the truth; the others follow the pair (the
+    # plain EKF's estimate filters the pair's noise, but not its error).
+    adaptive_rms = rows[("adaptive-ekf", "table1-3")]["rms_tas_m_s"]
+    assert adaptive_rms < 0.3
+    assert rows[("plain-ekf", "table1-3")]["rms_tas_m_s"] > 2.0 * adaptive_rms
     assert rows[("median-voter", "table1-3")]["rms_tas_m_s"] > 1.0
 
 

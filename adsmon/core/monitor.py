@@ -115,6 +115,10 @@ DISAGREE = 2.0
 #: After settling, a pair's statistics learn only while it agrees this well (a pair that starts to
 #: disagree is a fault in the making, not new noise to learn).
 CALM_DISAGREE = 1.5
+#: Two probes also disagree when the windowed mean of their deviation from the usual offset is this
+#: many of its standard errors away from zero: a slow drift or a bias hides in a noisy partner's
+#: squared deviations long after its mean shows it.
+MEAN_DISAGREE_Z = 5.0
 #: Smoothing of the innovation ratio, per air-data sample.
 RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
@@ -328,11 +332,26 @@ def columns(v, var_of_probe, cols, ncols):
 
 @njit(cache=True, error_model="numpy")
 def _update_pairs(
-    cols, m, z_k, valid, window, isolated, pair_n, pair_m, pair_v, pair_dis, last_fresh, r_eff, calibrating
+    cols,
+    m,
+    z_k,
+    valid,
+    window,
+    isolated,
+    pair_n,
+    pair_m,
+    pair_v,
+    pair_dis,
+    pair_w,
+    last_fresh,
+    r_eff,
+    calibrating,
 ):
     """Pair statistics of one variable's probes read together this step, and each healthy pair's
     disagreement ``pair_dis``: the squared deviation from the pair's usual offset over the sum of the
-    two noise variances, averaged over a window (about 1 when they agree). While ``calibrating``
+    two noise variances, averaged over a window (about 1 when they agree), or the windowed mean
+    deviation's z-score scaled so that ``MEAN_DISAGREE_Z`` reads as ``DISAGREE``, whichever is larger
+    (``pair_w`` (2, n, n) keeps the two averages). While ``calibrating``
     the offset and variance are plain running means; after it they learn slowly
     (``NOISE_TAU_S``) and only while the pair agrees (``CALM_DISAGREE``). Returns the largest
     disagreement among the healthy pairs read (NaN when none was)."""
@@ -351,6 +370,8 @@ def _update_pairs(
                 pair_m[i, j] = d
                 pair_v[i, j] = 0.0
                 pair_dis[i, j] = 1.0
+                pair_w[0, i, j] = 1.0
+                pair_w[1, i, j] = 0.0
                 pair_n[i, j] = 1
                 continue
             dev = d - pair_m[i, j]
@@ -358,7 +379,10 @@ def _update_pairs(
             c += 1
             pair_n[i, j] = c
             g = 1.0 / min(c, window[i])
-            pair_dis[i, j] += g * (dev * dev / scale - pair_dis[i, j])
+            pair_w[0, i, j] += g * (dev * dev / scale - pair_w[0, i, j])
+            pair_w[1, i, j] += g * (dev - pair_w[1, i, j])
+            z2 = pair_w[1, i, j] * pair_w[1, i, j] / (scale * g)  # the mean's variance is at most scale g
+            pair_dis[i, j] = max(pair_w[0, i, j], DISAGREE * z2 / (MEAN_DISAGREE_Z * MEAN_DISAGREE_Z))
             spread = max(spread, pair_dis[i, j])
             n_spread += 1
             if c <= window[i]:
@@ -411,6 +435,19 @@ def _noise_estimate(cols, m, j, pair_n, pair_v, scratch):
     if k == 0:
         return np.nan
     return median(scratch, k)
+
+
+@njit(cache=True, error_model="numpy")
+def _disputed(j, cols, m, isolated, valid, pair_n, pair_dis, window):
+    """Probe j disagrees with another healthy probe read this step (a full window of their pair)."""
+    for p in range(m):
+        a = cols[p]
+        if a == j or isolated[a] or not valid[a]:
+            continue
+        lo, hi = (a, j) if a < j else (j, a)
+        if pair_n[lo, hi] >= window[j] and pair_dis[lo, hi] > DISAGREE:
+            return True
+    return False
 
 
 @njit(cache=True, error_model="numpy")
@@ -566,6 +603,7 @@ def monitor_variables(
             pair_m,
             pair_v,
             pair_dis,
+            mon[34],
             last_fresh,
             r_eff,
             calibrating,
@@ -716,6 +754,23 @@ def monitor_variables(
                         event(evb, tk, EV_MODEL_RESTORED, v, -1, np.nan, np.nan, D_NONE)
 
         # Fusion (eq. 30) over the healthy probes; the median of all readings when none is healthy.
+        # Two probes that disagree with each other are kept out until one is judged, while another
+        # healthy probe disputes neither: they must not steer the model that arbitrates between them
+        # (the quietest probe drifting would otherwise pull the estimate along and get a healthy
+        # partner isolated). When every probe is in a dispute (one probe against all the others, or
+        # a frozen pair against the one healthy vane) all stay in: the model alone is not trusted to
+        # coast, and a majority is no proof. Not in the cross-check, which has no model of its own
+        # (its common-mode limit is 0).
+        arbitrate = False
+        if adaptive and decide and prm[8][cols[0]] > 0.0:
+            for p in range(n_v):
+                j = cols[p]
+                if (
+                    valid[j]
+                    and not isolated[j]
+                    and not _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+                ):
+                    arbitrate = True
         sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
@@ -725,6 +780,8 @@ def monitor_variables(
             n_read += 1
             if adaptive and isolated[j]:
                 continue
+            if arbitrate and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+                continue  # the model, not the disputed pair, settles who is right
             if adaptive:
                 basis = o_mse[k, j] if ring_cnt[j] > 0 else pvar + r_eff[j]
                 w = 1.0 / max(basis, MSE_FLOOR_RATIO * r_eff[j])
@@ -887,7 +944,8 @@ class MonitorState:
     ``CM_BUCKETS``) and 32 its scalars (3, 7: current bucket's start, buckets closed, the
     corrections' usual rate per bucket, buckets it has learnt from, the current bucket's sum, in
     row 0 the latest consolidated airspeed, the variance of the window's buckets); 33 the buckets
-    that left the window (3, ``CM_BASE_BUCKETS``).
+    that left the window (3, ``CM_BASE_BUCKETS``); 34 each pair's windowed squared deviation and
+    mean deviation (2, n, n), whose larger reading is ``pair_dis``.
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -928,6 +986,7 @@ class MonitorState:
             np.zeros((3, CM_BUCKETS)),
             np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0]] * 3),
             np.zeros((3, CM_BASE_BUCKETS)),
+            np.zeros((2, n, n)),
         )
         self.buffers = event_buffers()
 

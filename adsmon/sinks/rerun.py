@@ -546,7 +546,7 @@ CAMPAIGN_METRICS = {
     "dtp_p95": ("DTP (delay / t_max), 95th percentile", ".2f"),
     "false_alarms_per_hour": ("false alarms per flight hour", ".0f"),
     "correct_isolation_rate": ("correct isolation rate", ".0%"),
-    "rms_tas_m_s": ("RMS of fused tas against truth from the fault on, m/s", ".2f"),
+    "rms_tas_m_s": ("RMS of the tas given against truth from the fault on, m/s", ".2f"),
 }
 #: Width of a grid cell's bar, in characters (eighths of one drawn with partial blocks).
 GRID_BAR_CELLS = 12
