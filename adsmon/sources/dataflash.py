@@ -14,9 +14,11 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 from pymavlink import DFReader
 
 from ..core.recording import ChannelCollector, Recording
+from . import fast_dataflash
 from .adapter import DATAFLASH_TYPES, DataflashAdapter
 from .errors import SourceError
 from .progress import ReadProgress
@@ -51,12 +53,28 @@ def _corrupt_lines(chatter: str) -> int:
     )
 
 
-def read_dataflash(path: str | Path, text: bool = False, tracker: ReadProgress | None = None) -> Recording:
+def read_dataflash(
+    path: str | Path, text: bool = False, tracker: ReadProgress | None = None, fast: bool = True
+) -> Recording:
     """Read a dataflash log into channels (binary by default, ``text=True`` for .log).
 
     ``tracker`` is told the file offset as indexing and reading go (progress bar, stall guard).
+    With ``fast`` (the default) a binary log is read by :mod:`adsmon.sources.fast_dataflash`,
+    which gives the Recording DFReader gives, many times sooner, or declines the file (then
+    DFReader reads it; the module says when).
     """
     path = Path(path)
+    if fast and not text:
+        try:
+            data = np.fromfile(path, dtype=np.uint8)
+        except OSError as exc:
+            raise SourceError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        recording = fast_dataflash.read_fast(path, data)
+        if recording is not None:
+            if tracker is not None:
+                tracker.at(len(data))
+                tracker.parsed = True
+            return recording
     counts: dict[str, int] = {}
     collector = ChannelCollector()
     adapter = DataflashAdapter(collector, counts)

@@ -11,6 +11,7 @@ import collections
 import contextlib
 import io
 import math
+import os
 import select
 import socket
 import time
@@ -18,9 +19,11 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from pymavlink import mavutil
 
 from ..core.recording import ChannelCollector, Recording
+from . import fast_mavlink
 from .adapter import MAVLINK_TYPES, MavlinkAdapter
 from .errors import SourceError
 from .progress import ReadProgress, TrackedFile
@@ -61,12 +64,64 @@ def check_connection(connection: str, what: str = "CONNECTION") -> str:
     return connection
 
 
-def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
+def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool = True) -> Recording:
     """Read a MAVLink telemetry log into channels (only the message types the adapter needs).
 
-    ``tracker`` is told the file offset as reading goes (progress bar, stall guard).
+    ``tracker`` is told the file offset as reading goes (progress bar, stall guard). With
+    ``fast`` (the default) the file is scanned by :mod:`adsmon.sources.fast_mavlink`, which gives
+    the Recording pymavlink gives, about 20 times sooner; pymavlink's own reader is used when
+    ``fast`` is off or the fast path declines the file (see
+    :func:`~adsmon.sources.fast_mavlink.fast_path_refusal`).
     """
     path = Path(path)
+    if fast:
+        try:
+            data = np.fromfile(path, dtype=np.uint8)
+        except OSError as exc:
+            raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
+        if not fast_mavlink.fast_path_refusal(data, MAVLINK_TYPES):
+            return _read_tlog_fast(path, data, tracker)
+    return _read_tlog_pymavlink(path, tracker)
+
+
+def _recording(path: Path, collector: ChannelCollector, counts: dict, valid: int, invalid: int) -> Recording:
+    if valid == 0 or (valid < MIN_VALID_MESSAGES and invalid > valid):
+        raise SourceError(
+            f"{path}: not a MAVLink telemetry log ({valid} valid messages, {invalid} stretches of "
+            "bytes that are not MAVLink)"
+        )
+    notes = []
+    if counts.get("bad_data"):
+        notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
+    return Recording(str(path), "tlog", collector.channels(), counts, notes)
+
+
+def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) -> Recording:
+    counts: dict[str, int] = {}
+    collector = ChannelCollector()
+    adapter = MavlinkAdapter(collector, counts)
+    module, switch = fast_mavlink.dialect_for(fast_mavlink.first_marker(data))
+    crc_extra, wanted, classes = fast_mavlink.tables(module, MAVLINK_TYPES)
+    scan = fast_mavlink.scan_tlog(data, crc_extra, wanted, switch, time.time())
+    if tracker is not None:
+        tracker.at(len(data))
+    bad, received, errors, switched = (int(v) for v in scan[5])
+    if switched:
+        # What pymavlink does on a file's first 0xFD frame, for the whole process (later links
+        # and logs then parse as MAVLink 2, as they would have after pymavlink read this one).
+        os.environ["MAVLINK20"] = "1"
+        mavutil.set_dialect(mavutil.current_dialect)
+    feed = adapter.feed
+    for msg in fast_mavlink.decode_messages(module, classes, scan):
+        feed(msg)
+    if bad:
+        counts["bad_data"] = bad
+    if tracker is not None:
+        tracker.parsed = True
+    return _recording(path, collector, counts, received - errors, errors)
+
+
+def _read_tlog_pymavlink(path: Path, tracker: ReadProgress | None) -> Recording:
     counts: dict[str, int] = {}
     collector = ChannelCollector()
     adapter = MavlinkAdapter(collector, counts)
@@ -100,15 +155,7 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None) -> Recordin
         log.close()
     if tracker is not None:
         tracker.parsed = True
-    if valid == 0 or (valid < MIN_VALID_MESSAGES and invalid > valid):
-        raise SourceError(
-            f"{path}: not a MAVLink telemetry log ({valid} valid messages, {invalid} stretches of "
-            "bytes that are not MAVLink)"
-        )
-    notes = []
-    if counts.get("bad_data"):
-        notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
-    return Recording(str(path), "tlog", collector.channels(), counts, notes)
+    return _recording(path, collector, counts, valid, invalid)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,474 @@
+"""Fast dataflash .bin reading: DFReader's indexing and reading, in numba and numpy.
+
+pymavlink's ``DFReader_binary`` indexes the file in C and then builds a Python message object per
+message asked for (about 40 us each). Here the same index is built by :func:`index_dataflash`
+(the logic of pymavlink's ``dfindexer.scan_offsets``: 0xA3 0x95 headers, lengths learnt from FMT
+messages as they come, a bad byte or an unknown type stepped over one byte at a time), the
+wanted messages are decoded columnar with numpy structured dtypes built from the log's own FMT
+messages (``DFReader.DFFormat``'s struct format, from ``DFReader.FORMAT_TO_STRUCT``; nothing
+retyped), and DFReader's scaling is applied as the adapter applies it (the format character's
+multiplier: divided by ``1/mult`` when it is below 1, DFReader's rule; FMTU multipliers change
+DFReader's units, never its values).
+
+The corrupt stretches DFReader reports (``bad header`` and ``unknown msg type`` lines of the
+indexer; ``Skipped ... bad bytes`` lines of the sequential walk ``init_clock`` makes from the
+start of the file to the first message with a ``TimeUS``) are counted the same way, so
+``corrupt_stretches`` is DFReader's.
+
+Fallback to DFReader (:func:`read_fast` returns None; ``read_dataflash`` then uses pymavlink):
+a type defined twice differently, two types of one name, an FMT whose struct size is not its
+length, a walk that meets an FMT the index did not, an FMT cut by the end of the file, no modern
+GPS format (``TimeUS``, ``GWk``, ``GMS``: DFReader's clock search then walks further), a field
+the adapter reads missing, or an instance column that is not an integer.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import struct
+
+import numpy as np
+from numba import njit
+from pymavlink import DFReader
+
+from ..core.recording import Channel, Recording
+from .adapter import (
+    AOA_ESTIMATE,
+    ARSPD_TYPE_PARAMETERS,
+    DATAFLASH_TYPES,
+    DEG,
+    MIN_AIRSPEED_PARAMETERS,
+)
+
+HEAD1 = 0xA3
+HEAD2 = 0x95
+FMT_TYPE = 0x80
+#: DFReader stays silent about damage this close to the end of a file (APM logs end in garbage).
+QUIET_TAIL = 528
+_SECOND_INSTANCE = {"IMU2": 1, "IMU3": 2, "ASP2": 1}
+_INTEGER_CODES = frozenset("bBhHiIqQM")
+
+
+@njit(cache=True)
+def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
+    """Offsets and types of every message, as pymavlink's dfindexer finds them.
+
+    Parameters
+    ----------
+    data : ndarray of uint8, shape (n,)
+    fmt_type, fmt_length, type_offset, length_offset : int
+        The FMT message's type, length, and where its Type and Length bytes are.
+
+    Returns
+    -------
+    offsets : ndarray of int64, shape (k,)
+    types : ndarray of uint8, shape (k,)
+    complaints : int
+        Lines the indexer prints that adsmon counts (``bad header``, ``unknown msg type``).
+    unsure : bool
+        An FMT header so close to the end that the C indexer reads past the file.
+    """
+    n = data.shape[0]
+    lengths = np.zeros(256, np.int64)
+    lengths[fmt_type] = fmt_length
+    offsets = np.empty(n // 3 + 1, np.int64)
+    types = np.empty(n // 3 + 1, np.uint8)
+    k = 0
+    complaints = 0
+    unsure = False
+    loud = n < QUIET_TAIL
+    i = 0
+    while i + 3 < n:
+        if data[i] != HEAD1 or data[i + 1] != HEAD2:
+            if loud or n - i >= QUIET_TAIL:
+                complaints += 1
+            i += 1
+            continue
+        mtype = data[i + 2]
+        if mtype == fmt_type:
+            if i + max(type_offset, length_offset) >= n:
+                unsure = True
+                break
+            len_in_fmt = data[i + length_offset]
+            if len_in_fmt < 3:
+                i += 1
+                continue
+            lengths[data[i + type_offset]] = len_in_fmt
+        mlen = lengths[mtype]
+        if mlen == 0:
+            if loud or n - i >= QUIET_TAIL:
+                complaints += 1
+            i += 1
+            continue
+        offsets[k] = i
+        types[k] = mtype
+        k += 1
+        i += mlen
+    return offsets[:k], types[:k], complaints, unsure
+
+
+@njit(cache=True)
+def walk_to_first_time(data, lengths, has_time_us, fmt_type):
+    """DFReader's ``init_clock`` walk: message by message from the start, to the first ``TimeUS``.
+
+    Parameters
+    ----------
+    lengths : ndarray of int64, shape (256,)
+        Each known type's length (0: not a known type, its bytes are skipped).
+    has_time_us : ndarray of bool, shape (256,)
+
+    Returns
+    -------
+    skipped : int
+        ``Skipped ... bad bytes`` lines DFReader prints on the way.
+    fmt_offsets : ndarray of int64
+        FMT messages the walk parsed (they must be the indexed ones).
+    """
+    n = data.shape[0]
+    off = 0
+    skipped = 0
+    fmts = np.empty(256 + n // 89, np.int64)
+    nf = 0
+    while True:
+        skipping = False
+        found = False
+        mtype = 0
+        while n - off >= 3:
+            if data[off] == HEAD1 and data[off + 1] == HEAD2:
+                if skipping:
+                    if n - off >= QUIET_TAIL:
+                        skipped += 1
+                    skipping = False
+                mtype = data[off + 2]
+                if lengths[mtype] > 0:
+                    found = True
+                    break
+            skipping = True
+            off += 1
+        if not found:
+            break
+        if n - (off + 3) < lengths[mtype] - 3:
+            break
+        if mtype == fmt_type:
+            fmts[nf] = off
+            nf += 1
+        off += lengths[mtype]
+        if has_time_us[mtype]:
+            break
+    return skipped, fmts[:nf]
+
+
+@functools.lru_cache(maxsize=4096)
+def _body_size(chars: str) -> int:
+    """Bytes of a body of format ``chars`` (-1: a character DFReader does not know, it raises)."""
+    try:
+        return struct.calcsize("<" + "".join(DFReader.FORMAT_TO_STRUCT[c][0] for c in chars))
+    except KeyError:
+        return -1
+
+
+def _dtype(fmt) -> np.dtype:
+    """A structured dtype of one DFFormat's body, from its struct format."""
+    fields = []
+    for name, code in zip(fmt.columns, fmt.msg_fmts, strict=True):
+        s = DFReader.FORMAT_TO_STRUCT[code][0]
+        if s.endswith("s"):
+            fields.append((name, f"S{s[:-1]}"))
+        else:
+            fields.append((name, np.dtype(s).newbyteorder("<")))
+    dtype = np.dtype(fields)
+    if dtype.itemsize != struct.calcsize(fmt.msg_struct):
+        raise ValueError(fmt.name)
+    return dtype
+
+
+class _Channels:
+    """Channels keyed like ChannelCollector's, built from column blocks, ordered by first sample."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[tuple[str, str], list] = {}
+        self.priority: dict[tuple[str, str], int] = {}
+        self.estimates: dict[tuple[str, str], str] = {}
+
+    def add(self, kind, label, index, t, values, priority=1) -> None:
+        """Samples of one channel: message numbers ``index`` (n,), times ``t`` (n,) s, values (n, k)."""
+        if not len(index):
+            return
+        key = (kind, label)
+        values = np.asarray(values, float).reshape(len(index), -1)
+        self.blocks.setdefault(key, []).append((np.asarray(index), np.asarray(t, float), values))
+        self.priority.setdefault(key, priority)
+
+    def channels(self) -> list[Channel]:
+        out = []
+        for key, blocks in self.blocks.items():
+            if len(blocks) == 1:  # one message type: already in file order
+                first, t, values = blocks[0][0][0], blocks[0][1], blocks[0][2]
+            else:
+                index = np.concatenate([b[0] for b in blocks])
+                order = np.argsort(index, kind="stable")
+                first = index[order[0]]
+                t = np.concatenate([b[1] for b in blocks])[order]
+                values = np.concatenate([b[2] for b in blocks])[order]
+            channel = Channel(key[0], key[1], t, values, self.priority[key], self.estimates.get(key, ""))
+            out.append((int(first), channel))
+        out.sort(key=lambda c: c[0])
+        return [c for _, c in out]
+
+
+def _column(rec, fmt, name):
+    """A field as the adapter reads it: DFReader's multiplier applied, float64 (or int)."""
+    i = fmt.colhash[name]
+    v = rec[name]
+    mult = fmt.msg_mults[i]
+    if mult is None:
+        return v.astype(float) if v.dtype.kind != "S" else v
+    if 0.0 < mult < 1.0:
+        return v.astype(float) / (1.0 / mult)
+    return v.astype(float) * mult
+
+
+def _time(rec, fmt):
+    if "TimeUS" in fmt.colhash:
+        return rec["TimeUS"].astype(float) / 1e6
+    return rec["TimeMS"].astype(float) / 1e3
+
+
+_NEEDS = {
+    "IMU": ("AccX", "AccY", "AccZ", "GyrX", "GyrY", "GyrZ"),
+    "ATT": ("Roll", "Pitch"),
+    "ARSP": ("Airspeed",),
+    "AOA": ("AOA", "SSA"),
+    "BARO": ("Press", "Temp"),
+    "POS": ("Lat", "Alt"),
+    "GPS": ("Status", "Lat", "Alt", "Spd", "GCrs", "VZ"),
+    "PARM": ("Name", "Value"),
+}
+_TIMED_ALWAYS = ("IMU", "ATT", "ARSP", "AOA", "BARO", "POS", "GPS", "PARM")
+
+
+def _handler(name: str) -> str:
+    return {"IMU2": "IMU", "IMU3": "IMU", "ASP2": "ARSP"}.get(name, name)
+
+
+def _refusal(fmt) -> str:
+    kind = _handler(fmt.name)
+    cols = fmt.colhash
+    if len(fmt.columns) != len(fmt.msg_fmts):
+        return f"{fmt.name}: {len(fmt.columns)} columns for {len(fmt.msg_fmts)} fields"
+    missing = [c for c in _NEEDS.get(kind, ()) if c not in cols]
+    if kind in _TIMED_ALWAYS or (kind == "CTUN" and "E2T" in cols) or (kind == "STAT" and "isFlying" in cols):
+        if "TimeUS" not in cols and "TimeMS" not in cols:
+            missing.append("TimeUS")
+    if missing:
+        return f"{fmt.name} has no {', '.join(missing)}"
+    if (
+        "I" in cols
+        and fmt.msg_fmts[cols["I"]] not in _INTEGER_CODES
+        and kind in ("IMU", "ARSP", "BARO", "GPS")
+    ):
+        return f"{fmt.name}.I is not an integer"
+    return ""
+
+
+def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the adapter's handlers, columnar
+    """The Recording ``read_dataflash`` builds through DFReader, or None to let DFReader read it."""
+    builtin = DFReader.DFFormat(0x80, "FMT", 89, "BBnNZ", "Type,Length,Name,Format,Columns")
+    offset = 3
+    where = {}
+    for col, code in zip(builtin.columns, builtin.format, strict=True):
+        where[col] = offset
+        offset += struct.calcsize(DFReader.FORMAT_TO_STRUCT[code][0])
+    offsets, types, complaints, unsure = index_dataflash(
+        data, FMT_TYPE, builtin.len, where["Type"], where["Length"]
+    )
+    if unsure:
+        return None
+    n = len(data)
+    formats = {FMT_TYPE: builtin}
+    seen: dict[int, tuple] = {}
+    name_to_id: dict[str, int] = {}
+    lengths = np.zeros(256, np.int64)
+    lengths[FMT_TYPE] = builtin.len
+    has_time_us = np.zeros(256, np.bool_)
+    fmt_offsets = offsets[types == FMT_TYPE]
+    null_term = DFReader.null_term
+    for ofs in fmt_offsets.tolist():
+        if ofs + builtin.len > n:
+            return None  # DFReader stops parsing FMTs here; the rest of the index disagrees
+        elements = struct.unpack(builtin.msg_struct, data[ofs + 3 : ofs + builtin.len].tobytes())
+        ftype = elements[0]
+        spec = (elements[1], null_term(elements[2]), null_term(elements[3]), null_term(elements[4]))
+        if seen.setdefault(ftype, spec) != spec:
+            return None
+        flen, name, chars, columns = spec
+        if _body_size(chars) != flen - 3 or name_to_id.get(name, ftype) != ftype:
+            return None  # DFReader would raise, or fail to parse, or read another type
+        name_to_id[name] = ftype
+        lengths[ftype] = flen
+        has_time_us[ftype] = "TimeUS" in columns.split(",")
+        if name in DATAFLASH_TYPES or name == "GPS" or ftype == FMT_TYPE:
+            formats[ftype] = DFReader.DFFormat(ftype, name, flen, chars, columns)
+    if FMT_TYPE in seen and seen[FMT_TYPE][:3] != (builtin.len, "FMT", "BBnNZ"):
+        return None
+    gps = formats.get(name_to_id.get("GPS", -1))
+    if gps is None or not {"TimeUS", "GWk", "GMS"} <= set(gps.colhash):
+        return None
+    if not np.any(types == name_to_id["GPS"]):
+        return None
+    skipped, walked_fmts = walk_to_first_time(data, lengths, has_time_us, FMT_TYPE)
+    if not np.isin(walked_fmts, fmt_offsets).all():
+        return None
+
+    # What recv_match returns: the wanted types' messages in file order, up to the first one the
+    # end of the file cuts (DFReader then returns None and the reading stops).
+    wanted = [name_to_id[t] for t in DATAFLASH_TYPES if t in name_to_id]
+    for ftype in wanted:
+        why = _refusal(formats[ftype])
+        if why:
+            return None
+    pick = np.isin(types, wanted)
+    offs = offsets[pick]
+    typs = types[pick]
+    ends = offs + lengths[typs]
+    cut = np.flatnonzero(ends > n)
+    if len(cut):
+        offs, typs = offs[: cut[0]], typs[: cut[0]]
+    out = _Channels()
+    counts: dict[str, int] = {}
+    aoa_first = None
+    for ftype in wanted:
+        fmt = formats[ftype]
+        index = np.flatnonzero(typs == ftype)
+        if not len(index):
+            continue
+        dtype = _dtype(fmt)
+        rows = _gather(data, offs[index] + 3, dtype.itemsize)
+        rec = rows.view(dtype).ravel()
+        kind = _handler(fmt.name)
+        cols = fmt.colhash
+        instance = (
+            rec["I"].astype(np.int64) if "I" in cols else np.full(len(rec), _SECOND_INSTANCE.get(fmt.name, 0))
+        )
+        if kind == "IMU":
+            t = _time(rec, fmt)
+            v = np.column_stack([_column(rec, fmt, c) for c in _NEEDS["IMU"]])
+            for i in np.unique(instance).tolist():
+                sel = instance == i
+                out.add("imu", f"IMU[{i}]", index[sel], t[sel], v[sel])
+        elif kind == "ATT":
+            t = _time(rec, fmt)
+            v = np.column_stack([_column(rec, fmt, "Roll") * DEG, _column(rec, fmt, "Pitch") * DEG])
+            out.add("attitude", "ATT", index, t, v)
+        elif kind == "ARSP":
+            health = "H" if "H" in cols else "Health" if "Health" in cols else None
+            if health is not None:
+                unhealthy = int(np.count_nonzero(rec[health] == 0))
+                if unhealthy:
+                    counts["airspeed_reported_unhealthy"] = (
+                        counts.get("airspeed_reported_unhealthy", 0) + unhealthy
+                    )
+            t = _time(rec, fmt)
+            v = _column(rec, fmt, "Airspeed")
+            for i in np.unique(instance).tolist():
+                sel = instance == i
+                out.add("eas", f"ARSP[{i}]", index[sel], t[sel], v[sel], priority=1)
+        elif kind == "AOA":
+            t = _time(rec, fmt)
+            aoa_first = index[0] if aoa_first is None else min(aoa_first, index[0])
+            out.add("alpha", "AOA", index, t, _column(rec, fmt, "AOA") * DEG, priority=2)
+            out.add("beta", "AOA", index, t, _column(rec, fmt, "SSA") * DEG, priority=2)
+        elif kind == "STAT" and "isFlying" in cols:
+            flying = _column(rec, fmt, "isFlying")
+            out.add("landed", "STAT", index, _time(rec, fmt), np.where(flying != 0, 0.0, 1.0))
+        elif kind == "CTUN" and "E2T" in cols:
+            e2t = _column(rec, fmt, "E2T")
+            sel = e2t != 0  # NaN is truthy, as in the adapter
+            out.add("eas2tas", "CTUN", index[sel], _time(rec, fmt)[sel], e2t[sel])
+        elif kind == "BARO":
+            sel = instance == 0
+            t = _time(rec, fmt)
+            v = np.column_stack([_column(rec, fmt, "Press"), _column(rec, fmt, "Temp") + 273.15])
+            out.add("pressure", "BARO[0]", index[sel], t[sel], v[sel])
+        elif kind == "POS":
+            v = np.column_stack([_column(rec, fmt, "Lat") * DEG, _column(rec, fmt, "Alt")])
+            out.add("position", "POS", index, _time(rec, fmt), v, priority=1)
+        elif kind == "GPS":
+            t = _time(rec, fmt)
+            status = _column(rec, fmt, "Status")
+            sel = (status >= 3) & (instance == 0)
+            lat, alt = _column(rec, fmt, "Lat")[sel], _column(rec, fmt, "Alt")[sel]
+            out.add("position", "GPS", index[sel], t[sel], np.column_stack([lat * DEG, alt]), priority=2)
+            # math.cos/sin as the adapter: numpy's may differ in the last bit
+            spd = _column(rec, fmt, "Spd")[sel].tolist()
+            crs = _column(rec, fmt, "GCrs")[sel].tolist()
+            vz = _column(rec, fmt, "VZ")[sel].tolist()
+            vel = [
+                (s * math.cos(c * DEG), s * math.sin(c * DEG), d)
+                for s, c, d in zip(spd, crs, vz, strict=True)
+            ]
+            out.add("velocity", "GPS", index[sel], t[sel], np.array(vel, float).reshape(-1, 3))
+        elif kind == "PARM":
+            _parameters(out, index, _time(rec, fmt), rec, fmt)
+    if aoa_first is not None:
+        reason = AOA_ESTIMATE.replace("AHRS", "AHRS (AOA message)")
+        out.estimates[("alpha", "AOA")] = reason
+        out.estimates[("beta", "AOA")] = reason
+    counts["messages"] = len(offs)
+    notes = []
+    corrupt = int(complaints) + int(skipped)
+    if corrupt:
+        counts["corrupt_stretches"] = corrupt
+        notes.append(f"{corrupt} corrupt stretches of the file were skipped")
+    return Recording(str(path), "dataflash", out.channels(), counts, notes)
+
+
+def _parameters(out: _Channels, index, t, rec, fmt) -> None:
+    """PARM, message by message (names are strings; ARSPD_TYPE decides what ARSP is)."""
+    values = _column(rec, fmt, "Value")
+    raw = rec["Name"].tolist()
+    per_name: dict[str, list] = {}
+    minimum: dict[str, list] = {}
+    for k, (name_raw, value) in enumerate(zip(raw, values.tolist(), strict=True)):
+        try:
+            name = name_raw.decode("utf-8")
+        except UnicodeDecodeError:
+            name = name_raw.decode("ISO-8859-1")
+        name = name.partition("\0")[0]  # DFReader.null_term
+        per_name.setdefault(name, []).append(k)
+        rank = MIN_AIRSPEED_PARAMETERS.get(name)
+        if rank is not None and value > 0:
+            minimum.setdefault(name, []).append(k)
+        if name in ARSPD_TYPE_PARAMETERS:
+            label = ("eas", f"ARSP[{ARSPD_TYPE_PARAMETERS.index(name)}]")
+            if value == 0:
+                out.estimates[label] = f"{name} = 0: no airspeed sensor configured"
+            else:
+                out.estimates.pop(label, None)
+    index, t, values = index.tolist(), t.tolist(), values.tolist()
+    blocks, priority = out.blocks, out.priority
+    for name, ks in per_name.items():
+        # most parameters are logged once: their blocks are built here, not through add()
+        key = ("parameter", name)
+        block = (
+            np.array([index[k] for k in ks]),
+            np.array([t[k] for k in ks]),
+            np.array([values[k] for k in ks], float).reshape(-1, 1),
+        )
+        blocks.setdefault(key, []).append(block)
+        priority.setdefault(key, 1)
+    for name, ks in minimum.items():
+        rank = MIN_AIRSPEED_PARAMETERS[name]
+        out.add(
+            "min_airspeed", name, [index[k] for k in ks], [t[k] for k in ks], [values[k] for k in ks], rank
+        )
+
+
+@njit(cache=True)
+def _gather(data, starts, size):
+    """Rows of ``size`` bytes from ``data`` at ``starts``: shape (len(starts), size)."""
+    out = np.empty((starts.shape[0], size), np.uint8)
+    for r in range(starts.shape[0]):
+        out[r, :] = data[starts[r] : starts[r] + size]
+    return out
