@@ -16,16 +16,21 @@ start of the file to the first message with a ``TimeUS``) are counted the same w
 ``corrupt_stretches`` is DFReader's.
 
 Fallback to DFReader (:func:`read_fast` returns None; ``read_dataflash`` then uses pymavlink):
-a type defined twice differently, two types of one name, an FMT whose struct size is not its
-length, a walk that meets an FMT the index did not, an FMT cut by the end of the file, no modern
-GPS format (``TimeUS``, ``GWk``, ``GMS``: DFReader's clock search then walks further), a field
-the adapter reads missing, or an instance column that is not an integer.
+pymavlink's C indexer not in use (not built, or ``PYMAVLINK_FAST_INDEX=0``), a type defined
+twice differently, two types of one name, an FMT whose struct size is not its length or with a
+format character DFReader does not know, a walk that meets an FMT the index did not, an FMT cut
+by the end of the file, a GPS format without ``TimeUS``/``GWk``/``GMS``, no indexed GPS while the
+walk meets one (DFReader's clock search then stops where that GPS's values say), a field the
+adapter reads missing, or an instance column that is not an integer. Whether the installed
+indexer stops at an unknown type (pymavlink 2.4.50) or steps over it (later) is asked of it once,
+on a 600-byte probe (:func:`indexer_stops_on_unknown`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
 import struct
 
 import numpy as np
@@ -51,7 +56,7 @@ _INTEGER_CODES = frozenset("bBhHiIqQM")
 
 
 @njit(cache=True)
-def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
+def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset, stop_on_unknown):
     """Offsets and types of every message, as pymavlink's dfindexer finds them.
 
     Parameters
@@ -59,6 +64,9 @@ def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
     data : ndarray of uint8, shape (n,)
     fmt_type, fmt_length, type_offset, length_offset : int
         The FMT message's type, length, and where its Type and Length bytes are.
+    stop_on_unknown : bool
+        The indexer stops at an unknown type or an FMT length under 3 (pymavlink up to 2.4.50;
+        later ones step over it: :func:`indexer_stops_on_unknown` asks the installed one).
 
     Returns
     -------
@@ -92,6 +100,8 @@ def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
                 break
             len_in_fmt = data[i + length_offset]
             if len_in_fmt < 3:
+                if stop_on_unknown:
+                    break
                 i += 1
                 continue
             lengths[data[i + type_offset]] = len_in_fmt
@@ -99,6 +109,8 @@ def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
         if mlen == 0:
             if loud or n - i >= QUIET_TAIL:
                 complaints += 1
+            if stop_on_unknown:
+                break
             i += 1
             continue
         offsets[k] = i
@@ -109,7 +121,7 @@ def index_dataflash(data, fmt_type, fmt_length, type_offset, length_offset):
 
 
 @njit(cache=True)
-def walk_to_first_time(data, lengths, has_time_us, fmt_type):
+def walk_to_first_time(data, lengths, has_time_us, fmt_type, stop_at_time_us, undecided):
     """DFReader's ``init_clock`` walk: message by message from the start, to the first ``TimeUS``.
 
     Parameters
@@ -117,6 +129,11 @@ def walk_to_first_time(data, lengths, has_time_us, fmt_type):
     lengths : ndarray of int64, shape (256,)
         Each known type's length (0: not a known type, its bytes are skipped).
     has_time_us : ndarray of bool, shape (256,)
+    stop_at_time_us : bool
+        DFReader found a GPS message with the modern fields and stops at the first ``TimeUS``;
+        without one it walks to the end of the file unless a GPS message decides its clock.
+    undecided : ndarray of bool, shape (256,)
+        Types (GPS, GPS2) whose values would decide where a walk to the end stops.
 
     Returns
     -------
@@ -124,12 +141,15 @@ def walk_to_first_time(data, lengths, has_time_us, fmt_type):
         ``Skipped ... bad bytes`` lines DFReader prints on the way.
     fmt_offsets : ndarray of int64
         FMT messages the walk parsed (they must be the indexed ones).
+    unsure : bool
+        The walk met an ``undecided`` type.
     """
     n = data.shape[0]
     off = 0
     skipped = 0
     fmts = np.empty(256 + n // 89, np.int64)
     nf = 0
+    unsure = False
     while True:
         skipping = False
         found = False
@@ -154,9 +174,12 @@ def walk_to_first_time(data, lengths, has_time_us, fmt_type):
             fmts[nf] = off
             nf += 1
         off += lengths[mtype]
-        if has_time_us[mtype]:
+        if stop_at_time_us and has_time_us[mtype]:
             break
-    return skipped, fmts[:nf]
+        if not stop_at_time_us and undecided[mtype]:
+            unsure = True
+            break
+    return skipped, fmts[:nf], unsure
 
 
 @functools.lru_cache(maxsize=4096)
@@ -166,6 +189,26 @@ def _body_size(chars: str) -> int:
         return struct.calcsize("<" + "".join(DFReader.FORMAT_TO_STRUCT[c][0] for c in chars))
     except KeyError:
         return -1
+
+
+@functools.lru_cache(maxsize=1)
+def indexer_stops_on_unknown() -> bool | None:
+    """Whether the installed dfindexer stops at an unknown type (None: DFReader will not use it).
+
+    Asked of the indexer itself, on 600 bytes: an FMT, an unknown type near the end (where it
+    prints nothing), then another FMT, which it indexes only if it goes on.
+    """
+    from pymavlink import dfindexer
+
+    if not dfindexer.available or os.getenv("PYMAVLINK_FAST_INDEX", "1") != "1":
+        return None
+    fmt = struct.pack("<BBB4s16s64s", 0x80, 89, 0, b"FMT", b"BBnNZ", b"Type,Length,Name,Format,Columns")
+    probe = bytearray(600)
+    probe[0:89] = b"\xa3\x95\x80" + fmt[3:]
+    probe[300:303] = b"\xa3\x95\x05"
+    probe[303:392] = probe[0:89]
+    offsets = dfindexer.build_offsets(memoryview(bytes(probe)), 0x80, 89, 3, 4, HEAD1, HEAD2)
+    return len(offsets[0x80]) == 1
 
 
 def _dtype(fmt) -> np.dtype:
@@ -280,8 +323,11 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
     for col, code in zip(builtin.columns, builtin.format, strict=True):
         where[col] = offset
         offset += struct.calcsize(DFReader.FORMAT_TO_STRUCT[code][0])
+    stops = indexer_stops_on_unknown()
+    if stops is None:
+        return None
     offsets, types, complaints, unsure = index_dataflash(
-        data, FMT_TYPE, builtin.len, where["Type"], where["Length"]
+        data, FMT_TYPE, builtin.len, where["Type"], where["Length"], stops
     )
     if unsure:
         return None
@@ -312,13 +358,23 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
             formats[ftype] = DFReader.DFFormat(ftype, name, flen, chars, columns)
     if FMT_TYPE in seen and seen[FMT_TYPE][:3] != (builtin.len, "FMT", "BBnNZ"):
         return None
+    # DFReader's clock search: with a GPS message that has the modern fields, its walk stops at
+    # the first TimeUS; with none at all it walks the whole file (a GPS met on the way would
+    # decide by its values: declined); an old GPS format: declined.
     gps = formats.get(name_to_id.get("GPS", -1))
-    if gps is None or not {"TimeUS", "GWk", "GMS"} <= set(gps.colhash):
+    gps_at = offsets[types == name_to_id["GPS"]] if gps is not None else offsets[:0]
+    if len(gps_at) and not {"TimeUS", "GWk", "GMS"} <= set(gps.colhash):
         return None
-    if not np.any(types == name_to_id["GPS"]):
+    if len(gps_at) and gps_at[0] + gps.len > n:
         return None
-    skipped, walked_fmts = walk_to_first_time(data, lengths, has_time_us, FMT_TYPE)
-    if not np.isin(walked_fmts, fmt_offsets).all():
+    undecided = np.zeros(256, np.bool_)
+    for name in ("GPS", "GPS2"):
+        if name in name_to_id:
+            undecided[name_to_id[name]] = True
+    skipped, walked_fmts, unsure = walk_to_first_time(
+        data, lengths, has_time_us, FMT_TYPE, len(gps_at) > 0, undecided
+    )
+    if unsure or not np.isin(walked_fmts, fmt_offsets).all():
         return None
 
     # What recv_match returns: the wanted types' messages in file order, up to the first one the
