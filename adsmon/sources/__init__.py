@@ -70,6 +70,7 @@ def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Reco
     """
     fmt = detect_format(path)
     tracker = ReadProgress(Path(path).stat().st_size, progress)
+    _warm_up(fmt)
     try:
         with stall_guard(tracker):
             recording = _read(path, fmt, tracker)
@@ -88,6 +89,17 @@ def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Reco
 
 #: Counts by which a reader says the file was damaged.
 CORRUPTION_COUNTS = ("corrupt_stretches", "bad_data", "parse_errors", "malformed_messages")
+
+
+def _warm_up(fmt: str) -> None:
+    """Load the fast reader's compiled code before the stall guard (a first run compiles it)."""
+    if fmt == "tlog":
+        from .fast_mavlink import warm_up
+    elif fmt == "dataflash":
+        from .fast_dataflash import warm_up
+    else:
+        return
+    warm_up()
 
 
 def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:

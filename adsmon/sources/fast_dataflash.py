@@ -528,3 +528,14 @@ def _gather(data, starts, size):
     for r in range(starts.shape[0]):
         out[r, :] = data[starts[r] : starts[r] + size]
     return out
+
+
+def warm_up() -> None:
+    """Load (or compile) the indexer, walk and gather: before a read's stall guard (see
+    :func:`adsmon.sources.fast_mavlink.warm_up`)."""
+    empty = np.zeros(0, np.uint8)
+    index_dataflash(empty, FMT_TYPE, 89, 3, 4, True)
+    walk_to_first_time(
+        empty, np.zeros(256, np.int64), np.zeros(256, np.bool_), FMT_TYPE, True, np.zeros(256, np.bool_)
+    )
+    _gather(empty, np.zeros(0, np.int64), 1)

@@ -392,3 +392,14 @@ def decode_messages(module, classes, scan) -> list:
             m._src = src
             out[r] = m
     return out
+
+
+def warm_up() -> None:
+    """Load (or, with an empty numba cache, compile) the scanner: before a read's stall guard.
+
+    Compiling takes several seconds of CPU without reading a byte; the guard would take it
+    for a stuck parser.
+    """
+    empty = np.zeros(0, np.uint8)
+    scan = scan_tlog(empty, np.full(1, -1, np.int16), np.zeros(1, np.bool_), False, 0.0)
+    gather_payloads(scan[4], scan[2], scan[3], np.zeros(0, np.int64), 1)
