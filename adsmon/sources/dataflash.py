@@ -14,14 +14,13 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 from pymavlink import DFReader
 
 from ..core.recording import ChannelCollector, Recording
 from . import fast_dataflash
 from .adapter import DATAFLASH_TYPES, DataflashAdapter
 from .errors import SourceError
-from .progress import ReadProgress
+from .progress import ReadProgress, read_whole_file
 
 
 @contextlib.contextmanager
@@ -66,7 +65,7 @@ def read_dataflash(
     path = Path(path)
     if fast and not text:
         try:
-            data = np.fromfile(path, dtype=np.uint8)
+            data = read_whole_file(path, tracker)
         except OSError as exc:
             raise SourceError(f"{path}: cannot read: {exc.strerror or exc}") from None
         recording = fast_dataflash.read_fast(path, data)

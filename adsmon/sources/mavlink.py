@@ -26,7 +26,7 @@ from ..core.recording import ChannelCollector, Recording
 from . import fast_mavlink
 from .adapter import MAVLINK_TYPES, MavlinkAdapter
 from .errors import SourceError
-from .progress import ReadProgress, TrackedFile
+from .progress import ReadProgress, TrackedFile, read_whole_file
 
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
@@ -76,7 +76,7 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool 
     path = Path(path)
     if fast:
         try:
-            data = np.fromfile(path, dtype=np.uint8)
+            data = read_whole_file(path, tracker)
         except OSError as exc:
             raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
         if not fast_mavlink.fast_path_refusal(data, MAVLINK_TYPES):

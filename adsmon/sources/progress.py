@@ -118,3 +118,31 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+#: A whole-file read is done in pieces of at least this many bytes (and one per report step).
+READ_PIECE_BYTES = 4096
+
+
+def read_whole_file(path, progress: ReadProgress | None = None):
+    """The file's bytes as a uint8 array, read in pieces that move ``progress`` on.
+
+    For the fast readers, which scan a file held in memory: the bytes read are their progress.
+    """
+    import numpy as np
+
+    with open(path, "rb") as f:
+        size = f.seek(0, 2)
+        f.seek(0)
+        data = bytearray(size)
+        view = memoryview(data)
+        step = max(size // REPORT_STEPS, READ_PIECE_BYTES)
+        done = 0
+        while done < size:
+            got = f.readinto(view[done : done + step])
+            if not got:
+                break
+            done += got
+            if progress is not None:
+                progress.at(done)
+    return np.frombuffer(data, dtype=np.uint8)[:done]
