@@ -68,12 +68,14 @@ def read_dataflash(
             data = read_whole_file(path, tracker)
         except OSError as exc:
             raise SourceError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        if tracker is not None:
+            # Read; the index and the walk end by construction (each step moves on a byte).
+            tracker.parsed = True
         recording = fast_dataflash.read_fast(path, data)
         if recording is not None:
-            if tracker is not None:
-                tracker.at(len(data))
-                tracker.parsed = True
             return recording
+        if tracker is not None:
+            tracker.parsed = False  # DFReader reads it again, under the guard
     counts: dict[str, int] = {}
     collector = ChannelCollector()
     adapter = DataflashAdapter(collector, counts)

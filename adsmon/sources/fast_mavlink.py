@@ -362,6 +362,23 @@ def tables(module, wanted_names):
     return crc_extra, wanted, classes
 
 
+def _decode(raw: bytes) -> str:
+    """A char field as the generated classes decode it (up to the first NUL, ASCII)."""
+    return raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+
+def _decodes_strings_as_generated(cls, dtype) -> bool:
+    """Whether ``cls`` decodes its char fields as :func:`_decode` (checked on a probe message)."""
+    probe = {}
+    for name in cls.ordered_fieldnames:
+        probe[name] = b"ab\xffc\x00d"[: dtype[name].itemsize] if dtype[name].kind == "S" else 0
+    m = cls(*(probe[f] for f in cls.fieldnames))
+    return all(
+        getattr(m, name) == (_decode(value) if isinstance(value, bytes) else value)
+        for name, value in probe.items()
+    )
+
+
 def decode_messages(module, classes, scan) -> list:
     """The kept frames as message objects, in file order (fields as pymavlink decodes them)."""
     msgid, sysid, start, length, store, _ = scan
@@ -373,16 +390,21 @@ def decode_messages(module, classes, scan) -> list:
         dtype = payload_dtype(cls)
         raw = gather_payloads(store, start, length, rows, dtype.itemsize).view(dtype).ravel()
         names = cls.ordered_fieldnames
-        strings = [name for name in names if dtype[name].kind == "S"]
+        strings = [i for i, name in enumerate(names) if dtype[name].kind == "S"]
         values = raw.tolist()
-        if strings:
-            # The class's own constructor decodes char fields (split at NUL, ASCII): use it.
+        if strings and not _decodes_strings_as_generated(cls, dtype):
+            # A class that decodes its char fields otherwise: its own constructor, message by message.
             order = [names.index(f) for f in cls.fieldnames]
             for r, row in zip(rows.tolist(), values, strict=True):
                 m = cls(*(row[i] for i in order))
                 m._header = module.MAVLink_header(mid, srcSystem=int(sysid[r]))
                 out[r] = m
             continue
+        if strings:
+            values = [list(row) for row in values]
+            for row in values:
+                for i in strings:
+                    row[i] = _decode(row[i])
         mtype = cls.msgname
         new = FastMessage.__new__
         for r, row, src in zip(rows.tolist(), values, sysid[rows].tolist(), strict=True):

@@ -102,9 +102,11 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
     adapter = MavlinkAdapter(collector, counts)
     module, switch = fast_mavlink.dialect_for(fast_mavlink.first_marker(data))
     crc_extra, wanted, classes = fast_mavlink.tables(module, MAVLINK_TYPES)
-    scan = fast_mavlink.scan_tlog(data, crc_extra, wanted, switch, time.time())
     if tracker is not None:
-        tracker.at(len(data))
+        # The whole file is read; the scan ends by construction (each step consumes a byte) and
+        # what follows is one pass over its frames: nothing left for the stall guard to watch.
+        tracker.parsed = True
+    scan = fast_mavlink.scan_tlog(data, crc_extra, wanted, switch, time.time())
     bad, received, errors, switched = (int(v) for v in scan[5])
     if switched:
         # What pymavlink does on a file's first 0xFD frame, for the whole process (later links
@@ -116,8 +118,6 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         feed(msg)
     if bad:
         counts["bad_data"] = bad
-    if tracker is not None:
-        tracker.parsed = True
     return _recording(path, collector, counts, received - errors, errors)
 
 
