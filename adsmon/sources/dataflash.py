@@ -17,9 +17,10 @@ from pathlib import Path
 from pymavlink import DFReader
 
 from ..core.recording import ChannelCollector, Recording
+from . import fast_dataflash
 from .adapter import DATAFLASH_TYPES, DataflashAdapter
 from .errors import SourceError
-from .progress import ReadProgress
+from .progress import ReadProgress, read_whole_file
 
 
 @contextlib.contextmanager
@@ -51,12 +52,30 @@ def _corrupt_lines(chatter: str) -> int:
     )
 
 
-def read_dataflash(path: str | Path, text: bool = False, tracker: ReadProgress | None = None) -> Recording:
+def read_dataflash(
+    path: str | Path, text: bool = False, tracker: ReadProgress | None = None, fast: bool = True
+) -> Recording:
     """Read a dataflash log into channels (binary by default, ``text=True`` for .log).
 
     ``tracker`` is told the file offset as indexing and reading go (progress bar, stall guard).
+    With ``fast`` (the default) a binary log is read by :mod:`adsmon.sources.fast_dataflash`,
+    which gives the Recording DFReader gives, many times sooner, or declines the file (then
+    DFReader reads it; the module says when).
     """
     path = Path(path)
+    if fast and not text:
+        try:
+            data = read_whole_file(path, tracker)
+        except OSError as exc:
+            raise SourceError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        if tracker is not None:
+            # Read; the index and the walk end by construction (each step moves on a byte).
+            tracker.parsed = True
+        recording = fast_dataflash.read_fast(path, data)
+        if recording is not None:
+            return recording
+        if tracker is not None:
+            tracker.parsed = False  # DFReader reads it again, under the guard
     counts: dict[str, int] = {}
     collector = ChannelCollector()
     adapter = DataflashAdapter(collector, counts)
