@@ -253,3 +253,32 @@ def test_covariance_stays_symmetric_positive_definite(seed, accel_scale, dt):
         np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
         assert np.all(np.linalg.eigvalsh(P) > 0)
         assert np.all(np.isfinite(engine.x))
+
+
+def _first_isolation_delay(config: EngineConfig, batch: StepBatch, onset_s: float) -> float:
+    """Seconds from ``onset_s`` to the isolation of the first airspeed probe, the only one isolated."""
+    out = FdiEngine(ProbeLayout((3, 3, 3)), config).run(batch)
+    isolated = [e for e in out.events if e.kind == "isolated"]
+    assert isolated and all(e.variable == "tas" and e.probe == 1 for e in isolated), isolated
+    assert isolated[0].t >= onset_s
+    return isolated[0].t - onset_s
+
+
+def test_windows_last_seconds_at_telemetry_rates():
+    """A 50-sample window lasts 20 s at 2.5 Hz telemetry: fitted to ``window_s`` (10 s: 25 samples)
+    a bias of four sigma on one of three pitots is isolated within seconds, sooner than with the
+    window in samples, and only that probe."""
+    batch, _ = flight_batch(pitch_manoeuvre(), 90.0, layout=ProbeLayout((3, 3, 3)), seed=4)
+    fresh = np.zeros_like(batch.probes_fresh)
+    fresh[::40] = True  # 2.5 Hz air data at the 100 Hz IMU
+    config = EngineConfig()
+    onset_s = 60.0
+    probes = batch.probes.copy()
+    probes[batch.t >= onset_s, 0] += 4.0 * config.tas.sigma
+    slow = dataclasses.replace(batch, probes=probes, probes_fresh=fresh)
+    fitted = _first_isolation_delay(config, slow, onset_s)
+    in_samples = dataclasses.replace(config, tas=dataclasses.replace(config.tas, window_s=0.0))
+    unfitted = _first_isolation_delay(in_samples, slow, onset_s)
+    print(f"isolated {fitted:.2f} s after the onset with the window fitted, {unfitted:.2f} s without")
+    assert fitted <= 5.0
+    assert fitted < unfitted

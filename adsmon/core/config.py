@@ -36,7 +36,13 @@ class VariableConfig:
     sigma : float
         Measurement noise standard deviation of each probe (m/s or rad): the diagonal of R.
     window : int
-        Number of that probe's samples in the sliding MSE window (eq. 29).
+        Number of that probe's samples in the sliding MSE window (eq. 29) ...
+    window_s : float
+        ... but at most this long (s, 10 by default): a probe read slowly (2.5 Hz telemetry) gets a
+        window of fewer samples (at least ``MIN_WINDOW_SAMPLES``), so that a fault is decided within
+        seconds. Fitted
+        to the probe's rate whenever the windows restart (a new monitored phase, a data gap). 0: always
+        ``window`` samples.
     threshold_multiple : float
         Isolation threshold T as a multiple of the theoretical innovation variance diag(V_e), eq. 26.
     threshold_absolute : float or None
@@ -55,6 +61,7 @@ class VariableConfig:
 
     sigma: float
     window: int = 50
+    window_s: float = 10.0
     threshold_multiple: float = 3.0
     threshold_absolute: float | None = None
     hysteresis: float = 0.5
@@ -69,6 +76,7 @@ class VariableConfig:
             self.window,
             f"must be an integer from 2 to {MAX_WINDOW}",
         )
+        _check(self.window_s >= 0 and math.isfinite(self.window_s), "window_s", self.window_s, "must be >= 0")
         _check(self.threshold_multiple > 0, "threshold_multiple", self.threshold_multiple, "must be > 0")
         _check(
             self.threshold_absolute is None or self.threshold_absolute > 0,

@@ -85,12 +85,12 @@ def run_crosscheck_steps(
             scal[0] = tk
             continue
         if change == 1:
-            restart_windows(mon, tk)
+            restart_windows(mon, prm, tk)
             restart_calibration(mon)
         elif not (tk - scal[0] > 0.0) or tk - scal[0] > gap_s:
             counts[C_GAPS] += 1
             event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
-            restart_windows(mon, tk)
+            restart_windows(mon, prm, tk)
         scal[0] = tk
         counts[C_AIR_USED] += n_valid
         if n_valid == 0 and not adaptive:

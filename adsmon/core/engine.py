@@ -68,7 +68,10 @@ def probe_parameters(layout: ProbeLayout, config: EngineConfig, common_mode_fact
     window (samples), threshold multiple, absolute threshold (0: none), hysteresis, re-admission hold
     (s), each shape (n_probes,); then ``silent_after_s``, ``stuck_after_s`` and the common-mode
     limit per probe column (m/s; ``common_mode_limit`` times ``common_mode_factor``, which a model
-    sets to 0 when it cannot see a common error)."""
+    sets to 0 when it cannot see a common error); then per probe the configured window (samples)
+    and its longest duration (s; 0 for a variable's lone probe): the window in use (second) is
+    fitted to each probe's rate
+    (:func:`adsmon.core.monitor.restart_windows`), so every model owns its own copy."""
     per = [config.variable(MONITORED[v]) for v in layout.variable_index]
     return (
         np.array([c.sigma**2 for c in per]),
@@ -80,6 +83,10 @@ def probe_parameters(layout: ProbeLayout, config: EngineConfig, common_mode_fact
         float(config.silent_after_s),
         float(config.stuck_after_s),
         np.array([c.common_mode_limit * common_mode_factor for c in per]),
+        np.array([c.window for c in per], dtype=np.int64),
+        # A lone probe keeps its window in samples: no partner confirms a disagreement, its MSE
+        # alone decides, and a shorter window would be noisier (a real pitot's climb-out).
+        np.array([c.window_s if layout.counts[v] >= 2 else 0.0 for c, v in zip(per, layout.variable_index)]),
     )
 
 

@@ -526,7 +526,7 @@ def run_steps(
         if change == 1:
             counts[C_AIR_USED] += n_valid
             reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, True, scratch)
-            mon_.restart_windows(mon, tk)
+            mon_.restart_windows(mon, prm, tk)
             mon_.restart_calibration(mon)
             scal[0] = tk
             for i in range(6):
@@ -546,7 +546,7 @@ def run_steps(
             counts[C_GAPS] += 1
             event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
             reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, True, scratch)
-            mon_.restart_windows(mon, tk)
+            mon_.restart_windows(mon, prm, tk)
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]

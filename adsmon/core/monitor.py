@@ -119,6 +119,8 @@ CALM_DISAGREE = 1.5
 #: many of its standard errors away from zero: a slow drift or a bias hides in a noisy partner's
 #: squared deviations long after its mean shows it.
 MEAN_DISAGREE_Z = 5.0
+#: A window fitted to a slow probe's rate keeps at least this many samples.
+MIN_WINDOW_SAMPLES = 10
 #: Smoothing of the innovation ratio, per air-data sample.
 RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
@@ -232,13 +234,21 @@ def reset_window(mon, j):
 
 
 @njit(cache=True, error_model="numpy")
-def restart_windows(mon, t):
-    """After a data gap or a new monitored phase: every window empty, silence counted from ``t``."""
+def restart_windows(mon, prm, t):
+    """After a data gap or a new monitored phase: every window empty, silence counted from ``t``,
+    and each probe's window fitted to its rate: ``window`` samples, or fewer where they would last
+    longer than ``window_s`` (never fewer than ``MIN_WINDOW_SAMPLES``)."""
     last_fresh = mon[8]
+    window, window_cfg, window_s = prm[1], prm[9], prm[10]
     for j in range(mon[2].shape[0]):
         reset_window(mon, j)
         if math.isfinite(last_fresh[j, 0]):
             last_fresh[j, 0] = t
+        w = window_cfg[j]
+        interval = last_fresh[j, 1]
+        if window_s[j] > 0.0 and interval > 0.0:
+            w = min(w, max(MIN_WINDOW_SAMPLES, int(round(window_s[j] / interval))))
+        window[j] = w
 
 
 @njit(cache=True, error_model="numpy")

@@ -230,7 +230,7 @@ class ReferenceEngine:
             if change == 1:
                 counts[monitor.C_AIR_USED] += n_valid
                 self._reinitialise(True)
-                monitor.restart_windows(m, tk)
+                monitor.restart_windows(m, self.prm, tk)
                 monitor.restart_calibration(m)
                 self.scal[0], self.u_prev = tk, u.copy()
                 record(k)
@@ -245,7 +245,7 @@ class ReferenceEngine:
                 counts[monitor.C_GAPS] += 1
                 monitor.event(evb, tk, monitor.EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
                 self._reinitialise(True)
-                monitor.restart_windows(m, tk)
+                monitor.restart_windows(m, self.prm, tk)
                 self.scal[0], self.u_prev = tk, u.copy()
                 record(k)
                 continue

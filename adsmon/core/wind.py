@@ -188,7 +188,7 @@ def run_wind_steps(
                 continue
             counts[C_AIR_USED] += n_valid
             _start_wind(x, P, v, mean, p0_wind)
-            restart_windows(mon, tk)
+            restart_windows(mon, prm, tk)
             restart_calibration(mon)
             scal[1] = 1.0
             scal[0] = tk
@@ -200,7 +200,7 @@ def run_wind_steps(
         if not (dt > 0.0) or dt > gap_s:
             counts[C_GAPS] += 1
             event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
-            restart_windows(mon, tk)
+            restart_windows(mon, prm, tk)
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
                 P[1, 1] += q_wind * dt
