@@ -709,11 +709,7 @@ def monitor_variables(
                     i = cols[q]
                     if i != j and not isolated[i] and valid[i]:
                         partners += 1
-                        a, b = (i, j) if i < j else (j, i)
-                        if pair_n[a, b] >= window[j] and pair_dis[a, b] > DISAGREE:
-                            flag[j] = True
-                if partners == 0:
-                    flag[j] = True
+                flag[j] = partners == 0 or _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 if flag[j]:
                     all_agree = False
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
@@ -771,15 +767,14 @@ def monitor_variables(
         # a frozen pair against the one healthy vane) all stay in: the model alone is not trusted to
         # coast, and a majority is no proof. Not in the cross-check, which has no model of its own
         # (its common-mode limit is 0).
+        # ``flag`` now marks the disputed probes (the decisions above are done with it).
         arbitrate = False
         if adaptive and decide and prm[8][cols[0]] > 0.0:
             for p in range(n_v):
                 j = cols[p]
-                if (
-                    valid[j]
-                    and not isolated[j]
-                    and not _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
-                ):
+                read_healthy = valid[j] and not isolated[j]
+                flag[j] = read_healthy and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+                if read_healthy and not flag[j]:
                     arbitrate = True
         sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
@@ -790,7 +785,7 @@ def monitor_variables(
             n_read += 1
             if adaptive and isolated[j]:
                 continue
-            if arbitrate and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+            if arbitrate and flag[j]:
                 continue  # the model, not the disputed pair, settles who is right
             if adaptive:
                 basis = o_mse[k, j] if ring_cnt[j] > 0 else pvar + r_eff[j]
