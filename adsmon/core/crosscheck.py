@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .borrow import borrowed, keep_alive
 from .config import EngineConfig
 from .engine import MonitoredModel, kernel_outputs, landed_steps, probe_parameters, run_in_chunks
 from .kernel import MODE_ADAPTIVE, MODE_PLAIN, consolidated
@@ -50,6 +51,11 @@ def run_crosscheck_steps(
 
     Returns the number of steps done (fewer when the event buffers are nearly full).
     """
+    # Borrowed views (no reference counting, see :mod:`adsmon.core.borrow`): the caller owns these.
+    t, att, att_fresh, z, z_fresh, landed = borrowed((t, att, att_fresh, z, z_fresh, landed))
+    prm, fprm, scal, phase, mon, counts, outs, evb = borrowed(
+        (prm, fprm, scal, phase, mon, counts, outs, evb)
+    )
     min_airspeed, phase_hold_s, settle_s, gap_s = fprm[0], fprm[1], fprm[2], fprm[3]
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
     isolated, last_z, last_fresh, last_att, r_eff = mon[5], mon[7], mon[8], mon[23], mon[22]
@@ -57,17 +63,22 @@ def run_crosscheck_steps(
     n_probes = z.shape[1]
     cap = evb[0].shape[0]
     per_step_events = 2 * n_probes + 8
-    var_of_probe = np.zeros(n_probes, dtype=np.int64)
-    n_per_var = np.zeros(3, dtype=np.int64)
+    owned = (
+        np.zeros(n_probes, dtype=np.int64),
+        np.zeros(3, dtype=np.int64),
+        np.zeros(n_probes, dtype=np.bool_),
+        np.zeros(max(n_probes * n_probes, 4)),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros((4, 3)),
+    )
+    var_of_probe, n_per_var, valid, scratch, pred_v, pvar_v, res = borrowed(owned)
     n_per_var[0] = n_probes
-    valid = np.zeros(n_probes, dtype=np.bool_)
-    scratch = np.zeros(max(n_probes * n_probes, 4))
-    pred_v, pvar_v = np.zeros(3), np.zeros(3)
-    res = np.zeros((4, 3))
     mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     adaptive = mode == MODE_ADAPTIVE and n_probes >= 2
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
+            keep_alive(owned)
             return k
         tk = t[k]
         n_valid, _, rejected = take_air_and_attitude(
@@ -137,6 +148,7 @@ def run_crosscheck_steps(
         o_state[k, 0] = o_fused[k, 0]
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
+    keep_alive(owned)
     return n
 
 

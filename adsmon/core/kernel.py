@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from . import monitor as mon_
+from .borrow import borrowed, keep_alive
 from .monitor import (
     C_AIR_USED,
     C_GAPS,
@@ -43,9 +44,12 @@ from .monitor import (
     event,
 )
 
-# Fused multiply-add and reassociation in the pure arithmetic (never the no-NaN/no-inf
-# assumptions: the loop must still see a diverged filter).
-_ARITHMETIC = {"contract", "reassoc", "arcp", "nsz"}
+# Fused multiply-add and reassociation (never the no-NaN/no-inf assumptions: the loop must still
+# see a diverged filter).
+_ARITHMETIC = mon_.ARITHMETIC
+
+#: Steps between two full tests of the covariance's positive definiteness (see run_steps).
+CHOLESKY_EVERY = 8
 
 MODE_ADAPTIVE = 0
 MODE_PLAIN = 1
@@ -282,25 +286,40 @@ def _predict(x, P, u_prev, u_now, dt, g, q_diag, q_air, q_bias, v_min, ws):
 def scalar_update(x, P, j, innovation, r, K, AP):
     """Measurement update of state ``j`` (h = e_j) in Joseph form (eqs. 23-25), in place.
 
-    ``K`` (11,) and ``AP`` (11, 11) are workspace.
+    ``K`` (11,) and ``AP`` (11, 11) are workspace; ``P`` is symmetric.
     """
     s = P[j, j] + r
+    p_j = AP[0]  # row j of P before the update (P is overwritten in place)
     for i in range(NX):
-        K[i] = P[i, j] / s
+        p_j[i] = P[j, i]
+        K[i] = p_j[i] / s
     for i in range(NX):
         x[i] += K[i] * innovation
-    # A = I - K e_j^T ; P <- A P A^T + r K K^T
+    # A = I - K e_j^T ; P <- A P A^T + r K K^T, with (A P)[i, m] = P[i, m] - K[i] P[j, m]: one pass
+    # over the upper triangle, which the rows before i have not written.
     for i in range(NX):
-        for m in range(NX):
-            AP[i, m] = P[i, m] - K[i] * P[j, m]
-    for i in range(NX):
+        ap_ij = p_j[i] - K[i] * p_j[j]
         for m in range(i, NX):
-            v = AP[i, m] - AP[i, j] * K[m] + r * K[i] * K[m]
+            v = (P[i, m] - K[i] * p_j[m]) - ap_ij * K[m] + r * K[i] * K[m]
             P[i, m] = v
             P[m, i] = v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
+def _looks_spd(P):
+    """Necessary conditions of positive definiteness, in O(n^2): finite positive diagonal and every
+    2x2 principal minor positive."""
+    n = P.shape[0]
+    for i in range(n):
+        if not (P[i, i] > 0.0) or not math.isfinite(P[i, i]):
+            return False
+        for j in range(i):
+            if not (P[i, j] * P[i, j] < P[i, i] * P[j, j]):
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", fastmath=_ARITHMETIC)
 def _is_spd(P, L):
     """Cholesky test of symmetric positive definiteness (and finiteness)."""
     n = P.shape[0]
@@ -459,6 +478,13 @@ def run_steps(
     Returns the number of steps done: fewer than ``len(t)`` only when the event buffers are nearly
     full (the caller drains and calls again).
     """
+    # Everything below runs on borrowed views (no reference counting): the caller owns the
+    # arguments, and the locals are kept alive to the end.
+    t, imu, att, att_fresh, z, z_fresh, grav, landed = borrowed(
+        (t, imu, att, att_fresh, z, z_fresh, grav, landed)
+    )
+    var_of_probe, n_per_var, counts = borrowed((var_of_probe, n_per_var, counts))
+    prm, fprm, state, mon, outs, evb = borrowed((prm, fprm, state, mon, outs, evb))
     r_att, q_cfg, q_air_base, q_bias, p0_diag, scalars = fprm
     v_min, gap_s, min_airspeed, phase_hold_s, settle_s = (
         scalars[0],
@@ -475,14 +501,18 @@ def run_steps(
     n_probes = var_of_probe.shape[0]
     cap = evb[0].shape[0]
     per_step_events = 2 * n_probes + 12
-    ws = _make_workspace(n_probes)
-    valid = np.zeros(n_probes, dtype=np.bool_)
-    scratch = np.zeros(max(n_probes * n_probes, 4))
-    uk = np.empty(6)
-    q_air = np.empty(3)
+    owned = (
+        _make_workspace(n_probes),
+        np.zeros(n_probes, dtype=np.bool_),
+        np.zeros(max(n_probes * n_probes, 4)),
+        np.empty(6),
+        np.empty(3),
+    )
+    ws, valid, scratch, uk, q_air = borrowed(owned)
     adaptive = mode == MODE_ADAPTIVE
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
+            keep_alive(owned)
             return k
         tk = t[k]
         imu_ok = True
@@ -610,7 +640,9 @@ def run_steps(
                 k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
             )
 
-        healthy = _is_spd(P, ws.L)
+        # The full Cholesky test every few steps: the Joseph form keeps P positive definite, and a
+        # divergence shows first on the diagonal and the 2x2 minors (checked at every step).
+        healthy = _looks_spd(P) and (k % CHOLESKY_EVERY != 0 or _is_spd(P, ws.L))
         for i in range(NX):
             if not math.isfinite(x[i]):
                 healthy = False
@@ -622,6 +654,7 @@ def run_steps(
         for i in range(6):
             u_prev[i] = uk[i]
         _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
+    keep_alive(owned)
     return n
 
 

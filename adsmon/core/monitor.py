@@ -47,6 +47,10 @@ import math
 import numpy as np
 from numba import njit
 
+# Fused multiply-add and reassociation in the pure arithmetic (never the no-NaN/no-inf
+# assumptions: NaN marks what is not known yet).
+ARITHMETIC = {"contract", "reassoc", "arcp", "nsz"}
+
 # Event codes (the order of adsmon.core.types.EVENT_KINDS).
 EV_ISOLATED = 0
 EV_READMITTED = 1
@@ -264,7 +268,7 @@ def restart_calibration(mon):
     cm[:, 6] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def push(ring, ring_pos, ring_cnt, ring_sum, ring_pushes, window, j, value):
     """Add one squared innovation to probe j's window, O(1); exact re-sum once per window length."""
     w = window[j]
@@ -311,9 +315,8 @@ def next_health(isolated, below_since, mse, threshold, window_full, t, hysteresi
 
 
 @njit(cache=True, error_model="numpy")
-def update_lost(var_of_probe, n_per_var, mon, t, evb):
+def update_lost(var_of_probe, n_per_var, isolated, lost, t, evb):
     """``variable_lost`` when every probe of a variable is out, ``variable_restored`` when one is back."""
-    isolated, lost = mon[5], mon[15]
     for v in range(3):
         if n_per_var[v] == 0:
             continue
@@ -340,7 +343,7 @@ def columns(v, var_of_probe, cols, ncols):
     return cols[v], ncols[v]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def _update_pairs(
     cols,
     m,
@@ -416,14 +419,14 @@ def _update_pairs(
     return spread if n_spread > 0 else np.nan
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def _pair_var(pair_n, pair_v, i, j):
     """Variance of z_i - z_j (NaN while fewer than 2 samples)."""
     a, b = (i, j) if i < j else (j, i)
     return pair_v[a, b] if pair_n[a, b] >= 2 else np.nan
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def _noise_estimate(cols, m, j, pair_n, pair_v, scratch):
     """Probe j's noise variance from its variable's pair statistics (NaN while not known)."""
     if m == 2:
@@ -529,7 +532,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
     return abs(total) > max(limit, turbulence)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def monitor_variables(
     k,
     tk,
@@ -826,7 +829,7 @@ def monitor_variables(
         res[2, v] = 1.0 if reinit else 0.0
         res[3, v] = consolidated
     if adaptive:
-        update_lost(var_of_probe, n_per_var, mon, tk, evb)
+        update_lost(var_of_probe, n_per_var, isolated, mon[15], tk, evb)
 
 
 @njit(cache=True, error_model="numpy")

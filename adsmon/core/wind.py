@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from . import kernel
+from .borrow import borrowed, keep_alive
 from .config import EngineConfig
 from .engine import MonitoredModel, kernel_outputs, landed_steps, probe_parameters, run_in_chunks
 from .monitor import (
@@ -126,6 +127,11 @@ def run_wind_steps(
     airspeed probe. ``outs`` as the five-state kernel's. Returns the number of steps done (fewer
     when the event buffers are nearly full).
     """
+    # Borrowed views (no reference counting, see :mod:`adsmon.core.borrow`): the caller owns these.
+    t, att, att_fresh, z, z_fresh, vel, landed = borrowed((t, att, att_fresh, z, z_fresh, vel, landed))
+    prm, fprm, x, P, scal, phase, mon, counts, outs, evb = borrowed(
+        (prm, fprm, x, P, scal, phase, mon, counts, outs, evb)
+    )
     q_wind, r_vel, p0_wind, min_airspeed = fprm[0], fprm[1], fprm[2], fprm[3]
     gap_s, phase_hold_s, settle_s = fprm[4], fprm[5], fprm[6]
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
@@ -134,20 +140,26 @@ def run_wind_steps(
     n_probes = z.shape[1]
     cap = evb[0].shape[0]
     per_step_events = 2 * n_probes + 8
-    var_of_probe = np.zeros(n_probes, dtype=np.int64)  # every probe an airspeed probe
-    n_per_var = np.zeros(3, dtype=np.int64)
+    owned = (
+        np.zeros(n_probes, dtype=np.int64),  # every probe an airspeed probe
+        np.zeros(3, dtype=np.int64),
+        np.zeros(n_probes, dtype=np.bool_),
+        np.zeros(max(n_probes * n_probes, 4)),
+        np.zeros(2),
+        np.zeros(2),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros((4, 3)),
+    )
+    var_of_probe, n_per_var, valid, scratch, H, K, v, pred, pvar, corr, res = borrowed(owned)
     n_per_var[0] = n_probes
-    valid = np.zeros(n_probes, dtype=np.bool_)
-    scratch = np.zeros(max(n_probes * n_probes, 4))
-    H = np.zeros(2)
-    K = np.zeros(2)
-    v = np.zeros(3)
-    pred, pvar, corr = np.zeros(3), np.zeros(3), np.zeros(3)
-    res = np.zeros((4, 3))
     mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     adaptive = mode == kernel.MODE_ADAPTIVE
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
+            keep_alive(owned)
             return k
         tk = t[k]
         n_valid, _, rejected = take_air_and_attitude(
@@ -247,6 +259,7 @@ def run_wind_steps(
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
+    keep_alive(owned)
     return n
 
 
