@@ -236,10 +236,27 @@ def analyze_log(
         _add_counts(summed_engine, engine.counts)
     counts = _counts(summed_assembly, rec.counts, summed_engine)
     report.coverage = _coverage(rec, assemblies[0].batch, path, config.gap_s)
+    report.vehicle = vehicle_identity(rec)
     report.close(counts, session_counts)
     for s in sinks:
         s.close(counts)
     return report.report
+
+
+#: Parameters that hold the vehicle's MAVLink system id (ArduPilot, PX4).
+SYSTEM_ID_PARAMETERS = ("SYSID_THISMAV", "MAV_SYS_ID")
+
+
+def vehicle_identity(rec: Recording) -> dict:
+    """Who flew the log, as far as it says: ``system_id`` (the MAVLink system whose messages were
+    read; else the logged SYSID_THISMAV / MAV_SYS_ID parameter; else None) and where it came from."""
+    if rec.system_id is not None:
+        return {"system_id": int(rec.system_id), "system_id_from": "MAVLink messages"}
+    parameters = rec.parameters
+    for name in SYSTEM_ID_PARAMETERS:
+        if name in parameters and math.isfinite(parameters[name]):
+            return {"system_id": int(parameters[name]), "system_id_from": f"parameter {name}"}
+    return {"system_id": None, "system_id_from": None}
 
 
 def too_little_to_monitor(assembly: Assembly, config: EngineConfig) -> str | None:

@@ -115,6 +115,8 @@ class Recording:
         Facts a user should know (clock used, corrupt bytes skipped, ...).
     message_counts : dict
         Messages read per type (for ``adsmon inspect``).
+    system_id : int or None
+        The MAVLink system id of the vehicle whose messages were read (a MAVLink stream), else None.
     """
 
     source: str
@@ -123,6 +125,7 @@ class Recording:
     counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     message_counts: dict[str, int] = field(default_factory=dict)
+    system_id: int | None = None
 
     def of_kind(self, kind: str) -> list[Channel]:
         """Channels of one kind, best priority first, then in the order they were first seen.

@@ -107,6 +107,8 @@ class ReportSink:
         self.report: dict = {}
         #: Set by the caller before :meth:`close`: what of the log was read (the report's ``coverage``).
         self.coverage: dict | None = None
+        #: Set by the caller before :meth:`close`: who flew it (the report's ``vehicle``).
+        self.vehicle: dict | None = None
 
     @property
     def events(self) -> list[Event]:
@@ -195,6 +197,8 @@ class ReportSink:
         }
         if self.coverage is not None:
             self.report["coverage"] = self.coverage
+        if self.vehicle is not None:
+            self.report["vehicle"] = self.vehicle
         if info.injected is not None:
             self.report["injected"] = info.injected
 
@@ -246,11 +250,16 @@ class ReportSink:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_suffix(self.path.suffix + ".part")
             try:
-                tmp.write_text(json.dumps(_finite(self.report), indent=1) + "\n")
+                tmp.write_text(report_json(self.report))
                 os.replace(tmp, self.path)
             except BaseException:
                 tmp.unlink(missing_ok=True)  # never a partial report left behind
                 raise
+
+
+def report_json(report: dict) -> str:
+    """The report as its file holds it (NaN and inf as null, one space of indent, a final newline)."""
+    return json.dumps(_finite(report), indent=1) + "\n"
 
 
 def _finite(obj):

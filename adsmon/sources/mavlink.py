@@ -84,7 +84,9 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool 
     return _read_tlog_pymavlink(path, tracker)
 
 
-def _recording(path: Path, collector: ChannelCollector, counts: dict, valid: int, invalid: int) -> Recording:
+def _recording(
+    path: Path, collector: ChannelCollector, counts: dict, valid: int, invalid: int, system: int | None
+) -> Recording:
     if valid == 0 or (valid < MIN_VALID_MESSAGES and invalid > valid):
         raise SourceError(
             f"{path}: not a MAVLink telemetry log ({valid} valid messages, {invalid} stretches of "
@@ -93,7 +95,7 @@ def _recording(path: Path, collector: ChannelCollector, counts: dict, valid: int
     notes = []
     if counts.get("bad_data"):
         notes.append(f"{counts['bad_data']} stretches of bytes were not valid MAVLink (CRC or framing)")
-    return Recording(str(path), "tlog", collector.channels(), counts, notes)
+    return Recording(str(path), "tlog", collector.channels(), counts, notes, system_id=system)
 
 
 def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) -> Recording:
@@ -118,7 +120,7 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         feed(msg)
     if bad:
         counts["bad_data"] = bad
-    return _recording(path, collector, counts, received - errors, errors)
+    return _recording(path, collector, counts, received - errors, errors, adapter.system)
 
 
 def _read_tlog_pymavlink(path: Path, tracker: ReadProgress | None) -> Recording:
@@ -155,7 +157,7 @@ def _read_tlog_pymavlink(path: Path, tracker: ReadProgress | None) -> Recording:
         log.close()
     if tracker is not None:
         tracker.parsed = True
-    return _recording(path, collector, counts, valid, invalid)
+    return _recording(path, collector, counts, valid, invalid, adapter.system)
 
 
 @dataclass(frozen=True)
