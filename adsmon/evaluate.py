@@ -16,7 +16,7 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -61,6 +61,10 @@ T_MAX_S = {
     "stuck": 10.0,
     "drift": 30.0,
 }
+
+
+#: ``map_tasks(function, *iterables)``: one task per item, the results in order (``map``'s contract).
+MapTasks = Callable[..., Iterator]
 
 
 @dataclass(frozen=True)
@@ -1093,8 +1097,11 @@ def _tasks(campaign: Campaign) -> list[_Task]:
     return tasks
 
 
-def prepare_flights(campaign: Campaign) -> int:
-    """Fly (or find in the cache) every simulated flight the campaign needs; returns how many."""
+def prepare_flights(campaign: Campaign, map_tasks: MapTasks | None = None) -> int:
+    """Fly (or find in the cache) every simulated flight the campaign needs; returns how many.
+
+    ``map_tasks``: as for :func:`run_campaign` (the flights are then flown by the workers, each
+    into its own machine's cache)."""
     specs = {
         flight_spec(campaign, a, SCENARIOS[s], seed)
         for a in campaign.aircraft
@@ -1102,13 +1109,20 @@ def prepare_flights(campaign: Campaign) -> int:
         for seed in (campaign.seeds if SCENARIOS[s].world else campaign.seeds[:1])
         if flyable(a, SCENARIOS[s])
     }
-    if campaign.workers > 1 and campaign.cache_dir is not None and len(specs) > 1:
+    if map_tasks is not None:
+        list(map_tasks(_fly, list(specs), [campaign.cache_dir] * len(specs)))
+    elif campaign.workers > 1 and campaign.cache_dir is not None and len(specs) > 1:
         with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:
             list(pool.map(_simulated, specs, [campaign.cache_dir] * len(specs)))
     else:
         for spec in specs:
             _simulated(spec, campaign.cache_dir)
     return len(specs)
+
+
+def _fly(spec, cache_dir: str | None) -> None:
+    """Fly a flight into the cache (a task: the flight itself stays where it was flown)."""
+    _simulated(spec, cache_dir)
 
 
 def tuned_voter_config(need: np.ndarray) -> VoterConfig:
@@ -1121,15 +1135,23 @@ def tuned_voter_config(need: np.ndarray) -> VoterConfig:
     return replace(default, **dict(zip(MONITORED, values)))
 
 
-def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None = None) -> list[Row]:
+def run_campaign(
+    campaign: Campaign,
+    progress: Callable[[int, int], None] | None = None,
+    map_tasks: MapTasks | None = None,
+) -> list[Row]:
     """Every method on every flight, scenario and seed; one :class:`Row` per (method, flight, scenario).
+
+    The tasks (one per flight and scenario, every seed) run on ``campaign.workers`` local processes,
+    or through ``map_tasks(function, *iterables)``, which gives their results in order (a Dask
+    cluster: :func:`adsmon.fleet.cluster.task_mapper`).
 
     Raises
     ------
     adsmon.sources.SourceError, adsmon.core.assemble.NotMonitorableError
         A real log cannot be read or monitored (one line).
     """
-    prepare_flights(campaign)
+    prepare_flights(campaign, map_tasks)
     tasks = _tasks(campaign)
     total = len(tasks)
     rows: dict[tuple[str, str, str], Row] = {}
@@ -1144,7 +1166,9 @@ def run_campaign(campaign: Campaign, progress: Callable[[int, int], None] | None
             progress(done, total)
 
     def run_all(chosen: list[_Task], voters: dict[str, VoterConfig] | None):
-        if campaign.workers > 1 and len(chosen) > 1:
+        if map_tasks is not None:
+            yield from map_tasks(_run_task, [campaign] * len(chosen), chosen, [voters] * len(chosen))
+        elif campaign.workers > 1 and len(chosen) > 1:
             with concurrent.futures.ProcessPoolExecutor(campaign.workers) as pool:
                 yield from pool.map(_run_task, [campaign] * len(chosen), chosen, [voters] * len(chosen))
         else:

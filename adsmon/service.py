@@ -8,10 +8,8 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -348,15 +346,6 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return (SourceError, NotMonitorableError, ScenarioError, ConfigError)
 
 
-def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
-    path, config, options, injection, report_dir = args
-    report_path = Path(report_dir) / f"{Path(path).stem}.report.json" if report_dir else None
-    try:
-        return str(path), analyze_log(path, config, options, injection, report_path=report_path), None
-    except _user_errors() as exc:  # anything else is a bug: it must show, not pass for bad input
-        return str(path), None, str(exc)
-
-
 def analyze_many(
     paths: Iterable[str | Path],
     config: EngineConfig | None = None,
@@ -367,15 +356,13 @@ def analyze_many(
 ) -> list[tuple[str, dict | None, str | None]]:
     """Analyse logs in parallel over the cores; ``(path, report or None, error or None)`` per log.
 
-    One bad log is reported and the rest go on.
+    One bad log is reported and the rest go on. :func:`adsmon.fleet.run_fleet` does the work (and
+    more: a Dask cluster, the fleet database).
     """
-    logs = find_logs(paths)
-    jobs = [(p, config, options, injection, report_dir) for p in logs]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers <= 1 or len(jobs) <= 1:
-        return [_fleet_worker(j) for j in jobs]
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_fleet_worker, jobs))
+    from .fleet import FleetSettings, run_fleet
+
+    run = run_fleet(list(paths), config, options, injection, FleetSettings(workers=workers), report_dir)
+    return [outcome.as_tuple() for outcome in run.outcomes]
 
 
 def run_live(

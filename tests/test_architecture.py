@@ -17,6 +17,11 @@ OWNERS = {
     ),
     "pyulog": ("adsmon/sources/",),
     "jsbsim": ("fault_injector/simulate.py",),
+    # Many logs: the Dask cluster, the files it reads by URL, the fleet database.
+    "dask": ("adsmon/fleet/cluster.py",),
+    "distributed": ("adsmon/fleet/cluster.py",),
+    "fsspec": ("adsmon/fleet/",),
+    "sqlite3": ("adsmon/fleet/db.py",),
 }
 # I/O of any kind the pure core must not do.
 CORE_FORBIDDEN = {
