@@ -29,9 +29,11 @@ def user_errors():
 
     from .core.assemble import NotMonitorableError
     from .core.config import ConfigError
+    from .fleet.db import FleetDatabaseError
+    from .fleet.tasks import ClusterError
     from .sources import SourceError
 
-    return (SourceError, NotMonitorableError, ConfigError, ScenarioError)
+    return (SourceError, NotMonitorableError, ConfigError, ScenarioError, ClusterError, FleetDatabaseError)
 
 
 # -- shared options ------------------------------------------------------------------------------
@@ -88,6 +90,23 @@ def output_options(report_help: str):
     return add
 
 
+def cluster_options(f):
+    f = click.option(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="Run the tasks on the Dask scheduler at ADDRESS (tcp://HOST:8786), or 'local': a Dask "
+        "cluster of local processes that adsmon starts [default: local processes, no Dask].",
+    )(f)
+    f = click.option(
+        "--bind",
+        default="127.0.0.1",
+        show_default=True,
+        help="Address of the scheduler, workers and dashboard that --scheduler local starts.",
+    )(f)
+    return f
+
+
 def _setup(config_file, imu, inject, faults_file, fault_at, seed):
     from .config import load_config
     from .core.assemble import AssemblyOptions
@@ -128,6 +147,22 @@ def main() -> None:
 )
 @click.option("--fail-on-fault", is_flag=True, help="Exit 1 when a probe was isolated (for fleet scripts).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON instead of the summary.")
+@cluster_options
+@click.option(
+    "--task-timeout",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Seconds one log may take; a log over it is reported and the rest goes on (a Dask cluster: "
+    "without --scheduler, one of local processes is started).",
+)
+@click.option(
+    "--db",
+    "db_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Keep every log's results in this fleet database (SQLite); logs already there with the same "
+    "file and configuration are skipped.",
+)
 def analyze(
     logs,
     inject,
@@ -142,30 +177,38 @@ def analyze(
     csv_path,
     fail_on_fault,
     as_json,
+    scheduler,
+    bind,
+    task_timeout,
+    db_path,
 ):
     """Post-flight analysis of a log (.tlog, dataflash .bin/.log, .ulg), or of many in parallel.
 
     Prints which probes were isolated, when and for how long; --report writes the JSON report,
-    --save a Rerun recording, --csv every step.
+    --save a Rerun recording, --csv every step. Logs may be paths, folders or fsspec URLs
+    (s3://bucket/logs/, file:///data/x.tlog); many logs run one task per log on local processes or
+    on a Dask cluster (--scheduler), into the fleet database (--db).
 
     Example: adsmon analyze logs/b747_perpignan_pitch.tlog --save report.rrd --report report.json
     """
     one = Path(logs[0])
+    fleet_options = scheduler or task_timeout or db_path
     progress = None
-    if sys.stderr.isatty() and len(logs) == 1 and one.is_file():
+    if sys.stderr.isatty() and len(logs) == 1 and one.is_file() and not fleet_options:
         # Shown before the library is imported (seconds on a first run): within a second of starting.
         progress = PhaseProgress()
         progress("reading", 0, one.stat().st_size)
+    from .fleet.tasks import find_sources, is_url
     from .outputs import OutputError, Outputs
-    from .service import analyze_log, analyze_many, find_logs
+    from .service import analyze_log
 
     outputs = Outputs()
     try:
         config, options, injection = _setup(config_file, imu, inject, faults_file, fault_at, seed)
-        paths = find_logs(logs)
-        fleet = len(paths) != 1 or Path(logs[0]).is_dir()
+        paths = find_sources(list(logs))
+        fleet = len(paths) != 1 or Path(logs[0]).is_dir() or is_url(logs[0]) or bool(fleet_options)
         if fleet and (save or csv_path or spawn):
-            raise click.UsageError("--save, --csv and --spawn take one log")
+            raise click.UsageError("--save, --csv and --spawn take one local log (without --scheduler, --db)")
         if fleet:
             report_dir = outputs.folder(report, "--report")
         else:
@@ -183,8 +226,15 @@ def analyze(
             progress.close()
         raise
     if fleet:
-        results = analyze_many(paths, config, options, injection, report_dir=report_dir)
-        _fleet_summary(results)
+        from .fleet import FleetSettings, run_fleet
+
+        settings = FleetSettings(scheduler=scheduler, task_timeout_s=task_timeout, bind=bind)
+        try:
+            run = run_fleet(paths, config, options, injection, settings, report_dir, db_path)
+        except user_errors() as exc:
+            fail(str(exc))
+        results = [outcome.as_tuple() for outcome in run.outcomes]
+        _fleet_summary(results, run.skipped, db_path)
         bad = any(err for _, _, err in results)
         faulty = any(rep and rep["isolations"] for _, rep, _ in results)
         sys.exit(2 if bad else 1 if fail_on_fault and faulty else 0)
@@ -363,7 +413,14 @@ def _estimated_lines(estimated: dict) -> list[str]:
     return lines
 
 
-def _fleet_summary(results) -> None:
+def _fleet_summary(results, skipped: list[str] = (), db_path: str | None = None) -> None:
+    if skipped:
+        click.echo(
+            f"skipped {len(skipped)} of {len(skipped) + len(results)} logs: already in {db_path} "
+            "(same file, same configuration)"
+        )
+    if not results:
+        return
     click.echo(f"{'log':<48} {'seconds':>8} {'isolated':>9}  result")
     for path, report, error in results:
         name = Path(path).name[:48]
@@ -633,6 +690,7 @@ def _default_cache_dir() -> str:
     default=None,
     help="Write the tables and bar charts per metric into a Rerun recording (.rrd).",
 )
+@cluster_options
 def evaluate(
     quick,
     world,
@@ -648,6 +706,8 @@ def evaluate(
     config_file,
     as_json,
     save,
+    scheduler,
+    bind,
 ):
     """Detection quality of every method: simulated flights and real logs, faults and fault-free.
 
@@ -662,7 +722,8 @@ def evaluate(
     threshold with no alarm on the campaign's fault-free flights), and what drone autopilots run
     today: PX4's airspeed validation (px4-airspeed-validator) and ArduPilot's airspeed health checks
     (ardupilot-airspeed-health), which judge airspeed probes only (their rows: the runs with an
-    airspeed fault or none). Prints a summary and the full table (markdown), or JSON.
+    airspeed fault or none). Prints a summary and the full table (markdown), or JSON. With
+    --scheduler, each flight and scenario (every seed) is a task on a Dask cluster.
 
     Examples: adsmon evaluate --quick; adsmon evaluate --world --quick
     """
@@ -673,7 +734,6 @@ def evaluate(
         Campaign,
         markdown_table,
         quick_campaign,
-        run_campaign,
         summary_table,
         world_campaign,
     )
@@ -715,7 +775,10 @@ def evaluate(
         else:
             campaign = quick_campaign(**chosen) if quick else Campaign(**chosen)
         progress = _progress("tasks") if sys.stderr.isatty() else None
-        rows = run_campaign(campaign, progress)  # a ValueError in here is a bug: it must show
+        from .fleet import FleetSettings, run_campaign_on
+
+        settings = FleetSettings(scheduler=scheduler, workers=max(1, workers), bind=bind)
+        rows = run_campaign_on(campaign, settings, progress)  # a ValueError in here is a bug: it must show
     except (*user_errors(), OutputError) as exc:
         outputs.discard()
         fail(str(exc))
@@ -749,4 +812,51 @@ def demo(seconds: float, seed: int) -> None:
     from .demo import fig3_comparison
 
     for line in fig3_comparison(seconds, seed):
+        click.echo(line)
+
+
+@main.group()
+def fleet() -> None:
+    """The fleet database that ``adsmon analyze --db`` fills: what was found, per vehicle and probe.
+
+    Example: adsmon fleet summary --db fleet.sqlite --days 30 --csv probes.csv
+    """
+
+
+@fleet.command("summary")
+@click.option("--db", "db_path", required=True, type=click.Path(dir_okay=False), help="The fleet database.")
+@click.option(
+    "--days",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Only the logs whose file is dated within the last N days [default: all].",
+)
+@click.option(
+    "--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="Also write it as CSV."
+)
+def fleet_summary(db_path, days, csv_path):
+    """Which vehicle's which probe was isolated how often (each log once, injected runs left out).
+
+    A vehicle is the folder its logs are in (FLEET/VEHICLE/LOG), with the MAVLink system id the
+    logs give; one line per vehicle and isolated probe ("none" when no probe was isolated).
+
+    Example: adsmon fleet summary --db fleet.sqlite --days 30 --csv probes.csv
+    """
+    from .fleet.db import FleetDatabase, FleetDatabaseError, summary_lines, write_summary_csv
+    from .outputs import OutputError, Outputs
+
+    if not Path(db_path).is_file():
+        fail(f"--db {db_path}: no such database (adsmon analyze --db makes one)")
+    outputs = Outputs()
+    try:
+        csv_file = outputs.file(csv_path, "--csv")
+        with FleetDatabase(db_path) as db:
+            rows = db.summary(days)
+    except (FleetDatabaseError, OutputError) as exc:
+        outputs.discard()
+        fail(str(exc))
+    with outputs:
+        if csv_file:
+            write_summary_csv(rows, csv_file)
+    for line in summary_lines(rows):
         click.echo(line)
