@@ -31,8 +31,6 @@ from .tasks import ClusterError, LogJob, LogOutcome, analyze_job
 
 #: ``--scheduler local``: adsmon starts a cluster of local processes for the run.
 LOCAL_CLUSTER = "local"
-#: How long to wait for a scheduler to answer.
-CONNECT_TIMEOUT_S = 30
 #: How often the client looks for finished and over-long tasks.
 POLL_S = 1.0
 #: One task per worker thread at a time: a task queued behind one that kills its worker would
@@ -61,7 +59,7 @@ def _timed(function: Callable, *args):
 
 @contextlib.contextmanager
 def cluster_client(
-    scheduler: str, workers: int | None = None, bind: str = "127.0.0.1"
+    scheduler: str, workers: int | None = None, bind: str = "127.0.0.1", connect_timeout_s: float = 30.0
 ) -> Iterator[distributed.Client]:
     """A client of the scheduler at ``scheduler`` (``tcp://HOST:PORT``, ``HOST:PORT``), or of a
     cluster of ``workers`` local processes that adsmon starts (``scheduler == "local"``; scheduler,
@@ -94,7 +92,7 @@ def cluster_client(
         else:
             address = scheduler
         try:
-            client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            client = distributed.Client(address, timeout=connect_timeout_s, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ClusterError(

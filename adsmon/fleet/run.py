@@ -30,12 +30,14 @@ class FleetSettings:
     for a Dask cluster of ``workers`` local processes that adsmon starts on ``bind``; else the
     address of a running Dask scheduler. ``task_timeout_s``: a log whose task runs longer is
     reported and the rest goes on (needs a Dask cluster: given alone, one is started here).
+    ``connect_timeout_s``: how long a scheduler has to answer.
     """
 
     scheduler: str | None = None
     task_timeout_s: float | None = None
     workers: int | None = None
     bind: str = "127.0.0.1"
+    connect_timeout_s: float = 30.0
 
 
 @dataclass
@@ -112,7 +114,9 @@ def _execute(jobs: list[LogJob], settings: FleetSettings) -> Iterator[tuple[int,
     if settings.scheduler is not None or settings.task_timeout_s is not None:
         from .cluster import LOCAL_CLUSTER, cluster_client, run_logs
 
-        with cluster_client(settings.scheduler or LOCAL_CLUSTER, settings.workers, settings.bind) as client:
+        with cluster_client(
+            settings.scheduler or LOCAL_CLUSTER, settings.workers, settings.bind, settings.connect_timeout_s
+        ) as client:
             yield from run_logs(client, jobs, settings.task_timeout_s)
         return
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
@@ -153,5 +157,7 @@ def run_campaign_on(campaign, settings: FleetSettings | None = None, progress=No
         return run_campaign(campaign, progress)
     from .cluster import cluster_client, task_mapper
 
-    with cluster_client(settings.scheduler, settings.workers, settings.bind) as client:
+    with cluster_client(
+        settings.scheduler, settings.workers, settings.bind, settings.connect_timeout_s
+    ) as client:
         return run_campaign(campaign, progress, task_mapper(client))

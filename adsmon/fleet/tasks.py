@@ -198,6 +198,7 @@ def report_name(source: str) -> str:
 def write_report(report: dict, folder: str | Path) -> Path:
     """Write a fleet log's report into ``folder`` (atomically: a temporary file, then a rename)."""
     target = Path(folder) / report_name(report["source"])
+    target.parent.mkdir(parents=True, exist_ok=True)
     temporary = target.with_name(f".{target.name}.part")
     try:
         temporary.write_text(report_json(report))
