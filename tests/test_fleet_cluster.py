@@ -266,4 +266,3 @@ def test_a_protocol_whose_package_is_missing_is_one_line(tmp_path):
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0 and "s3://" in done.stderr and "s3fs" in done.stderr
     assert "Traceback" not in done.stderr
-
