@@ -132,13 +132,26 @@ def test_the_scheduler_and_workers_the_tests_start_listen_only_on_localhost(clus
     assert addresses == {"127.0.0.1"}
 
 
+def listening_sockets(pid: int) -> set[tuple[str, int]]:
+    parent = psutil.Process(pid)
+    return {
+        (c.laddr.ip, c.laddr.port)
+        for p in [parent, *parent.children(recursive=True)]
+        for c in p.net_connections(kind="inet")
+        if c.status == psutil.CONN_LISTEN
+    }
+
+
 def test_a_cluster_adsmon_starts_binds_to_localhost():
+    before = listening_sockets(os.getpid())  # what other tests of this process left open
     with cluster_client("local", workers=1) as client:
         assert client.scheduler.address.startswith("tcp://127.0.0.1:")
         assert client.dashboard_link.startswith("http://127.0.0.1:")
         worker = next(iter(client.scheduler_info()["workers"]))
         assert worker.startswith("tcp://127.0.0.1:")
-        assert listening([os.getpid()]) == {"127.0.0.1"}
+        opened = listening_sockets(os.getpid()) - before
+        assert len(opened) >= 4  # scheduler, dashboard, nanny, worker (and the worker's HTTP port)
+        assert {ip for ip, _ in opened} == {"127.0.0.1"}
 
 
 def test_same_reports_as_local_and_a_worker_killed_mid_run_loses_nothing(cluster, tmp_path):

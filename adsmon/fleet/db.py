@@ -338,5 +338,8 @@ def write_summary_csv(rows: list[VehicleProbe], path: str | Path) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(fields)
-        for r in rows:
-            writer.writerow(["" if getattr(r, k) is None else getattr(r, k) for k in fields])
+        for row in rows:
+            rounded = dataclasses.replace(
+                row, flight_hours=round(row.flight_hours, 4), isolated_s=round(row.isolated_s, 1)
+            )
+            writer.writerow(["" if getattr(rounded, k) is None else getattr(rounded, k) for k in fields])

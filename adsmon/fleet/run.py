@@ -15,11 +15,15 @@ import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..core.assemble import AssemblyOptions
 from ..core.config import EngineConfig
 from ..service import Injection
 from .tasks import LogJob, LogOutcome, analyze_job, file_digest, file_stamp, find_sources, write_report
+
+if TYPE_CHECKING:
+    from ..evaluate import Campaign, Row
 
 
 @dataclass(frozen=True)
@@ -141,7 +145,11 @@ def _execute(jobs: list[LogJob], settings: FleetSettings) -> Iterator[tuple[int,
                 )
 
 
-def run_campaign_on(campaign, settings: FleetSettings | None = None, progress=None) -> list:
+def run_campaign_on(
+    campaign: Campaign,
+    settings: FleetSettings | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Row]:
     """:func:`adsmon.evaluate.run_campaign` on the campaign's local processes, or with one task per
     campaign chunk (a flight and scenario, every seed) on a Dask cluster (``settings.scheduler``).
 
