@@ -40,14 +40,22 @@ def test_the_quick_start_job_prints_what_the_readme_shows(tmp_path):
     assert result.output.strip() == shown
 
 
+def commands(prog, group, words=()):
+    """Every command as (words after the program, its group), subcommands of groups too."""
+    for name, command in group.commands.items():
+        yield (*words, name), group
+        if hasattr(command, "commands"):
+            yield from commands(prog, command, (*words, name))
+
+
 def test_every_command_is_documented_with_help_and_an_example():
     runner = CliRunner()
     for prog, group in (("adsmon", adsmon_main), ("fault-injector", injector_main)):
-        for name in group.commands:
-            assert f"`{prog} {name}" in README, f"{prog} {name} is not in the README"
-            result = runner.invoke(group, [name, "--help"])
-            assert result.exit_code == 0, name
-            assert "Example" in result.output, f"{name} --help has no example"
+        for words, _ in commands(prog, group):
+            assert f"`{prog} {' '.join(words)}" in README, f"{prog} {' '.join(words)} is not in the README"
+            result = runner.invoke(group, [*words, "--help"])
+            assert result.exit_code == 0, words
+            assert "Example" in result.output, f"{' '.join(words)} --help has no example"
 
 
 def test_python_dash_m_works():
