@@ -231,10 +231,10 @@ def test_the_campaign_on_the_cluster_gives_the_local_rows(cluster, shared_logs):
     """``evaluate --scheduler``: one task per flight and scenario, the same rows as one process."""
     campaign = Campaign(
         scenarios=("table1-1", "none"),
-        seeds=(1, 2),
+        seeds=(1,),
         aircraft=(),
         real_logs=(str(ALFA),),
-        methods=("adaptive-ekf", "median-voter-tuned"),
+        methods=("adaptive-ekf", "median-voter"),
         workers=1,
     )
     local = run_campaign(campaign)

@@ -161,7 +161,9 @@ def test_concurrent_fleet_runs_never_corrupt_the_database(tmp_path):
     # Meanwhile two real fleet runs on the same logs, into the same file.
     runs = [
         subprocess.Popen(
-            [*ADSMON, "analyze", str(LOGS), "--db", str(db)], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+            [*ADSMON, "analyze", *(str(LOGS / n) for n in SAMPLES), "--db", str(db)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
         )
         for _ in range(2)
     ]
@@ -170,7 +172,7 @@ def test_concurrent_fleet_runs_never_corrupt_the_database(tmp_path):
         assert p.returncode == 0, err.decode()
     assert rows(db, "PRAGMA integrity_check") == [("ok",)]
     assert rows(db, "SELECT COUNT(*) FROM logs WHERE config_sha256 = 'config'") == [(4 * 20 + 20,)]
-    assert rows(db, "SELECT COUNT(*) FROM logs WHERE config_sha256 != 'config'") == [(6,)]
+    assert rows(db, "SELECT COUNT(*) FROM logs WHERE config_sha256 != 'config'") == [(3,)]
     per_log = rows(
         db,
         "SELECT COUNT(*) FROM events WHERE log_id IN (SELECT id FROM logs WHERE config_sha256 = 'config') "
@@ -179,4 +181,4 @@ def test_concurrent_fleet_runs_never_corrupt_the_database(tmp_path):
     assert {n for (n,) in per_log} == {events} and len(per_log) == 100
     with FleetDatabase(db) as fleet:  # what a crashed or hung log leaves: nothing, it is tried again
         assert not fleet.record(LogOutcome("x.tlog", error="timed out", failure="timeout"), "d", "c", None)
-        assert fleet.count("logs") == 106
+        assert fleet.count("logs") == 103

@@ -123,6 +123,7 @@ def run_logs(
     finished: queue.SimpleQueue = queue.SimpleQueue()
     for future in futures:
         future.add_done_callback(finished.put)
+    next_check = time.monotonic() + POLL_S
     while pending:
         with contextlib.suppress(queue.Empty):
             future = finished.get(timeout=POLL_S)
@@ -131,8 +132,9 @@ def run_logs(
                     pending.discard(future)
                     yield futures[future], _outcome(future, jobs[futures[future]])
                 future = finished.get_nowait()
-        if task_timeout_s is None or not pending:
+        if task_timeout_s is None or not pending or time.monotonic() < next_check:
             continue
+        next_check = time.monotonic() + POLL_S  # a broadcast to every worker: once a second at most
         for worker, tasks in _executing(client).items():
             over = [by_key[k] for k, s in tasks.items() if s > task_timeout_s and by_key.get(k) in pending]
             for future in over:

@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import hashlib
 import json
+import os
 import sqlite3
 import time
 from collections.abc import Iterator
@@ -106,7 +107,8 @@ def _utc(seconds: float | None) -> str | None:
 
 def vehicle_of(source: str) -> str:
     """The vehicle a log belongs to: the name of the folder it is in (``FLEET/VEHICLE/LOG``)."""
-    path = source.split("://", 1)[1] if is_url(source) else str(Path(source).resolve())
+    # The folder as named, not a link's target: a fleet may be folders of links into an archive.
+    path = source.split("://", 1)[1] if is_url(source) else os.path.abspath(source)
     return Path(path).parent.name or "-"
 
 
