@@ -249,6 +249,14 @@ def test_an_unreachable_scheduler_is_one_line():
         settings = FleetSettings("tcp://127.0.0.1:9", connect_timeout_s=2)
         run_fleet([LOGS / "b747_table1-1.tlog"], settings=settings)
     assert "\n" not in str(caught.value)
+    done = subprocess.run(
+        [*ADSMON, "analyze", str(LOGS / "b747_table1-1.tlog"), "--scheduler", "nonsense::"],
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+    )
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr  # nothing at exit either
+    assert "not a scheduler address" in done.stderr
 
 
 def test_a_log_by_url_is_opened_by_the_worker_and_named_by_its_url():

@@ -19,6 +19,7 @@ import contextlib
 import logging
 import os
 import queue
+import socket
 import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator
@@ -31,6 +32,8 @@ from .tasks import ClusterError, LogJob, LogOutcome, analyze_job
 
 #: ``--scheduler local``: adsmon starts a cluster of local processes for the run.
 LOCAL_CLUSTER = "local"
+#: How long a refused connection to a scheduler is tried again (one starting up), s.
+REFUSED_RETRY_S = 5.0
 #: How often the client looks for finished and over-long tasks.
 POLL_S = 1.0
 #: One task per worker thread at a time: a task queued behind one that kills its worker would
@@ -91,6 +94,7 @@ def cluster_client(
             address = cluster.scheduler_address
         else:
             address = scheduler
+            _check_reachable(scheduler, connect_timeout_s)
         try:
             client = distributed.Client(address, timeout=connect_timeout_s, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -100,6 +104,33 @@ def cluster_client(
             ) from None
         stack.enter_context(client)
         yield client
+
+
+def _check_reachable(scheduler: str, timeout_s: float) -> None:
+    """Refuse an address that is not one, or a TCP address nothing answers on, before a Client is
+    made (one that fails to connect lingers and complains at exit)."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        protocol, location = parse_address(scheduler)
+        host, port = parse_host_port(location)
+    except ValueError as exc:
+        raise ClusterError(f"--scheduler {scheduler}: not a scheduler address ({exc})") from None
+    if protocol not in ("tcp", "tls"):
+        return  # another transport: the Client says
+    deadline = time.monotonic() + min(timeout_s, REFUSED_RETRY_S)
+    while True:
+        try:
+            socket.create_connection((host, port), timeout=timeout_s).close()
+            return
+        except OSError as exc:
+            # A scheduler starting up may refuse for a moment; an unknown host stays unknown.
+            if not isinstance(exc, ConnectionRefusedError) or time.monotonic() >= deadline:
+                reason = exc.strerror or str(exc) or type(exc).__name__
+                raise ClusterError(
+                    f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({reason})"
+                ) from None
+            time.sleep(0.2)
 
 
 def run_logs(
