@@ -92,17 +92,17 @@ def output_options(report_help: str):
 
 def cluster_options(f):
     f = click.option(
+        "--bind",
+        default="127.0.0.1",
+        show_default=True,
+        help="Address of the scheduler, workers and dashboard that --scheduler local starts.",
+    )(f)
+    f = click.option(
         "--scheduler",
         metavar="ADDRESS",
         default=None,
         help="Run the tasks on the Dask scheduler at ADDRESS (tcp://HOST:8786), or 'local': a Dask "
         "cluster of local processes that adsmon starts [default: local processes, no Dask].",
-    )(f)
-    f = click.option(
-        "--bind",
-        default="127.0.0.1",
-        show_default=True,
-        help="Address of the scheduler, workers and dashboard that --scheduler local starts.",
     )(f)
     return f
 
@@ -150,6 +150,7 @@ def main() -> None:
 @cluster_options
 @click.option(
     "--task-timeout",
+    metavar="SECONDS",
     type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="Seconds one log may take; a log over it is reported and the rest goes on (a Dask cluster: "
@@ -827,6 +828,7 @@ def fleet() -> None:
 @click.option("--db", "db_path", required=True, type=click.Path(dir_okay=False), help="The fleet database.")
 @click.option(
     "--days",
+    metavar="N",
     type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="Only the logs whose file is dated within the last N days [default: all].",
