@@ -8,10 +8,8 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -236,10 +234,27 @@ def analyze_log(
         _add_counts(summed_engine, engine.counts)
     counts = _counts(summed_assembly, rec.counts, summed_engine)
     report.coverage = _coverage(rec, assemblies[0].batch, path, config.gap_s)
+    report.vehicle = vehicle_identity(rec)
     report.close(counts, session_counts)
     for s in sinks:
         s.close(counts)
     return report.report
+
+
+#: Parameters that hold the vehicle's MAVLink system id (ArduPilot, PX4).
+SYSTEM_ID_PARAMETERS = ("SYSID_THISMAV", "MAV_SYS_ID")
+
+
+def vehicle_identity(rec: Recording) -> dict:
+    """Who flew the log, as far as it says: ``system_id`` (the MAVLink system whose messages were
+    read; else the logged SYSID_THISMAV / MAV_SYS_ID parameter; else None) and where it came from."""
+    if rec.system_id is not None:
+        return {"system_id": int(rec.system_id), "system_id_from": "MAVLink messages"}
+    parameters = rec.parameters
+    for name in SYSTEM_ID_PARAMETERS:
+        if name in parameters and math.isfinite(parameters[name]):
+            return {"system_id": int(parameters[name]), "system_id_from": f"parameter {name}"}
+    return {"system_id": None, "system_id_from": None}
 
 
 def too_little_to_monitor(assembly: Assembly, config: EngineConfig) -> str | None:
@@ -331,15 +346,6 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return (SourceError, NotMonitorableError, ScenarioError, ConfigError)
 
 
-def _fleet_worker(args) -> tuple[str, dict | None, str | None]:
-    path, config, options, injection, report_dir = args
-    report_path = Path(report_dir) / f"{Path(path).stem}.report.json" if report_dir else None
-    try:
-        return str(path), analyze_log(path, config, options, injection, report_path=report_path), None
-    except _user_errors() as exc:  # anything else is a bug: it must show, not pass for bad input
-        return str(path), None, str(exc)
-
-
 def analyze_many(
     paths: Iterable[str | Path],
     config: EngineConfig | None = None,
@@ -350,15 +356,13 @@ def analyze_many(
 ) -> list[tuple[str, dict | None, str | None]]:
     """Analyse logs in parallel over the cores; ``(path, report or None, error or None)`` per log.
 
-    One bad log is reported and the rest go on.
+    One bad log is reported and the rest go on. :func:`adsmon.fleet.run_fleet` does the work (and
+    more: a Dask cluster, the fleet database).
     """
-    logs = find_logs(paths)
-    jobs = [(p, config, options, injection, report_dir) for p in logs]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers <= 1 or len(jobs) <= 1:
-        return [_fleet_worker(j) for j in jobs]
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_fleet_worker, jobs))
+    from .fleet import FleetSettings, run_fleet
+
+    run = run_fleet(list(paths), config, options, injection, FleetSettings(workers=workers), report_dir)
+    return [outcome.as_tuple() for outcome in run.outcomes]
 
 
 def run_live(
