@@ -9,6 +9,7 @@ from .conftest import ROOT
 OWNERS = {
     "click": ("adsmon/cli.py", "fault_injector/cli.py"),
     "rerun": ("adsmon/sinks/rerun.py",),
+    "pyarrow": ("adsmon/sinks/rerun.py",),  # Rerun's own columns
     "pymavlink": (
         "adsmon/sources/",
         "adsmon/sinks/mavlink.py",

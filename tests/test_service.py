@@ -12,6 +12,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from pymavlink import mavutil
@@ -315,3 +316,31 @@ def test_serve_web_binds_to_loopback_only(tmp_path):
     finally:
         run.kill()
     assert seen == {"127.0.0.1"}
+
+
+def test_bar_chart_columns_hold_what_logged_bar_charts_hold(tmp_path):
+    """The MSE bars go to Rerun as one column (Rerun's Python API logs one bar chart at a time)."""
+    import rerun as rr
+
+    from adsmon.sinks.rerun import _bar_chart_column
+
+    rows = np.array([[1.0, 2.0, 3.0], [0.5, 4.0, 0.25], [0.0, 7.5, 1.0]])
+    logged, columns = tmp_path / "logged.rrd", tmp_path / "columns.rrd"
+    one = rr.RecordingStream("logged")
+    one.save(logged)
+    for i, row in enumerate(rows):
+        rr.set_time("t", duration=float(i), recording=one)
+        rr.log("bars/tas", rr.BarChart(row), recording=one)
+    one.flush()
+    bulk = rr.RecordingStream("columns")
+    bulk.save(columns)
+    times = [rr.TimeColumn("t", duration=np.arange(3.0))]
+    rr.send_columns("bars/tas", indexes=times, columns=[_bar_chart_column(rows)], recording=bulk)
+    bulk.flush()
+
+    def printed(path):
+        out = subprocess.run([RERUN, "rrd", "print", "-vvv", str(path)], capture_output=True, text=True)
+        return re.findall(r"(P\w*S|P0D) +┆ +(\[\{shape: \[3\].*?\}\}\])", out.stdout)
+
+    assert len(printed(logged)) == 3
+    assert printed(columns) == printed(logged)

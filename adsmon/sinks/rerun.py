@@ -36,6 +36,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
 # A lost viewer is said once by this sink; Rerun's own gRPC client would repeat it for seconds.
 os.environ.setdefault("RUST_LOG", "warn,re_grpc_client=off,re_sdk::recording_stream=off")
@@ -90,6 +91,56 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
         ),
         collapse_panels=True,
     )
+
+
+class _ArrowBatch:
+    """A component batch from a ready Arrow array (what ``rr.ComponentColumn`` partitions)."""
+
+    def __init__(self, descriptor, array: pa.Array) -> None:
+        self._descriptor, self._array = descriptor, array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+    def component_descriptor(self):
+        return self._descriptor
+
+
+def _bar_chart_column(rows: np.ndarray):
+    """One ``BarChart.values`` per row of ``rows`` (N, bars), as a single column for send_columns.
+
+    Rerun's Python API takes one bar chart per ``rr.log`` (a tensor does not batch), at about 2 ms
+    each: the MSE bars of a 30-minute log cost more than the analysis. The column is built here in
+    Rerun's own Arrow layout of a tensor (taken from an example chart), all rows at once.
+    """
+    n, width = rows.shape
+    example = next(iter(rr.BarChart.columns(values=np.zeros(width))))
+    tensor = rr.BarChart(np.zeros(width)).values.as_arrow_array().type
+    shape = pa.ListArray.from_arrays(
+        pa.array(np.arange(n + 1, dtype=np.int32)),
+        pa.array(np.full(n, width, dtype=np.uint64)),
+        type=tensor.field("shape").type,
+    )
+    names = pa.nulls(n, type=tensor.field("names").type)
+    union = tensor.field("buffer").type
+    children, code = [], None
+    for i, field in enumerate(union):
+        if field.name == "F64":
+            code = union.type_codes[i]
+            offsets = pa.array(np.arange(0, n * width + 1, width, dtype=np.int32))
+            children.append(pa.ListArray.from_arrays(offsets, pa.array(rows.ravel()), type=field.type))
+        else:
+            children.append(pa.array([], type=field.type))
+    buffer = pa.UnionArray.from_dense(
+        pa.array(np.full(n, code, dtype=np.int8)),
+        pa.array(np.arange(n, dtype=np.int32)),
+        children,
+        [f.name for f in union],
+        list(union.type_codes),
+    ).view(union)  # the same layout; Rerun's type marks its children non-nullable
+    values = pa.StructArray.from_arrays([shape, names, buffer], fields=list(tensor))
+    descriptor = example.component_descriptor()
+    return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, values), lengths=np.ones(n, dtype=np.int32))
 
 
 class RerunSink:
@@ -447,9 +498,14 @@ class RerunSink:
             if t[i] >= next_t:
                 marks.append(i)
                 next_t = t[i] + self.bars_period
-        for i in marks:
-            self._set_time(float(t[i]))
-            self._log(f"bars/{var}", rr.BarChart(np.nan_to_num(ratios[i], nan=0.0)))
+        if marks:
+            rows = np.nan_to_num(ratios[marks], nan=0.0)
+            indexes = [rr.TimeColumn("t", duration=t[marks])]
+            columns = [_bar_chart_column(rows)]
+            for stream in self._streams():
+                self._guard(
+                    stream, rr.send_columns, f"bars/{var}", indexes=indexes, columns=columns, recording=stream
+                )
         if var == self.info.layout.monitored[-1] and marks:
             self._last_bar_t = float(t[marks[-1]])
 
