@@ -481,44 +481,49 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
 
 
 def _parameters(out: _Channels, index, t, rec, fmt) -> None:
-    """PARM, message by message (names are strings; ARSPD_TYPE decides what ARSP is)."""
+    """PARM: one channel per name (ARSPD_TYPE decides what ARSP is), grouped in bulk.
+
+    A log holds a thousand parameters or more, most logged once: the rows are sorted by name
+    once and each channel is a slice, not arrays built message by message.
+    """
     values = _column(rec, fmt, "Value")
-    raw = rec["Name"].tolist()
-    per_name: dict[str, list] = {}
-    minimum: dict[str, list] = {}
-    for k, (name_raw, value) in enumerate(zip(raw, values.tolist(), strict=True)):
+    raw_names, row_raw = np.unique(rec["Name"], return_inverse=True)
+    group_of_name: dict[str, int] = {}
+    raw_group = np.empty(len(raw_names), np.int64)
+    for r, name_raw in enumerate(raw_names.tolist()):
         try:
             name = name_raw.decode("utf-8")
         except UnicodeDecodeError:
             name = name_raw.decode("ISO-8859-1")
-        name = name.partition("\0")[0]  # DFReader.null_term
-        per_name.setdefault(name, []).append(k)
-        rank = MIN_AIRSPEED_PARAMETERS.get(name)
-        if rank is not None and value > 0:
-            minimum.setdefault(name, []).append(k)
-        if name in ARSPD_TYPE_PARAMETERS:
+        raw_group[r] = group_of_name.setdefault(name.partition("\0")[0], len(group_of_name))  # null_term
+    row_group = raw_group[row_raw.ravel()]
+    order = np.argsort(row_group, kind="stable")  # file order within a name
+    starts = np.searchsorted(row_group[order], np.arange(len(group_of_name) + 1))
+    index_sorted, t_sorted = np.asarray(index)[order], np.asarray(t, float)[order]
+    values_sorted = values[order].reshape(-1, 1)
+    blocks, priority = out.blocks, out.priority
+    for name, g in group_of_name.items():
+        a, b = starts[g], starts[g + 1]
+        key = ("parameter", name)
+        blocks.setdefault(key, []).append((index_sorted[a:b], t_sorted[a:b], values_sorted[a:b]))
+        priority.setdefault(key, 1)
+        if name in ARSPD_TYPE_PARAMETERS:  # the last value logged decides
             label = ("eas", f"ARSP[{ARSPD_TYPE_PARAMETERS.index(name)}]")
-            if value == 0:
+            if values_sorted[b - 1, 0] == 0:
                 out.estimates[label] = f"{name} = 0: no airspeed sensor configured"
             else:
                 out.estimates.pop(label, None)
-    index, t, values = index.tolist(), t.tolist(), values.tolist()
-    blocks, priority = out.blocks, out.priority
-    for name, ks in per_name.items():
-        # most parameters are logged once: their blocks are built here, not through add()
-        key = ("parameter", name)
-        block = (
-            np.array([index[k] for k in ks]),
-            np.array([t[k] for k in ks]),
-            np.array([values[k] for k in ks], float).reshape(-1, 1),
-        )
-        blocks.setdefault(key, []).append(block)
-        priority.setdefault(key, 1)
-    for name, ks in minimum.items():
-        rank = MIN_AIRSPEED_PARAMETERS[name]
-        out.add(
-            "min_airspeed", name, [index[k] for k in ks], [t[k] for k in ks], [values[k] for k in ks], rank
-        )
+        rank = MIN_AIRSPEED_PARAMETERS.get(name)
+        if rank is not None:
+            sel = values_sorted[a:b, 0] > 0
+            out.add(
+                "min_airspeed",
+                name,
+                index_sorted[a:b][sel],
+                t_sorted[a:b][sel],
+                values_sorted[a:b][sel],
+                rank,
+            )
 
 
 @njit(cache=True)
