@@ -245,6 +245,7 @@ class _Channels:
 
     def channels(self) -> list[Channel]:
         out = []
+        priority, estimates = self.priority, self.estimates
         for key, blocks in self.blocks.items():
             if len(blocks) == 1:  # one message type: already in file order
                 first, t, values = blocks[0][0][0], blocks[0][1], blocks[0][2]
@@ -254,7 +255,7 @@ class _Channels:
                 first = index[order[0]]
                 t = np.concatenate([b[1] for b in blocks])[order]
                 values = np.concatenate([b[2] for b in blocks])[order]
-            channel = Channel(key[0], key[1], t, values, self.priority[key], self.estimates.get(key, ""))
+            channel = Channel(key[0], key[1], t, values, priority[key], estimates.get(key, ""))
             out.append((int(first), channel))
         out.sort(key=lambda c: c[0])
         return [c for _, c in out]
@@ -502,20 +503,29 @@ def _parameters(out: _Channels, index, t, rec, fmt) -> None:
     index_sorted, t_sorted = np.asarray(index)[order], np.asarray(t, float)[order]
     values_sorted = values[order].reshape(-1, 1)
     blocks, priority = out.blocks, out.priority
+    bounds = starts.tolist()
     for name, g in group_of_name.items():
-        a, b = starts[g], starts[g + 1]
+        a, b = bounds[g], bounds[g + 1]
         key = ("parameter", name)
-        blocks.setdefault(key, []).append((index_sorted[a:b], t_sorted[a:b], values_sorted[a:b]))
-        priority.setdefault(key, 1)
+        if key in blocks:
+            blocks[key].append((index_sorted[a:b], t_sorted[a:b], values_sorted[a:b]))
+        else:
+            blocks[key] = [(index_sorted[a:b], t_sorted[a:b], values_sorted[a:b])]
+            priority[key] = 1
+    for name in (*ARSPD_TYPE_PARAMETERS, *MIN_AIRSPEED_PARAMETERS):
+        g = group_of_name.get(name)
+        if g is None:
+            continue
+        a, b = bounds[g], bounds[g + 1]
         if name in ARSPD_TYPE_PARAMETERS:  # the last value logged decides
             label = ("eas", f"ARSP[{ARSPD_TYPE_PARAMETERS.index(name)}]")
             if values_sorted[b - 1, 0] == 0:
                 out.estimates[label] = f"{name} = 0: no airspeed sensor configured"
             else:
                 out.estimates.pop(label, None)
-        rank = MIN_AIRSPEED_PARAMETERS.get(name)
-        if rank is not None:
+        else:
             sel = values_sorted[a:b, 0] > 0
+            rank = MIN_AIRSPEED_PARAMETERS[name]
             out.add(
                 "min_airspeed",
                 name,

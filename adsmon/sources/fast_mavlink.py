@@ -25,6 +25,8 @@ adsmon's today), or the dialect module missing.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import os
 import re
 
@@ -334,16 +336,25 @@ class FastMessage:
     """A decoded message with what :class:`~adsmon.sources.adapter.MavlinkAdapter` reads of one.
 
     The same field attributes as the pymavlink class (``vars()`` holds exactly its fields), with
-    ``get_type`` and ``get_srcSystem``.
+    ``get_type`` and ``get_srcSystem``: the type and the sending system are attributes of a
+    subclass per both (:func:`message_class`), so that a message is only its field dict.
     """
 
-    __slots__ = ("__dict__", "_type", "_src")
+    __slots__ = ("__dict__",)
+    _type = ""
+    _src = 0
 
     def get_type(self) -> str:
         return self._type
 
     def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
         return self._src
+
+
+@functools.cache
+def message_class(mtype: str, src: int) -> type:
+    """The :class:`FastMessage` subclass of messages of type ``mtype`` from system ``src``."""
+    return type(f"Fast{mtype}", (FastMessage,), {"__slots__": (), "_type": mtype, "_src": src})
 
 
 def tables(module, wanted_names):
@@ -405,14 +416,21 @@ def decode_messages(module, classes, scan) -> list:
             for row in values:
                 for i in strings:
                     row[i] = _decode(row[i])
-        mtype = cls.msgname
-        new = FastMessage.__new__
-        for r, row, src in zip(rows.tolist(), values, sysid[rows].tolist(), strict=True):
-            m = new(FastMessage)
-            m.__dict__ = dict(zip(names, row, strict=True))
-            m._type = mtype
-            m._src = src
-            out[r] = m
+        # The field dicts are built in C (map), the loop only wraps them.
+        fields = map(dict, map(zip, itertools.repeat(names), values))
+        src_of_row = sysid[rows]
+        make = object.__new__
+        if (src_of_row == src_of_row[0]).all():
+            kind = message_class(cls.msgname, int(src_of_row[0]))
+            for r, d in zip(rows.tolist(), fields):
+                m = make(kind)
+                m.__dict__ = d
+                out[r] = m
+        else:
+            for r, d, src in zip(rows.tolist(), fields, src_of_row.tolist()):
+                m = make(message_class(cls.msgname, src))
+                m.__dict__ = d
+                out[r] = m
     return out
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import gc
 import io
 import math
 import os
@@ -116,8 +117,16 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect(mavutil.current_dialect)
     feed = adapter.feed
-    for msg in fast_mavlink.decode_messages(module, classes, scan):
-        feed(msg)
+    # Tens of thousands of small objects and no cycle among them: the collector's passes over
+    # them cost a tenth of the read.
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        for msg in fast_mavlink.decode_messages(module, classes, scan):
+            feed(msg)
+    finally:
+        if collecting:
+            gc.enable()
     if bad:
         counts["bad_data"] = bad
     return _recording(path, collector, counts, received - errors, errors, adapter.system)
