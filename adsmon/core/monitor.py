@@ -464,24 +464,6 @@ def _disputed(j, cols, m, isolated, valid, pair_n, pair_dis, window):
 
 
 @njit(cache=True, error_model="numpy")
-def mean_disputed(j, cols, m, isolated, valid, pair_n, pair_w, r_eff, window):
-    """Probe j's windowed mean deviation from another healthy probe read this step is beyond
-    ``MEAN_DISAGREE_Z`` standard errors: an offset between them (a drift, a bias), not noise."""
-    for p in range(m):
-        a = cols[p]
-        if a == j or isolated[a] or not valid[a]:
-            continue
-        lo, hi = (a, j) if a < j else (j, a)
-        c = pair_n[lo, hi]
-        if c >= window[j]:
-            g = 1.0 / min(c, window[lo])
-            mean = pair_w[1, lo, hi]
-            if mean * mean / ((r_eff[lo] + r_eff[hi]) * g) > MEAN_DISAGREE_Z * MEAN_DISAGREE_Z:
-                return True
-    return False
-
-
-@njit(cache=True, error_model="numpy")
 def median(values, n):
     """Median of ``values[:n]``, sorted in place (insertion sort: a handful of probes, no allocation)."""
     s = values

@@ -41,10 +41,8 @@ from .monitor import (
     D_GROUND_SLOW,
     D_LANDED,
     EV_DATA_GAP,
-    columns,
     common_mode,
     event,
-    mean_disputed,
     monitor_variables,
     note_rejected,
     restart_calibration,
@@ -250,24 +248,9 @@ def run_wind_steps(
             scratch,
             res,
         )
-        # Every healthy probe read offset from another one (a drifting pair against the healthy
-        # one, or one biased probe against the others): the wind coasts. It changes slowly and the
-        # ground velocity is measured, while a wind that takes the fused reading would follow the
-        # majority's error and get the healthy probe isolated. Noise alone is no offset.
-        coast = False
-        if adaptive and decide:
-            cols, n_v = columns(0, var_of_probe, mon[29], mon[30])
-            n_read, n_free = 0, 0
-            for p in range(n_v):
-                j = cols[p]
-                if valid[j] and not isolated[j]:
-                    n_read += 1
-                    if not mean_disputed(j, cols, n_v, isolated, valid, mon[12], mon[34], mon[22], prm[1]):
-                        n_free += 1
-            coast = n_read >= 2 and n_free == 0
         if res[2, 0] != 0.0:
             _start_wind(x, P, v, res[3, 0], p0_wind)
-        elif math.isfinite(res[0, 0]) and not coast:
+        elif math.isfinite(res[0, 0]):
             _update(x, P, H, res[0, 0], res[1, 0] + r_vel, K)
         if adaptive and decide:
             # The airspeed the update moved beyond the prediction (a wind change the data forced).
