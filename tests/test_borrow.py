@@ -40,6 +40,11 @@ def test_locals_kept_alive_are_read_correctly():
     assert _local_kept_alive(1000) == pytest.approx(999 * 1000 / 2)
 
 
+def test_in_python_the_value_itself():
+    a = np.zeros(3)
+    assert borrowed(a) is a and borrowed((a,))[0] is a and keep_alive(a) is False
+
+
 def test_scalars_are_not_borrowed():
     @njit
     def borrow_a_scalar(v):

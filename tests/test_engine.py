@@ -219,6 +219,35 @@ def test_broken_covariance_triggers_a_filter_reset():
     assert abs(out.state[-1, 0] - x_true[-1, 0]) < 0.2
 
 
+def test_indefinite_covariance_with_a_positive_diagonal_is_reset_within_the_full_test_period():
+    """The diagonal and 2x2 minors are checked every step, the full Cholesky test every
+    CHOLESKY_EVERY steps, counted in the state (a run in chunks tests the same steps)."""
+    from adsmon.core.kernel import CHOLESKY_EVERY
+
+    batch, _ = flight_batch(pitch_manoeuvre(), 10.0, seed=1)
+    block = np.array([[1.0, 0.9, -0.9], [0.9, 1.0, 0.9], [-0.9, 0.9, 1.0]])
+    assert np.linalg.eigvalsh(block).min() < 0  # indefinite, yet every 2x2 minor is positive
+    resets = []
+    for chunk in (None, 3):
+        engine = FdiEngine(LAYOUT)
+        engine.run(batch.slice(0, 303))
+        d = np.sqrt(np.diag(engine.P)[:3])
+        engine.P[:3, :3] = block * np.outer(d, d)
+        engine.P[:3, 3:] = 0.0
+        engine.P[3:, :3] = 0.0
+        rest = batch.slice(303, len(batch))
+        if chunk is None:
+            events = engine.run(rest).events
+        else:
+            runs = [engine.run(rest.slice(i, i + chunk)) for i in range(0, len(rest), chunk)]
+            events = [e for run in runs for e in run.events]
+        reset = [e.t for e in events if e.kind == "filter_reset"]
+        assert len(reset) == 1
+        resets.append(reset[0])
+    assert resets[0] == resets[1]
+    assert resets[0] <= batch.t[303 + CHOLESKY_EVERY]
+
+
 def test_chunked_runs_equal_one_run():
     batch, _, _ = fig3_batch()
     whole = FdiEngine(LAYOUT).run(batch)

@@ -17,7 +17,7 @@ from __future__ import annotations
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 
 def _strip(context, builder, ty, value):
@@ -43,18 +43,7 @@ def _holds_arrays(ty) -> bool:
 
 
 @intrinsic
-def borrowed(typingctx, value):
-    """The same array, or tuple (nested, named) of arrays, without reference counting.
-
-    Parameters
-    ----------
-    value : ndarray or tuple
-        Arrays that stay alive (owned elsewhere) while the result is in use.
-
-    Returns
-    -------
-    Same type as ``value``: views of the same memory whose memory records are null.
-    """
+def _uncounted(typingctx, value):
     if not _holds_arrays(value):
         return None
 
@@ -65,10 +54,43 @@ def borrowed(typingctx, value):
 
 
 @intrinsic
-def keep_alive(typingctx, value):
-    """Use ``value`` here (no operation), so that it is not released before this point."""
-
+def _used(typingctx, value):
     def codegen(context, builder, signature, args):
         return ir.Constant(ir.IntType(1), 0)
 
     return types.boolean(value), codegen
+
+
+def borrowed(value):
+    """The same array, or tuple (nested, named) of arrays, without reference counting.
+
+    In compiled code the views' memory records are null; in Python (``NUMBA_DISABLE_JIT``)
+    ``value`` itself.
+
+    Parameters
+    ----------
+    value : ndarray or tuple
+        Arrays that stay alive (owned elsewhere) while the result is in use.
+
+    Returns
+    -------
+    Same type as ``value``: views of the same memory.
+    """
+    return value
+
+
+def keep_alive(value) -> bool:
+    """Use ``value`` here (no operation), so that it is not released before this point."""
+    return False
+
+
+@overload(borrowed)
+def _borrowed_compiled(value):
+    if _holds_arrays(value):
+        return lambda value: _uncounted(value)
+    return None
+
+
+@overload(keep_alive)
+def _keep_alive_compiled(value):
+    return lambda value: _used(value)

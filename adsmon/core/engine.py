@@ -209,7 +209,7 @@ class FdiEngine(MonitoredModel):
             self.x,
             self.P,
             np.full(6, np.nan),
-            np.array([np.nan, 0.0, -np.inf]),
+            np.array([np.nan, 0.0, -np.inf, 0.0]),
             np.array([0.0, np.nan, np.nan]),
             np.zeros(6),
             np.zeros(1, dtype=np.int64),

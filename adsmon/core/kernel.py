@@ -470,7 +470,7 @@ def run_steps(
         ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s]``.
     state : tuple
         ``(x (11,), P (11, 11), u_prev (6,), scal, phase (2,), imu_var (6,), imu_count (1,))``;
-        ``scal = [t_prev, initialised, t_last_reject_event]``.
+        ``scal = [t_prev, initialised, t_last_reject_event, steps since the full covariance test]``.
     outs : tuple
         Output arrays (``o_state (n, 5), o_bias (n, 6)``, the monitor's rows of
         :func:`adsmon.core.engine.output_views`, ``o_isolated, o_q_gain (n, 3)``).
@@ -640,9 +640,14 @@ def run_steps(
                 k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
             )
 
-        # The full Cholesky test every few steps: the Joseph form keeps P positive definite, and a
-        # divergence shows first on the diagonal and the 2x2 minors (checked at every step).
-        healthy = _looks_spd(P) and (k % CHOLESKY_EVERY != 0 or _is_spd(P, ws.L))
+        # The full Cholesky test every few steps (counted in the state, so that a run in chunks
+        # tests the same steps): the Joseph form keeps P positive definite, and a divergence shows
+        # first on the diagonal and the 2x2 minors, checked at every step.
+        scal[3] += 1.0
+        full_test = scal[3] >= CHOLESKY_EVERY
+        if full_test:
+            scal[3] = 0.0
+        healthy = _looks_spd(P) and (not full_test or _is_spd(P, ws.L))
         for i in range(NX):
             if not math.isfinite(x[i]):
                 healthy = False

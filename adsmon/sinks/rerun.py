@@ -113,6 +113,7 @@ def _bar_chart_column(rows: np.ndarray):
     each: the MSE bars of a 30-minute log cost more than the analysis. The column is built here in
     Rerun's own Arrow layout of a tensor (taken from an example chart), all rows at once.
     """
+    rows = np.ascontiguousarray(rows, dtype=np.float64)  # the F64 member of the tensor union
     n, width = rows.shape
     example = next(iter(rr.BarChart.columns(values=np.zeros(width))))
     tensor = rr.BarChart(np.zeros(width)).values.as_arrow_array().type
@@ -131,6 +132,8 @@ def _bar_chart_column(rows: np.ndarray):
             children.append(pa.ListArray.from_arrays(offsets, pa.array(rows.ravel()), type=field.type))
         else:
             children.append(pa.array([], type=field.type))
+    if code is None:
+        raise RuntimeError("this Rerun's tensor layout has no F64 member")  # a Rerun the sink does not know
     buffer = pa.UnionArray.from_dense(
         pa.array(np.full(n, code, dtype=np.int8)),
         pa.array(np.arange(n, dtype=np.int32)),

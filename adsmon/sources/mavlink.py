@@ -15,6 +15,7 @@ import math
 import os
 import select
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -99,6 +100,29 @@ def _recording(
     return Recording(str(path), "tlog", collector.channels(), counts, notes, system_id=system)
 
 
+_collector_lock = threading.Lock()
+_collector_pauses = [0, False]  # reads in progress, whether the collector was on before the first
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """The garbage collector off while tens of thousands of small objects (none cyclic) are made:
+    its passes over them cost a tenth of a read. Process-wide, so counted across threads: the
+    first read in turns it off, the last one out restores it."""
+    with _collector_lock:
+        if _collector_pauses[0] == 0:
+            _collector_pauses[1] = gc.isenabled()
+            gc.disable()
+        _collector_pauses[0] += 1
+    try:
+        yield
+    finally:
+        with _collector_lock:
+            _collector_pauses[0] -= 1
+            if _collector_pauses[0] == 0 and _collector_pauses[1]:
+                gc.enable()
+
+
 def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) -> Recording:
     counts: dict[str, int] = {}
     collector = ChannelCollector()
@@ -117,16 +141,9 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect(mavutil.current_dialect)
     feed = adapter.feed
-    # Tens of thousands of small objects and no cycle among them: the collector's passes over
-    # them cost a tenth of the read.
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
+    with _collector_paused():
         for msg in fast_mavlink.decode_messages(module, classes, scan):
             feed(msg)
-    finally:
-        if collecting:
-            gc.enable()
     if bad:
         counts["bad_data"] = bad
     return _recording(path, collector, counts, received - errors, errors, adapter.system)
