@@ -20,7 +20,7 @@ from pathlib import Path
 from ..core.assemble import AssemblyOptions
 from ..core.config import EngineConfig
 from ..service import LOG_SUFFIXES, Injection, analyze_log, find_logs
-from ..sinks.report import report_json
+from ..sinks.report import write_report_file
 from ..sources import SourceError
 
 #: Bytes read at a time when hashing or copying a log.
@@ -198,12 +198,5 @@ def report_name(source: str) -> str:
 def write_report(report: dict, folder: str | Path) -> Path:
     """Write a fleet log's report into ``folder`` (atomically: a temporary file, then a rename)."""
     target = Path(folder) / report_name(report["source"])
-    target.parent.mkdir(parents=True, exist_ok=True)
-    temporary = target.with_name(f".{target.name}.part")
-    try:
-        temporary.write_text(report_json(report))
-        os.replace(temporary, target)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    write_report_file(report, target)
     return target

@@ -247,14 +247,21 @@ class ReportSink:
 
     def _write(self) -> None:
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.path.with_suffix(self.path.suffix + ".part")
-            try:
-                tmp.write_text(report_json(self.report))
-                os.replace(tmp, self.path)
-            except BaseException:
-                tmp.unlink(missing_ok=True)  # never a partial report left behind
-                raise
+            write_report_file(self.report, self.path)
+
+
+def write_report_file(report: dict, path: str | Path) -> None:
+    """Write ``report`` to ``path`` atomically (a temporary file, then a rename): never a partial
+    report left behind."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".part")
+    try:
+        tmp.write_text(report_json(report))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def report_json(report: dict) -> str:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import functools
 import math
 import os
 import shutil
@@ -106,6 +107,13 @@ class _ArrowBatch:
         return self._descriptor
 
 
+@functools.cache
+def _bar_chart_layout():
+    """``BarChart.values``' component descriptor and Arrow type, read off an example chart."""
+    example = next(iter(rr.BarChart.columns(values=np.zeros(1))))
+    return example.component_descriptor(), rr.BarChart(np.zeros(1)).values.as_arrow_array().type
+
+
 def _bar_chart_column(rows: np.ndarray):
     """One ``BarChart.values`` per row of ``rows`` (N, bars), as a single column for send_columns.
 
@@ -115,8 +123,7 @@ def _bar_chart_column(rows: np.ndarray):
     """
     rows = np.ascontiguousarray(rows, dtype=np.float64)  # the F64 member of the tensor union
     n, width = rows.shape
-    example = next(iter(rr.BarChart.columns(values=np.zeros(width))))
-    tensor = rr.BarChart(np.zeros(width)).values.as_arrow_array().type
+    descriptor, tensor = _bar_chart_layout()
     shape = pa.ListArray.from_arrays(
         pa.array(np.arange(n + 1, dtype=np.int32)),
         pa.array(np.full(n, width, dtype=np.uint64)),
@@ -142,7 +149,6 @@ def _bar_chart_column(rows: np.ndarray):
         list(union.type_codes),
     ).view(union)  # the same layout; Rerun's type marks its children non-nullable
     values = pa.StructArray.from_arrays([shape, names, buffer], fields=list(tensor))
-    descriptor = example.component_descriptor()
     return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, values), lengths=np.ones(n, dtype=np.int32))
 
 

@@ -418,19 +418,11 @@ def decode_messages(module, classes, scan) -> list:
                     row[i] = _decode(row[i])
         # The field dicts are built in C (map), the loop only wraps them.
         fields = map(dict, map(zip, itertools.repeat(names), values))
-        src_of_row = sysid[rows]
-        make = object.__new__
-        if (src_of_row == src_of_row[0]).all():
-            kind = message_class(cls.msgname, int(src_of_row[0]))
-            for r, d in zip(rows.tolist(), fields):
-                m = make(kind)
-                m.__dict__ = d
-                out[r] = m
-        else:
-            for r, d, src in zip(rows.tolist(), fields, src_of_row.tolist()):
-                m = make(message_class(cls.msgname, src))
-                m.__dict__ = d
-                out[r] = m
+        make, mtype = object.__new__, cls.msgname
+        for r, d, src in zip(rows.tolist(), fields, sysid[rows].tolist()):
+            m = make(message_class(mtype, src))
+            m.__dict__ = d
+            out[r] = m
     return out
 
 
