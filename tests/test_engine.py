@@ -35,12 +35,19 @@ def runaway(t, t_start, rate, hold):
 def test_noise_free_run_has_vanishing_innovations():
     quiet = SensorNoise(accel=0, gyro=0, tas=0, angle=0, attitude=0)
     batch, x_true = flight_batch(pitch_manoeuvre(), 60.0, noise=quiet)
-    out = FdiEngine(LAYOUT).run(batch)
+    # The kinematics alone (the synthetic flight's accelerations follow no lift curve).
+    out = FdiEngine(LAYOUT, EngineConfig(lift_alpha=False)).run(batch)
     assert not alarms(out.events)
     # Only the discretisation error is left: under 1/1000 of the probes' noise sigma.
     assert np.nanmax(np.abs(out.innovation[:, :3])) < 1e-3 * 0.1  # m/s
     assert np.nanmax(np.abs(out.innovation[:, 3:])) < 1e-3 * np.radians(0.1)  # rad
     assert np.nanmax(np.abs(out.state - x_true)) < 1e-4
+    # The lift relation's alpha is a measurement with its own error: it moves the estimate by
+    # what its identified variance allows, a small share of the vanes' noise.
+    with_lift = FdiEngine(LAYOUT).run(batch)
+    assert not alarms(with_lift.events)
+    assert np.nanmax(np.abs(with_lift.innovation[:, 3:])) < 0.05 * np.radians(0.1)
+    assert np.nanmax(np.abs(with_lift.innovation[:, :3])) < 1e-3 * 0.1
 
 
 @pytest.mark.parametrize("manoeuvre", [pitch_manoeuvre(), coordinated_turn()], ids=["pitch", "turn"])

@@ -140,6 +140,11 @@ class EngineConfig:
         other, after a full window of healthy readings and the hold time.
     gap_s : float
         An IMU step longer than this (or a time going back) is a ``data_gap``: the filter restarts.
+    lift_alpha : bool
+        The five-state model also takes an alpha from the accelerometers, through a lift relation
+        identified in flight while the alpha probes agree (:mod:`adsmon.core.lift`): gusts then reach
+        the model through the IMU, and a pair of vanes that does not follow them cannot outvote
+        the one that does.
     default_latitude_deg, default_altitude_m : float
         Where the source gives no position, gravity is WGS-84 normal gravity here.
     """
@@ -172,6 +177,7 @@ class EngineConfig:
     v_min_m_s: float = 1.0
     gap_s: float = 0.5
     silent_after_s: float = 1.0
+    lift_alpha: bool = True
     default_latitude_deg: float = 45.0
     default_altitude_m: float = 0.0
 

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from . import kernel, monitor
+from . import kernel, lift, monitor
 from .config import MONITORED, EngineConfig
 from .monitor import MonitorState
 from .types import EVENT_KINDS, Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
@@ -213,6 +213,7 @@ class FdiEngine(MonitoredModel):
             np.array([0.0, np.nan, np.nan]),
             np.zeros(6),
             np.zeros(1, dtype=np.int64),
+            lift.new_state(),
         )
         self._new_monitor()
 
@@ -254,7 +255,7 @@ class FdiEngine(MonitoredModel):
 def filter_parameters(cfg: EngineConfig) -> tuple:
     """The five-state kernel's filter parameters: attitude R (2,), IMU noise Q (6,), base process
     noise of V_TAS/alpha/beta per second (3,), bias random walks per second (6,), P0 (11,), and
-    ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s]``."""
+    ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s, lift_alpha (1.0 or 0.0)]``."""
     return (
         np.full(2, cfg.attitude_sigma_rad**2),
         np.array([cfg.accel_sigma_m_s2**2] * 3 + [cfg.gyro_sigma_rad_s**2] * 3),
@@ -267,7 +268,16 @@ def filter_parameters(cfg: EngineConfig) -> tuple:
                 [cfg.gyro_bias_sigma_rad_s**2] * 3,
             ]
         ),
-        np.array([cfg.v_min_m_s, cfg.gap_s, cfg.min_airspeed_m_s, cfg.phase_hold_s, cfg.settle_s]),
+        np.array(
+            [
+                cfg.v_min_m_s,
+                cfg.gap_s,
+                cfg.min_airspeed_m_s,
+                cfg.phase_hold_s,
+                cfg.settle_s,
+                1.0 if cfg.lift_alpha else 0.0,
+            ]
+        ),
     )
 
 

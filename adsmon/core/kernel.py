@@ -28,6 +28,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from . import lift as lift_
 from . import monitor as mon_
 from .borrow import borrowed, keep_alive
 from .monitor import (
@@ -366,7 +367,7 @@ def _make_workspace(n_probes):
         np.empty((NX, NX)),
         np.empty((NX, NX)),
         np.empty(NX),
-        np.empty((4, 3)),
+        np.empty((5, 3)),
         np.empty(3),
         np.empty(3),
         np.empty(3),
@@ -467,10 +468,11 @@ def run_steps(
         The monitor's per-probe parameters (:func:`adsmon.core.monitor.monitor_variables`).
     fprm : tuple
         ``(r_att (2,), q_diag (6,), q_air (3,), q_bias (6,), p0_diag (11,), scalars)`` with scalars
-        ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s]``.
+        ``[v_min, gap_s, min_airspeed, phase_hold_s, settle_s, lift_alpha]``.
     state : tuple
-        ``(x (11,), P (11, 11), u_prev (6,), scal, phase (2,), imu_var (6,), imu_count (1,))``;
-        ``scal = [t_prev, initialised, t_last_reject_event, steps since the full covariance test]``.
+        ``(x (11,), P (11, 11), u_prev (6,), scal, phase (2,), imu_var (6,), imu_count (1,),
+        lift (N_LIFT,))``; ``scal = [t_prev, initialised, t_last_reject_event, steps since the full
+        covariance test]``; ``lift`` the lift relation's fit (:mod:`adsmon.core.lift`).
     outs : tuple
         Output arrays (``o_state (n, 5), o_bias (n, 6)``, the monitor's rows of
         :func:`adsmon.core.engine.output_views`, ``o_isolated, o_q_gain (n, 3)``).
@@ -493,7 +495,7 @@ def run_steps(
         scalars[3],
         scalars[4],
     )
-    x, P, u_prev, scal, phase, imu_var, imu_count = state
+    x, P, u_prev, scal, phase, imu_var, imu_count, lift_fit = state
     o_state, o_bias, o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median, o_isolated, o_q = outs
     isolated, last_z, last_fresh, last_att, q_gain = mon[5], mon[7], mon[8], mon[23], mon[21]
     mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
@@ -510,6 +512,8 @@ def run_steps(
     )
     ws, valid, scratch, uk, q_air = borrowed(owned)
     adaptive = mode == MODE_ADAPTIVE
+    use_lift = adaptive and scalars[5] != 0.0 and n_per_var[1] > 0
+    spread_v, mism = mon[19], mon[16]
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
             keep_alive(owned)
@@ -620,13 +624,26 @@ def run_steps(
             res,
         )
 
-        # ... and the model takes the consolidated measurements (eqs. 23-25).
+        # ... and the model takes the consolidated measurements (eqs. 23-25), and alpha from the
+        # accelerometers through the identified lift relation, at the alpha probes' rate.
+        lift_on = use_lift and res[2, 1] == 0.0 and math.isfinite(res[0, 1])
+        x_lift, z_lift, r_lift = np.nan, np.nan, np.nan
+        if lift_on:
+            x_lift = lift_.regressor(uk[2], xp[7], xp[0], grav[k], v_min)
+            z_lift, r_lift = lift_.predict(lift_fit, x_lift)
         for v in range(3):
             if res[2, v] != 0.0:
                 restart_variable(x, P, v, res[3, v], p0_diag)
             elif math.isfinite(res[0, v]):
+                r_v = res[1, v]
+                if v == 1 and math.isfinite(z_lift):
+                    r_v += res[4, 1]  # disagreeing vanes: their mean is only as good as their spread
                 # x[v] may already hold earlier scalar updates: the innovation is against it.
-                scalar_update(x, P, v, xp[v] + res[0, v] - x[v], res[1, v], K, AP)
+                scalar_update(x, P, v, xp[v] + res[0, v] - x[v], r_v, K, AP)
+        if math.isfinite(z_lift):
+            scalar_update(x, P, 1, z_lift - x[1], r_lift, K, AP)
+        if lift_on and spread_v[1] < mon_.CALM_DISAGREE and not mism[1] and math.isfinite(res[3, 1]):
+            lift_.learn(lift_fit, tk, x_lift, res[3, 1])
         if att_ok:
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
             scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], K, AP)

@@ -576,11 +576,13 @@ def monitor_variables(
     decide : bool
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
-    res : ndarray, shape (4, 3)
+    res : ndarray, shape (5, 3)
         Written per variable: the consolidated measurement minus the prediction and its noise
         variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
         asks the model to restart the variable's state from the consolidated value (else 0.0); the
-        consolidated value, the mean of the healthy probes read this step (NaN if none).
+        consolidated value, the mean of the healthy probes read this step (NaN if none); and the
+        spread of the fused probes about their weighted mean beyond what their noise explains
+        (variance, >= 0; 0 with one probe): how much they disagree now.
     """
     r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
@@ -598,6 +600,7 @@ def monitor_variables(
         res[1, v] = np.nan
         res[2, v] = 0.0
         res[3, v] = np.nan
+        res[4, v] = 0.0
         if n_per_var[v] == 0:
             continue
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
@@ -686,6 +689,7 @@ def monitor_variables(
                     if not isolated[i] and valid[i] and tk - run_since[i] < stuck_s:
                         moving = True
                 if moving:
+                    n_stuck = 0
                     for p in range(n_v):
                         j = cols[p]
                         if valid[j] and not isolated[j] and tk - run_since[j] >= stuck_s:
@@ -694,14 +698,28 @@ def monitor_variables(
                             below_since[j] = np.nan
                             event(evb, tk, EV_ISOLATED, v, j, o_mse[k, j], o_thr[k, j], D_STUCK)
                             n_healthy -= 1
+                            n_stuck += 1
                             if ring_cnt[j] >= window[j]:
                                 n_full -= 1
                                 if o_mse[k, j] > o_thr[k, j]:
                                     n_exceed -= 1
+                    if n_stuck > 0:
+                        # The stuck probes steered the model until now: the others' windows measured
+                        # them against it, so they start new ones.
+                        for p in range(n_v):
+                            j = cols[p]
+                            if not isolated[j]:
+                                if ring_cnt[j] >= window[j]:
+                                    n_full -= 1
+                                    if o_mse[k, j] > o_thr[k, j]:
+                                        n_exceed -= 1
+                                reset_window(mon, j)
             # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
             # has none left to compare with). Every healthy probe off the model while they agree with
             # each other is a model mismatch.
-            all_agree = n_healthy >= 2
+            # The last healthy probe of several (the others isolated) is in the same place: off the
+            # model alone is no proof against it (turbulence after two vanes froze), what persists is.
+            all_agree = n_healthy >= 1 and n_v >= 2
             for p in range(n_v):
                 j = cols[p]
                 flag[j] = False
@@ -712,8 +730,9 @@ def monitor_variables(
                     i = cols[q]
                     if i != j and not isolated[i] and valid[i]:
                         partners += 1
-                flag[j] = partners == 0 or _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
-                if flag[j]:
+                disputed = _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+                flag[j] = partners == 0 or disputed
+                if disputed or (partners == 0 and n_healthy >= 2):
                     all_agree = False
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
@@ -810,6 +829,14 @@ def monitor_variables(
             innovation = swe / sw
             variance = sw2r / (sw * sw)
             consolidated = s_ok / n_ok
+            excess = 0.0
+            for p in range(n_v):
+                j = cols[p]
+                if valid[j] and not (adaptive and isolated[j]) and not (arbitrate and flag[j]):
+                    w = o_weight[k, j]
+                    d = z_k[j] - pred - innovation
+                    excess += w * (d * d - r_eff[j] * (1.0 - w))
+            res[4, v] = max(excess, 0.0)
             o_fused[k, v] = pred + innovation
             if v == 0:
                 mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test

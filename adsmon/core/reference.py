@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from . import kernel, monitor
+from . import kernel, lift, monitor
 from .config import EngineConfig
 from .engine import drain_events, filter_parameters, landed_steps, output_views, probe_parameters
 from .kinematics import input_matrix, state_derivative, state_jacobian, wrap_angle
@@ -151,9 +151,11 @@ class ReferenceEngine:
         r_att, q_cfg, self.q_air_base, self.q_bias, self.p0, scalars = filter_parameters(cfg)
         self.r_att = float(r_att[0])
         self.q_cfg = q_cfg
-        self.v_min, self.gap_s, self.min_airspeed, self.phase_hold_s, self.settle_s = (
+        self.v_min, self.gap_s, self.min_airspeed, self.phase_hold_s, self.settle_s, use_lift = (
             float(v) for v in scalars
         )
+        self.use_lift = use_lift != 0.0 and not plain and layout.counts[1] > 0
+        self.lift = lift.new_state()
         n = layout.n_probes
         self.mon = MonitorState(n, int(self.prm[1].max(initial=2)))
         self.x = np.zeros(11)
@@ -265,7 +267,7 @@ class ReferenceEngine:
             x_prior = x.copy()
             outs = output_views(out, 0)
             decide = monitor.settled(tk, self.phase, self.settle_s) and ok
-            res = np.zeros((4, 3))
+            res = np.zeros((5, 3))
             monitor.monitor_variables(
                 k,
                 tk,
@@ -288,13 +290,25 @@ class ReferenceEngine:
                 (v, res[0, v], res[1, v], res[2, v] != 0.0, res[3, v]) for v in range(3) if self.n_per_var[v]
             ]
             H_rows, innovations, variances = [], [], []
+            lift_on = self.use_lift and res[2, 1] == 0.0 and np.isfinite(res[0, 1])
+            z_lift = np.nan
+            if lift_on:
+                # The alpha of the lift relation (adsmon.core.lift): one more measurement of alpha.
+                x_lift = lift.regressor(u[2], x_prior[7], x_prior[0], batch.gravity[k], self.v_min)
+                z_lift, r_lift = lift.predict(self.lift, x_lift)
             for v, innov, var, reinit, cons in results:
                 if reinit:
                     kernel.restart_variable(x, P, v, cons, self.p0)
                 elif np.isfinite(innov):
                     H_rows.append(v)
                     innovations.append(innov)
-                    variances.append(var)
+                    variances.append(var + (res[4, 1] if v == 1 and np.isfinite(z_lift) else 0.0))
+            if np.isfinite(z_lift):
+                H_rows.append(1)
+                innovations.append(z_lift - x[1])
+                variances.append(r_lift)
+            if lift_on and m[19][1] < monitor.CALM_DISAGREE and not m[16][1] and np.isfinite(res[3, 1]):
+                lift.learn(self.lift, tk, x_lift, res[3, 1])
             if att_ok:
                 H_rows += [3, 4]
                 innovations += [wrap_angle(batch.attitude[k, 0] - x[3]), batch.attitude[k, 1] - x[4]]

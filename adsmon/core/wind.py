@@ -151,7 +151,7 @@ def run_wind_steps(
         np.zeros(3),
         np.zeros(3),
         np.zeros(3),
-        np.zeros((4, 3)),
+        np.zeros((5, 3)),
     )
     var_of_probe, n_per_var, valid, scratch, H, K, v, pred, pvar, corr, res = borrowed(owned)
     n_per_var[0] = n_probes
