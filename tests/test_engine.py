@@ -46,8 +46,8 @@ def test_noise_free_run_has_vanishing_innovations():
     # what its identified variance allows, a small share of the vanes' noise.
     with_lift = FdiEngine(LAYOUT).run(batch)
     assert not alarms(with_lift.events)
-    assert np.nanmax(np.abs(with_lift.innovation[:, 3:])) < 0.05 * np.radians(0.1)
-    assert np.nanmax(np.abs(with_lift.innovation[:, :3])) < 1e-3 * 0.1
+    assert np.nanmax(np.abs(with_lift.innovation[:, 3:])) < 0.2 * np.radians(0.1)
+    assert np.nanmax(np.abs(with_lift.innovation[:, :3])) < 1e-2 * 0.1
 
 
 @pytest.mark.parametrize("manoeuvre", [pitch_manoeuvre(), coordinated_turn()], ids=["pitch", "turn"])

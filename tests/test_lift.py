@@ -12,9 +12,9 @@ from adsmon.evaluate import _engine, simulated_run, world_campaign
 
 
 def fitted(x, alpha, rate_hz=20.0):
-    state = lift.new_state()
+    state = lift.new_state()[0]
     for i, (xi, ai) in enumerate(zip(x, alpha, strict=True)):
-        lift.learn(state, i / rate_hz, xi, ai)
+        lift.learn(state, i / rate_hz, xi, ai, 1.0)
     return state
 
 

@@ -339,7 +339,7 @@ def _is_spd(P, L):
 
 
 _Ws = namedtuple(
-    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd"
+    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd lift"
 )  # preallocated scratch arrays of one kernel call
 
 
@@ -372,6 +372,7 @@ def _make_workspace(n_probes):
         np.empty(3),
         np.empty(3),
         np.empty(6),
+        np.empty((3, 2)),
     )
 
 
@@ -512,8 +513,9 @@ def run_steps(
     )
     ws, valid, scratch, uk, q_air = borrowed(owned)
     adaptive = mode == MODE_ADAPTIVE
-    use_lift = adaptive and scalars[5] != 0.0 and n_per_var[1] > 0
+    use_lift = adaptive and scalars[5] != 0.0
     spread_v, mism = mon[19], mon[16]
+    x_lift, z_lift, r_lift = ws.lift[0], ws.lift[1], ws.lift[2]
     for k in range(n):
         if evb[7][0] + per_step_events > cap:
             keep_alive(owned)
@@ -624,26 +626,36 @@ def run_steps(
             res,
         )
 
-        # ... and the model takes the consolidated measurements (eqs. 23-25), and alpha from the
-        # accelerometers through the identified lift relation, at the alpha probes' rate.
-        lift_on = use_lift and res[2, 1] == 0.0 and math.isfinite(res[0, 1])
-        x_lift, z_lift, r_lift = np.nan, np.nan, np.nan
-        if lift_on:
-            x_lift = lift_.regressor(uk[2], xp[7], xp[0], grav[k], v_min)
-            z_lift, r_lift = lift_.predict(lift_fit, x_lift)
+        # ... and the model takes the consolidated measurements (eqs. 23-25), and alpha and beta
+        # from the accelerometers through the identified lift and side-force relations, at the
+        # vanes' rate.
+        for a in range(2):
+            v = a + 1
+            x_lift[a], z_lift[a], r_lift[a] = np.nan, np.nan, np.nan
+            if use_lift and n_per_var[v] > 0 and res[2, v] == 0.0 and math.isfinite(res[0, v]):
+                sign = lift_.LOAD_SIGN[a]
+                x_lift[a] = lift_.regressor(sign * uk[3 - v], sign * xp[8 - v], xp[0], grav[k], v_min)
+                z_lift[a], r_lift[a] = lift_.predict(lift_fit[a], x_lift[a])
         for v in range(3):
             if res[2, v] != 0.0:
                 restart_variable(x, P, v, res[3, v], p0_diag)
             elif math.isfinite(res[0, v]):
                 r_v = res[1, v]
-                if v == 1 and math.isfinite(z_lift):
-                    r_v += res[4, 1]  # disagreeing vanes: their mean is only as good as their spread
+                if v > 0 and math.isfinite(z_lift[v - 1]):
+                    r_v += res[4, v]  # disagreeing vanes: their mean is only as good as their spread
                 # x[v] may already hold earlier scalar updates: the innovation is against it.
                 scalar_update(x, P, v, xp[v] + res[0, v] - x[v], r_v, K, AP)
-        if math.isfinite(z_lift):
-            scalar_update(x, P, 1, z_lift - x[1], r_lift, K, AP)
-        if lift_on and spread_v[1] < mon_.CALM_DISAGREE and not mism[1] and math.isfinite(res[3, 1]):
-            lift_.learn(lift_fit, tk, x_lift, res[3, 1])
+        for a in range(2):
+            v = a + 1
+            if math.isfinite(z_lift[a]):
+                scalar_update(x, P, v, z_lift[a] - x[v], r_lift[a], K, AP)
+            if (
+                math.isfinite(x_lift[a])
+                and spread_v[v] < mon_.CALM_DISAGREE
+                and not mism[v]
+                and math.isfinite(res[3, v])
+            ):
+                lift_.learn(lift_fit[a], tk, x_lift[a], res[3, v], lift_.SLOPE_SIGN[a])
         if att_ok:
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
             scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], K, AP)

@@ -1,4 +1,5 @@
-"""The lift relation: an angle of attack from the accelerometers, identified from the data (issue 11).
+"""The lift and side-force relations: alpha and beta from the accelerometers, identified from the data
+(issue 11).
 
 A vertical gust changes alpha without an inertial acceleration, so the kinematic model cannot
 predict it; but the lift it changes is what the accelerometers measure. Over a short stretch of
@@ -13,6 +14,11 @@ of the consolidated alpha on ``n_z (V_REF / V)^2`` while the alpha probes agree 
 alpha, with the variance its own prediction errors have had while the probes agreed: gusts come to
 the model through the accelerometers, not through the majority of the probes, so a pair of vanes
 that do not follow the gusts (stuck, oscillating) no longer outvotes the one that does.
+
+The same holds sideways: the side force is linear in beta, ``Ay m = q_bar S CYb beta``, so beta is
+fitted on ``n_y (V_REF / V)^2``, ``n_y = (Ay - b_Ay) / g``, with a negative slope (CYb < 0). It is a
+weaker relation (the rudder and yaw rate add side force; the fit's errors are larger), and its
+variance says so: it matters where the vanes disagree by far more than that.
 
 The slope is only trusted once the regressor has moved enough for its standard error to be below
 :data:`LIFT_SLOPE_REL_ERROR` of its value (a manoeuvre or bumpy air); in steady calm flight the last
@@ -49,24 +55,32 @@ L_T = 10  # time of the last sample, s
 N_LIFT = 11
 
 
+#: The load factor of each relation is this sign times the specific force (-Az for alpha, Ay for beta).
+LOAD_SIGN = (-1.0, 1.0)
+#: The sign of each relation's slope (alpha up with the load factor, beta against the side force).
+SLOPE_SIGN = (1.0, -1.0)
+
+
 def new_state() -> np.ndarray:
-    """A fit that knows nothing yet, shape (N_LIFT,)."""
-    state = np.zeros(N_LIFT)
-    state[L_T] = np.nan
+    """Two fits that know nothing yet (alpha, beta), shape (2, N_LIFT)."""
+    state = np.zeros((2, N_LIFT))
+    state[:, L_T] = np.nan
     return state
 
 
 @njit(cache=True, error_model="numpy")
-def regressor(az_m_s2, bias_az_m_s2, tas_m_s, g_m_s2, v_min_m_s):
-    """``n_z (V_REF / V)^2``: the load factor scaled by the dynamic pressure (1 / V^2)."""
+def regressor(a_m_s2, bias_m_s2, tas_m_s, g_m_s2, v_min_m_s):
+    """``n (V_REF / V)^2``: a load factor (``-Az`` for alpha, ``Ay`` for beta, minus its bias,
+    in g) scaled by the dynamic pressure (1 / V^2)."""
     v = max(tas_m_s, v_min_m_s)
-    return -(az_m_s2 - bias_az_m_s2) / g_m_s2 * (V_REF_M_S / v) ** 2
+    return (a_m_s2 - bias_m_s2) / g_m_s2 * (V_REF_M_S / v) ** 2
 
 
 @njit(cache=True, error_model="numpy")
 def predict(state, x):
-    """The fit's alpha (rad) at regressor ``x`` and its measurement variance (rad^2); NaN, NaN when
-    the fit is not ready (no trusted slope yet, too few samples for its error)."""
+    """One fit's (``state``, shape (N_LIFT,)) alpha or beta (rad) at regressor ``x`` and its
+    measurement variance (rad^2); NaN, NaN when the fit is not ready (no trusted slope yet, too few
+    samples for its error)."""
     if state[L_SLOPE_KNOWN] == 0.0 or state[L_E2_N] < LIFT_MIN_SAMPLES or state[L_W] <= 0.0:
         return np.nan, np.nan
     w = state[L_W]
@@ -75,8 +89,9 @@ def predict(state, x):
 
 
 @njit(cache=True, error_model="numpy")
-def learn(state, t, x, alpha_rad):
-    """Add one sample of agreeing probes: the consolidated ``alpha_rad`` at regressor ``x``, time ``t``.
+def learn(state, t, x, alpha_rad, sign):
+    """Add one sample of agreeing probes: the consolidated ``alpha_rad`` (or beta) at regressor
+    ``x``, time ``t``; ``sign`` the slope's expected sign (:data:`SLOPE_SIGN`).
 
     The a-priori error of the fit is counted first (so the variance is that of predictions, not
     of a fit to its own data), then the weighted sums forget by ``exp(-dt / LIFT_TAU_S)`` and take
@@ -111,6 +126,6 @@ def learn(state, t, x, alpha_rad):
     slope = sxy / sxx
     resid = max(syy - slope * sxy, 0.0) / max(w - 2.0, 1.0)
     se = math.sqrt(resid / sxx)
-    if se < LIFT_SLOPE_REL_ERROR * abs(slope) and slope > 0.0:
+    if se < LIFT_SLOPE_REL_ERROR * abs(slope) and slope * sign > 0.0:
         state[L_SLOPE] = slope
         state[L_SLOPE_KNOWN] = 1.0

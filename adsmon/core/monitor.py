@@ -745,6 +745,26 @@ def monitor_variables(
                 for p in range(n_v):
                     reset_window(mon, cols[p])
             else:
+                # Every healthy probe of several judged off the model at once, in dispute, two of
+                # them agreeing: a majority running away has pulled the model towards it, so the
+                # one nearest the model stays (the last one left is then judged by what persists).
+                # When they all disagree with each other, all go.
+                keep, best, n_off, pair_agrees = -1, np.inf, 0, False
+                for p in range(n_v):
+                    j = cols[p]
+                    if not isolated[j] and valid[j] and flag[j] and ring_cnt[j] >= window[j]:
+                        if o_mse[k, j] > o_thr[k, j]:
+                            n_off += 1
+                            if o_mse[k, j] / o_thr[k, j] < best:
+                                best, keep = o_mse[k, j] / o_thr[k, j], j
+                        for q in range(p + 1, n_v):
+                            i = cols[q]
+                            lo, hi = (i, j) if i < j else (j, i)
+                            if not isolated[i] and valid[i] and pair_n[lo, hi] >= window[j]:
+                                if pair_dis[lo, hi] <= DISAGREE:
+                                    pair_agrees = True
+                if not (n_v >= 2 and n_healthy >= 2 and n_off == n_healthy and pair_agrees):
+                    keep = -1
                 for p in range(n_v):
                     j = cols[p]
                     if valid[j]:
@@ -752,6 +772,8 @@ def monitor_variables(
                             continue  # off the model, but with the others: not this probe's fault
                         if isolated[j] and stuck[j]:
                             continue  # a stuck probe comes back once its reading moves again
+                        if j == keep:
+                            continue
                         iso, bs, ev = next_health(
                             isolated[j],
                             below_since[j],

@@ -154,7 +154,7 @@ class ReferenceEngine:
         self.v_min, self.gap_s, self.min_airspeed, self.phase_hold_s, self.settle_s, use_lift = (
             float(v) for v in scalars
         )
-        self.use_lift = use_lift != 0.0 and not plain and layout.counts[1] > 0
+        self.use_lift = use_lift != 0.0 and not plain
         self.lift = lift.new_state()
         n = layout.n_probes
         self.mon = MonitorState(n, int(self.prm[1].max(initial=2)))
@@ -290,25 +290,31 @@ class ReferenceEngine:
                 (v, res[0, v], res[1, v], res[2, v] != 0.0, res[3, v]) for v in range(3) if self.n_per_var[v]
             ]
             H_rows, innovations, variances = [], [], []
-            lift_on = self.use_lift and res[2, 1] == 0.0 and np.isfinite(res[0, 1])
-            z_lift = np.nan
-            if lift_on:
-                # The alpha of the lift relation (adsmon.core.lift): one more measurement of alpha.
-                x_lift = lift.regressor(u[2], x_prior[7], x_prior[0], batch.gravity[k], self.v_min)
-                z_lift, r_lift = lift.predict(self.lift, x_lift)
+            # Alpha and beta of the lift and side-force relations (adsmon.core.lift): one more
+            # measurement of each.
+            x_lift, z_lift, r_lift = [np.nan, np.nan], [np.nan, np.nan], [np.nan, np.nan]
+            for a, v in ((0, 1), (1, 2)):
+                if self.use_lift and self.n_per_var[v] and res[2, v] == 0.0 and np.isfinite(res[0, v]):
+                    sign = lift.LOAD_SIGN[a]
+                    x_lift[a] = lift.regressor(
+                        sign * u[3 - v], sign * x_prior[8 - v], x_prior[0], batch.gravity[k], self.v_min
+                    )
+                    z_lift[a], r_lift[a] = lift.predict(self.lift[a], x_lift[a])
             for v, innov, var, reinit, cons in results:
                 if reinit:
                     kernel.restart_variable(x, P, v, cons, self.p0)
                 elif np.isfinite(innov):
                     H_rows.append(v)
                     innovations.append(innov)
-                    variances.append(var + (res[4, 1] if v == 1 and np.isfinite(z_lift) else 0.0))
-            if np.isfinite(z_lift):
-                H_rows.append(1)
-                innovations.append(z_lift - x[1])
-                variances.append(r_lift)
-            if lift_on and m[19][1] < monitor.CALM_DISAGREE and not m[16][1] and np.isfinite(res[3, 1]):
-                lift.learn(self.lift, tk, x_lift, res[3, 1])
+                    variances.append(var + (res[4, v] if v > 0 and np.isfinite(z_lift[v - 1]) else 0.0))
+            for a, v in ((0, 1), (1, 2)):
+                if np.isfinite(z_lift[a]):
+                    H_rows.append(v)
+                    innovations.append(z_lift[a] - x[v])
+                    variances.append(r_lift[a])
+                calm = m[19][v] < monitor.CALM_DISAGREE and not m[16][v]
+                if np.isfinite(x_lift[a]) and calm and np.isfinite(res[3, v]):
+                    lift.learn(self.lift[a], tk, x_lift[a], res[3, v], lift.SLOPE_SIGN[a])
             if att_ok:
                 H_rows += [3, 4]
                 innovations += [wrap_angle(batch.attitude[k, 0] - x[3]), batch.attitude[k, 1] - x[4]]
