@@ -519,6 +519,16 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
         for b in range(m):
             sq += (buckets[v, b] - mean) ** 2
         cm[v, 6] = sq / max(m - 1, 1)
+        n_base = min(int(cm[v, 3]), CM_BASE_BUCKETS)
+        if n_base >= CM_BASE_MIN:
+            # 20 buckets are a noisy measure of the air's spread: the longer history steadies it.
+            mean, sq = 0.0, 0.0
+            for b in range(n_base):
+                mean += base[v, b]
+            mean /= n_base
+            for b in range(n_base):
+                sq += (base[v, b] - mean) ** 2
+            cm[v, 6] = max(cm[v, 6], sq / (n_base - 1))
     cm[v, 4] += correction
     if cm[v, 1] < CM_BUCKETS:
         return False
