@@ -143,3 +143,142 @@ def test_a_crc_failure_is_a_bad_frame_and_its_message_is_lost(tmp_path):
     rec = compare(read_tlog, path)
     assert rec.counts["bad_data"] >= 1
     assert len(rec.of_kind("imu")[0]) == 39
+
+
+def _busy_log(path, seed: int, frames: int = 1500) -> None:
+    """A link with what makes order matter: two vehicles and a ground station interleaved, frames
+    before the first boot time, reboots and replayed bursts, UNIX-time IMU stamps, GPS without a
+    fix, several IMU and airspeed instances, names that are not triplex (or differ after a NUL),
+    and the heartbeats and parameters that change what the air data is judged to be."""
+    from fault_injector.tlog import TlogWriter
+
+    rng = np.random.default_rng(seed)
+    with TlogWriter(path) as w:
+        senders = [w.mav, type(w.mav)(None, srcSystem=7, srcComponent=1), type(w.mav)(None, srcSystem=255)]
+        boot_ms = {1: 50_000, 7: 90_000, 255: 0}
+
+        def send(mav, message):
+            w.mav = mav
+            w.send(1.0, message)
+
+        send(senders[2], senders[2].heartbeat_encode(6, 8, 0, 0, 4))  # a ground station first
+        send(senders[0], senders[0].vfr_hud_encode(20.0, 21.0, 90, 50, 100.0, 0.0))  # no clock yet
+        send(senders[1], senders[1].vfr_hud_encode(30.0, 30.0, 90, 50, 100.0, 0.0))  # nor a vehicle
+        send(senders[1], senders[1].heartbeat_encode(1, 12, 0, 0, 4))
+        send(senders[0], senders[0].attitude_encode(50_000, 0.1, 0.1, 0, 0, 0, 0))  # the vehicle: 1
+        for frame in range(frames):
+            kind = int(rng.integers(0, 16))
+            # The ground station sends only heartbeats, parameters and VFR_HUD.
+            mav = senders[
+                int(rng.choice(3, p=[0.8, 0.15, 0.05])) if kind in (4, 13, 14) else int(rng.random() < 0.2)
+            ]
+            sys_id = mav.srcSystem
+            u = rng.random()
+            if (u < 0.004 or frame == frames // 2) and boot_ms[sys_id] > 40_000:
+                boot_ms[sys_id] = int(rng.integers(0, 3_000))  # a reboot
+            elif u < 0.01:
+                boot_ms[sys_id] = max(0, boot_ms[sys_id] - int(rng.integers(0, 12_000)))  # a replay
+            boot_ms[sys_id] += int(rng.integers(0, 80))
+            ms = boot_ms[sys_id]
+            us = ms * 1000 + int(rng.integers(0, 1000))
+            a, b, c = (float(v) for v in rng.normal(0, 20, 3))
+            i = int(rng.integers(0, 3))
+            if kind == 0:
+                send(
+                    mav,
+                    mav.raw_imu_encode(
+                        us if rng.random() > 0.1 else 1_600_000_000_000_000 + us,
+                        i,
+                        2,
+                        -1000,
+                        3,
+                        4,
+                        5,
+                        0,
+                        0,
+                        0,
+                        i % 2,
+                        20,
+                    ),
+                )
+            elif kind == 1:
+                send(mav, mav.highres_imu_encode(us, a, b, c, 0.1, 0.2, 0.3, 0, 0, 0, 0, 0, 0, 0, 0, i % 2))
+            elif kind == 2:
+                send(
+                    mav,
+                    (mav.scaled_imu_encode, mav.scaled_imu2_encode, mav.scaled_imu3_encode)[i](
+                        ms, 1, 2, -999, 4, 5, 6, 0, 0, 0, 0
+                    ),
+                )
+            elif kind == 3:
+                send(mav, mav.attitude_encode(ms, a / 100, b / 100, 0, 0, 0, 0))
+            elif kind == 4:
+                ground = abs(a) if rng.random() < 0.5 else abs(b)
+                send(mav, mav.vfr_hud_encode(abs(a), ground, 90, 50, 100.0, 0.0))
+            elif kind == 5:
+                send(mav, mav.airspeed_encode(i, abs(a), 1500, 3.5, 0))
+            elif kind == 6:
+                send(mav, mav.aoa_ssa_encode(us, a / 10, b / 10))
+            elif kind == 7:
+                name = (b"TAS1", b"AOA2", b"SSA3", b"RPM", b"TAS1\x00x", b"TASx")[int(rng.integers(0, 6))]
+                send(mav, mav.named_value_float_encode(ms, name, a))
+            elif kind == 8:
+                send(mav, mav.scaled_pressure_encode(ms, 1013.25 + a, 1.0, 1500 + i, 0))
+            elif kind == 9:
+                send(
+                    mav,
+                    mav.global_position_int_encode(
+                        ms, 450000000 + us % 1000, 7, 1234567, 0, 150, -250, 50, 0
+                    ),
+                )
+            elif kind == 10:
+                send(mav, mav.gps_raw_int_encode(us, i + 1, 450000000, 7, 1234567, 0, 0, 0, 0, 9))
+            elif kind == 11:
+                send(mav, mav.airspeed_autocal_encode(0, 0, 0, 0, 1.0 + abs(a) / 100, 2.0, 0, 0, 0, 0, 0, 0))
+            elif kind == 12:
+                send(mav, mav.extended_sys_state_encode(0, i))
+            elif kind == 13:
+                autopilot = (3, 12, 8)[i]  # ArduPilot, PX4, a component that is not an autopilot
+                send(mav, mav.heartbeat_encode((1, 2, 20)[int(rng.integers(0, 3))], autopilot, 0, 0, 4))
+            elif kind == 14:
+                name = (b"ARSPD_TYPE", b"ARSPD_ENABLE", b"AIRSPEED_MIN", b"ARSPD_FBW_MIN")[i]
+                send(
+                    mav, mav.param_value_encode(name, float(int(rng.integers(0, 2)) * (i + 1) * 5), 9, 100, 1)
+                )
+            else:
+                send(mav, mav.named_value_float_encode(ms, b"SSA1", b))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_order_dependent_logic_reads_fast_as_pymavlink(tmp_path, seed):
+    """The columnar path (types a column at a time, the clock and the vehicle worked out over the
+    whole file) gives the Recording of pymavlink's message-by-message one."""
+    path = tmp_path / "busy.tlog"
+    _busy_log(path, seed)
+    fast, slow = read_tlog(path), read_tlog(path, fast=False)
+    assert_same(fast, slow)
+    assert fast.system_id == slow.system_id == 1
+    assert fast.counts["reboots"] >= 1 and fast.counts["other_system"] > 100
+    assert fast.session_count == slow.session_count >= 2
+    assert {c.estimate for c in fast.channels if c.label == "VFR_HUD"} == {
+        c.estimate for c in slow.channels if c.label == "VFR_HUD"
+    }
+
+
+def test_collector_bulk_samples_follow_single_ones_in_order():
+    from adsmon.core.recording import ChannelCollector
+
+    c = ChannelCollector()
+    append_t, append_v = c.appenders("imu", "A")
+    append_t(1.0)
+    append_v((1, 2, 3, 4, 5, 6))
+    c.extend("imu", "A", [2.0, 3.0], np.arange(12).reshape(2, 6))
+    append_t(4.0)  # the appenders stay valid after a bulk append
+    append_v((6, 5, 4, 3, 2, 1))
+    c.extend("eas", "B", np.array([9.0]), np.array([20.0]), priority=2, session=1)
+    c.add("eas", "C", 5.0, 21.0)
+    assert c.first_and_last("imu") == (1.0, 4.0)
+    a, b, third = c.channels()
+    assert (a.label, b.label, third.label) == ("A", "B", "C")
+    assert a.t.tolist() == [1.0, 2.0, 3.0, 4.0] and a.values[:, 0].tolist() == [1, 0, 6, 6]
+    assert (b.session, b.priority, b.values.shape) == (1, 2, (1, 1))

@@ -34,6 +34,7 @@ its clock starts again, so sessions are analysed apart (:meth:`Recording.session
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -192,6 +193,8 @@ class ChannelCollector:
 
     def __init__(self) -> None:
         self._data: dict[tuple[str, str, int], tuple[list[float], list]] = {}
+        # Samples appended in bulk (:meth:`extend`), per channel: ``(t, values)`` arrays, in order.
+        self._chunks: dict[tuple[str, str, int], list[tuple[np.ndarray, np.ndarray]]] = {}
         self._meta: dict[tuple[str, str, int], int] = {}
         self._estimates: dict[tuple[str, str], str] = {}
         self.session = 0
@@ -224,6 +227,46 @@ class ChannelCollector:
                 self._estimates[(kind, label)] = ESTIMATE
         return entry[0].append, entry[1].append
 
+    def extend(
+        self,
+        kind: str,
+        label: str,
+        t,
+        values,
+        priority: int = 1,
+        estimated: bool = False,
+        session: int | None = None,
+    ) -> None:
+        """Append many samples of one channel at once, after those it has.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Source clock, s.
+        values : array_like, shape (n,) or (n, k)
+            SI units, ``k`` the kind's width.
+        session : int, optional
+            The boot session the samples belong to (default: the current one).
+        """
+        key = (kind, label, self.session if session is None else session)
+        width = WIDTH.get(kind, 1)
+        t = np.asarray(t, dtype=float)
+        values = np.asarray(values, dtype=float).reshape(len(t), width)
+        entry = self._data.get(key)
+        if entry is None:
+            entry = self._data[key] = ([], [])
+            self._meta[key] = priority
+            if estimated and (kind, label) not in self._estimates:
+                self._estimates[(kind, label)] = ESTIMATE
+        chunks = self._chunks.setdefault(key, [])
+        if entry[0]:
+            # Samples added one by one before these: they come first (cleared in place, so that
+            # the channel's appenders stay valid).
+            chunks.append(_as_arrays(entry[0], entry[1], width))
+            entry[0].clear()
+            entry[1].clear()
+        chunks.append((t, values))
+
     def not_a_probe(self, kind: str, label: str, reason: str | None) -> None:
         """Say why channel ``(kind, label)`` is an estimate, not a sensor (None: it is a sensor)."""
         if reason:
@@ -237,9 +280,14 @@ class ChannelCollector:
 
     def first_and_last(self, kind: str) -> tuple[float, float] | None:
         """Earliest and latest finite time of any channel of ``kind`` (None if there is none)."""
-        times = [
-            t for (k, _, _), (ts, _) in self._data.items() if k == kind for t in (ts[0], ts[-1]) if t == t
-        ]
+        times = []
+        for key, (ts, _) in self._data.items():
+            if key[0] != kind:
+                continue
+            chunks = [c[0] for c in self._chunks.get(key, ()) if len(c[0])]
+            first = chunks[0][0] if chunks else ts[0] if ts else math.nan
+            last = ts[-1] if ts else chunks[-1][-1] if chunks else math.nan
+            times.extend(float(t) for t in (first, last) if t == t)
         return (min(times), max(times)) if times else None
 
     def channels(self) -> list[Channel]:
@@ -247,8 +295,20 @@ class ChannelCollector:
         out = []
         for (kind, label, session), (ts, vs) in self._data.items():
             width = WIDTH.get(kind, 1)
-            values = np.asarray(vs, dtype=float).reshape(len(ts), width)
+            chunks = self._chunks.get((kind, label, session))
+            if chunks:
+                if ts:
+                    chunks = [*chunks, _as_arrays(ts, vs, width)]
+                ts = np.concatenate([c[0] for c in chunks])
+                values = np.concatenate([c[1] for c in chunks])
+            else:
+                values = np.asarray(vs, dtype=float).reshape(len(ts), width)
             priority = self._meta[(kind, label, session)]
             estimate = self._estimates.get((kind, label), "")
             out.append(Channel(kind, label, np.asarray(ts, dtype=float), values, priority, estimate, session))
         return out
+
+
+def _as_arrays(ts: list, vs: list, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Samples added one by one as ``(t, values)`` arrays, shapes (n,) and (n, width)."""
+    return np.asarray(ts, dtype=float), np.asarray(vs, dtype=float).reshape(len(ts), width)

@@ -44,8 +44,11 @@ import math
 import operator
 import struct
 
+import numpy as np
+from numba import njit
+
 from ..core.gravity import STANDARD_GRAVITY
-from ..core.recording import ChannelCollector
+from ..core.recording import WIDTH, ChannelCollector
 
 MG_TO_M_S2 = STANDARD_GRAVITY / 1000.0
 DEG = math.pi / 180.0
@@ -160,6 +163,121 @@ class MavlinkAdapter:
         self.counts["messages"] = self.counts.get("messages", 0) + 1
         handler(msg)
 
+    def feed_table(self, table) -> None:
+        """Read a whole log's frames at once: what :meth:`feed` of each, in file order, gives.
+
+        The types of :data:`COLUMNAR_TYPES` are converted a column at a time; the others
+        (HEARTBEAT, PARAM_VALUE, VFR_HUD: what changes the judgement of the air data) go through
+        their handlers one by one, in file order. What depends on order is worked out over the
+        whole file first: the vehicle (the first system to send an IMU or ATTITUDE), and the boot
+        clock (:func:`boot_clock`, :meth:`_seen` over every boot time in file order), which gives
+        each frame the clock and the boot session it would meet in :meth:`feed`. The channels
+        reach the collector in the order of their first samples.
+
+        Parameters
+        ----------
+        table
+            A :class:`~adsmon.sources.fast_mavlink.FrameTable` (or the same calls): ``len``,
+            ``src`` (int, shape (n,), file order), ``types()``, ``rows(type)``, ``columns(type)``
+            (a structured array, or None), ``text(bytes)`` and ``messages(type)``.
+        """
+        n = len(table)
+        src = np.asarray(table.src)
+        present = [t for t in table.types() if t in self._handlers and len(table.rows(t))]
+        if any(t in CLOCK_TYPES and t not in COLUMNAR_TYPES for t in present):
+            self._feed_each(table)
+            return
+        # The vehicle: before its first IMU or ATTITUDE frame every system is read.
+        first = -1
+        if self.system is None:
+            firsts = [int(table.rows(t)[0]) for t in present if t in VEHICLE_TYPES]
+            first = min(firsts, default=n)
+            system = int(src[first]) if first < n else None
+        else:
+            system = self.system
+        accepted = np.ones(n, np.bool_)
+        if system is not None:
+            accepted[first + 1 :] = src[first + 1 :] == system
+            accepted[table.rows("HEARTBEAT")] = True
+        kept = int(accepted.sum())
+        if kept:
+            self.counts["messages"] = self.counts.get("messages", 0) + kept
+        if kept < n:
+            self.counts["other_system"] = self.counts.get("other_system", 0) + n - kept
+
+        # Each type's frames of the vehicle: columns (boot times, samples), or message objects.
+        clock_t = np.full(n, np.nan)
+        columnar, by_row = [], []
+        for mtype in present:
+            rows = table.rows(mtype)
+            mine = accepted[rows]
+            columns = table.columns(mtype) if mtype in COLUMNAR_TYPES else None
+            if columns is None:
+                if mtype in CLOCK_TYPES:
+                    # Its boot times set the clock but cannot be read as columns: frame by frame.
+                    self._feed_each(table)
+                    return
+                messages = table.messages(mtype)
+                by_row.extend((int(r), m) for r, m, ok in zip(rows, messages, mine, strict=True) if ok)
+                continue
+            rows, columns = rows[mine], columns[mine]
+            t, keep, samples = COLUMNAR_TYPES[mtype](columns, table.text)
+            if t is not None:
+                clock_t[rows] = t
+            columnar.append((rows, keep, samples))
+
+        before, session, boot_s, reboots = boot_clock(clock_t, self.boot_s, self.out.session, REBOOT_JUMP_S)
+        # A sample's time: its own boot time, or the clock as it stood (untimed types, UNIX times).
+        sample_t = np.where(np.isnan(clock_t), before, clock_t)
+
+        chunks = []  # (first row, order within the row, kind, label, session, rows, t, values, priority)
+        for rows, keep, samples in columnar:
+            for order, (kind, label, values, priority, mask) in enumerate(samples):
+                pick = np.ones(len(rows), np.bool_) if keep is None else keep.copy()
+                if mask is not None:
+                    pick &= mask
+                r = rows[pick]
+                if not len(r):
+                    continue
+                v = values[pick]
+                s_r = session[r]
+                for s in np.unique(s_r).tolist():
+                    at = s_r == s
+                    r_s = r[at]
+                    chunks.append((int(r_s[0]), order, kind, label, s, r_s, sample_t[r_s], v[at], priority))
+
+        # The row-by-row handlers, each at the clock, session and vehicle of its frame.
+        recorder = _RowRecorder(self.out)
+        collector, self.out = self.out, recorder
+        try:
+            by_row.sort(key=lambda item: item[0])
+            for row, m in by_row:
+                self.system = system if row > first else None
+                self.boot_s = float(before[row])
+                recorder.row, recorder.session = row, int(session[row])
+                self._handlers[m.get_type()](m)
+        finally:
+            self.out = collector
+        self.system = system
+        self.boot_s = boot_s
+        chunks.extend(recorder.chunks())
+        chunks.sort(key=lambda c: (c[0], c[1]))
+        for kind, label, s, t, values, priority in _merged(chunks):
+            collector.extend(kind, label, t, values, priority, session=s)
+        if reboots:
+            self.counts["reboots"] = self.counts.get("reboots", 0) + reboots
+            for _ in range(reboots):
+                collector.new_session()
+
+    def _feed_each(self, table) -> None:
+        """:meth:`feed` of every frame of ``table``, in file order."""
+        frames = []
+        for mtype in table.types():
+            frames.extend(zip(table.rows(mtype).tolist(), table.messages(mtype), strict=True))
+        frames.sort(key=lambda item: item[0])
+        for _, m in frames:
+            self.feed(m)
+
     # -- clocks ---------------------------------------------------------------------------------
     def _boot_ms(self, ms: int) -> float:
         t = ms * 1e-3
@@ -206,9 +324,7 @@ class MavlinkAdapter:
             self._judge_air_data()
 
     def _param_value(self, m) -> None:
-        name = (
-            m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
-        )
+        name = _text(m.param_id)
         value = float(m.param_value)
         if self.autopilot == MAV_AUTOPILOT_PX4 and m.param_type in (1, 2, 3, 4, 5, 6):
             # PX4 packs integer parameters bytewise into the float (PARAM_ENCODE_BYTEWISE).
@@ -297,9 +413,9 @@ class MavlinkAdapter:
         self.out.add("beta", "AOA_SSA", t, m.SSA * DEG, priority=2)
 
     def _named_value_float(self, m) -> None:
-        name = m.name.rstrip("\x00") if isinstance(m.name, str) else m.name.decode(errors="replace")
-        kind = TRIPLEX_NAMES.get(name[:3])
-        if kind is None or not name[3:].isdigit():
+        name = _text(m.name)
+        kind = _triplex_kind(name)
+        if kind is None:
             return
         value = m.value if kind == "tas" else m.value * DEG
         self.out.add(kind, f"NAMED_VALUE_FLOAT {name}", self._boot_ms(m.time_boot_ms), value, priority=0)
@@ -321,6 +437,282 @@ class MavlinkAdapter:
 
     def _airspeed_autocal(self, m) -> None:
         self.out.add("eas2tas", "AIRSPEED_AUTOCAL", self._untimed(), m.EAS2TAS)
+
+
+@njit(cache=True)
+def boot_clock(t, boot_s, session, jump_s):
+    """:meth:`MavlinkAdapter._seen` over a whole file: the clock each frame meets, and its session.
+
+    Parameters
+    ----------
+    t : ndarray of float64, shape (n,)
+        Each frame's boot time in file order, s; NaN for a frame without one (it leaves the
+        clock as it is).
+    boot_s : float
+        The newest boot time before the first frame, s (NaN: none yet).
+    session : int
+        The boot session before the first frame.
+    jump_s : float
+        :data:`REBOOT_JUMP_S`.
+
+    Returns
+    -------
+    before : ndarray of float64, shape (n,)
+        The newest boot time before each frame, s (NaN before the first one).
+    sessions : ndarray of int64, shape (n,)
+        Each frame's boot session (a frame whose boot time is a reboot starts the next one).
+    boot_s : float
+        The newest boot time after the last frame, s.
+    reboots : int
+    """
+    n = t.shape[0]
+    before = np.empty(n)
+    sessions = np.empty(n, np.int64)
+    reboots = 0
+    for i in range(n):
+        before[i] = boot_s
+        x = t[i]
+        if x == x:
+            if boot_s != boot_s:
+                boot_s = x
+            elif x < boot_s - jump_s and x < 0.5 * boot_s:
+                reboots += 1
+                session += 1
+                boot_s = x
+            elif x > boot_s:
+                boot_s = x
+        sessions[i] = session
+    return before, sessions, boot_s, reboots
+
+
+class _RowRecorder:
+    """The collector's stand-in while :meth:`MavlinkAdapter.feed_table` runs handlers one by one:
+    it keeps their samples per channel, with the row of each channel's first sample."""
+
+    def __init__(self, collector: ChannelCollector) -> None:
+        self._collector = collector
+        self._channels: dict = {}
+        self.row = 0
+        self.session = 0
+
+    def add(
+        self, kind: str, label: str, t: float, values, priority: int = 1, estimated: bool = False
+    ) -> None:
+        key = (kind, label, self.session)
+        entry = self._channels.get(key)
+        if entry is None:
+            entry = self._channels[key] = (self.row, len(self._channels), priority, [], [], [])
+        entry[3].append(self.row)
+        entry[4].append(t)
+        entry[5].append(values)
+
+    def not_a_probe(self, kind: str, label: str, reason: str | None) -> None:
+        self._collector.not_a_probe(kind, label, reason)
+
+    def chunks(self) -> list[tuple]:
+        """``(first row, order, kind, label, session, rows, t, values, priority)`` per channel."""
+        return [
+            (row, order, kind, label, session, np.asarray(rows), ts, vs, priority)
+            for (kind, label, session), (row, order, priority, rows, ts, vs) in self._channels.items()
+        ]
+
+
+def _merged(chunks: list[tuple]):
+    """``(kind, label, session, t, values, priority)`` per channel, in the order of ``chunks``;
+    a channel's samples from several chunks (two raw names read as one) merged in file order."""
+    by_key: dict = {}
+    for _, _, kind, label, session, rows, t, values, priority in chunks:
+        by_key.setdefault((kind, label, session), []).append((rows, t, values, priority))
+    for (kind, label, session), parts in by_key.items():
+        if len(parts) == 1:
+            _, t, values, priority = parts[0]
+        else:
+            width = WIDTH.get(kind, 1)
+            order = np.argsort(np.concatenate([p[0] for p in parts]), kind="stable")
+            t = np.concatenate([np.asarray(p[1], dtype=float) for p in parts])[order]
+            values = np.concatenate([np.asarray(p[2], dtype=float).reshape(len(p[0]), width) for p in parts])[
+                order
+            ]
+            priority = parts[0][3]
+        yield kind, label, session, t, values, priority
+
+
+# -- columns: the handlers of the frequent types, a whole type at a time ------------------------
+# Each takes a type's columns (a structured array of the vehicle's frames, file order) and the
+# char-field decoder, and returns the frames' boot times (s, NaN without one; None: none at all),
+# which frames give samples (None: all), and the samples: (kind, label, values, priority, which
+# frames, None: all). Values are those of the handlers, bit for bit: each column as float64 first,
+# then the same operations in the same order.
+
+
+def _f8(column) -> np.ndarray:
+    return column.astype(np.float64)
+
+
+def _time_boot_ms(c) -> np.ndarray:
+    return _f8(c["time_boot_ms"]) * 1e-3
+
+
+def _time_usec(c) -> np.ndarray:
+    us = c["time_usec"]
+    return np.where(us < EPOCH_USEC, _f8(us) * 1e-6, np.nan)
+
+
+def _instances(c, mtype: str):
+    """``(label, mask)`` per IMU instance (the ``id`` extension field, 0 without it)."""
+    if "id" not in c.dtype.names:
+        return [(f"{mtype}[0]", None)]
+    ids = c["id"]
+    return [(f"{mtype}[{i}]", ids == i) for i in np.unique(ids).tolist()]
+
+
+def _columns_highres_imu(c, text):
+    values = np.column_stack([_f8(c[f]) for f in ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")])
+    return _time_usec(c), None, [("imu", label, values, 1, m) for label, m in _instances(c, "HIGHRES_IMU")]
+
+
+def _milli_imu_columns(c) -> np.ndarray:
+    acc = [_f8(c[f]) * MG_TO_M_S2 for f in ("xacc", "yacc", "zacc")]
+    gyro = [_f8(c[f]) * 1e-3 for f in ("xgyro", "ygyro", "zgyro")]
+    return np.column_stack(acc + gyro)
+
+
+def _columns_raw_imu(c, text):
+    values = _milli_imu_columns(c)
+    return _time_usec(c), None, [("imu", label, values, 1, m) for label, m in _instances(c, "RAW_IMU")]
+
+
+def _columns_scaled_imu(mtype: str):
+    def columns(c, text):
+        return _time_boot_ms(c), None, [("imu", mtype, _milli_imu_columns(c), 1, None)]
+
+    return columns
+
+
+def _columns_attitude(c, text):
+    return (
+        _time_boot_ms(c),
+        None,
+        [("attitude", "ATTITUDE", np.column_stack([_f8(c["roll"]), _f8(c["pitch"])]), 1, None)],
+    )
+
+
+def _columns_airspeed(c, text):
+    ids = c["id"]
+    speed = _f8(c["airspeed"])
+    return None, None, [("eas", f"AIRSPEED[{i}]", speed, 1, ids == i) for i in np.unique(ids).tolist()]
+
+
+def _columns_aoa_ssa(c, text):
+    return (
+        _time_usec(c),
+        None,
+        [
+            ("alpha", "AOA_SSA", _f8(c["AOA"]) * DEG, 2, None),
+            ("beta", "AOA_SSA", _f8(c["SSA"]) * DEG, 2, None),
+        ],
+    )
+
+
+def _columns_named_value_float(c, text):
+    raws, code = np.unique(c["name"], return_inverse=True)
+    value = _f8(c["value"])
+    keep = np.zeros(len(c), np.bool_)
+    # Names as the handler reads them (bytes that differ after a NUL are one name).
+    codes_of: dict[str, list[int]] = {}
+    for i, raw in enumerate(raws.tolist()):
+        codes_of.setdefault(_text(text(raw)), []).append(i)
+    samples = []
+    for name, codes in codes_of.items():
+        kind = _triplex_kind(name)
+        if kind is None:
+            continue
+        mask = np.isin(code, codes)
+        keep |= mask
+        samples.append((kind, f"NAMED_VALUE_FLOAT {name}", value if kind == "tas" else value * DEG, 0, mask))
+    # Only the triplex names are read, so only theirs set the clock.
+    return np.where(keep, _time_boot_ms(c), np.nan), keep, samples
+
+
+def _columns_scaled_pressure(c, text):
+    values = np.column_stack([_f8(c["press_abs"]) * 100.0, _f8(c["temperature"]) / 100.0 + 273.15])
+    return _time_boot_ms(c), None, [("pressure", "SCALED_PRESSURE", values, 1, None)]
+
+
+def _columns_global_position_int(c, text):
+    position = np.column_stack([_f8(c["lat"]) * 1e-7 * DEG, _f8(c["alt"]) * 1e-3])
+    velocity = np.column_stack([_f8(c["vx"]) * 0.01, _f8(c["vy"]) * 0.01, _f8(c["vz"]) * 0.01])
+    return (
+        _time_boot_ms(c),
+        None,
+        [
+            ("position", "GLOBAL_POSITION_INT", position, 1, None),
+            ("velocity", "GLOBAL_POSITION_INT", velocity, 1, None),
+        ],
+    )
+
+
+def _columns_gps_raw_int(c, text):
+    fixed = c["fix_type"] >= 3
+    position = np.column_stack([_f8(c["lat"]) * 1e-7 * DEG, _f8(c["alt"]) * 1e-3])
+    # A frame without a 3D fix is read (counted) but neither sampled nor timed.
+    return np.where(fixed, _time_usec(c), np.nan), fixed, [("position", "GPS_RAW_INT", position, 2, None)]
+
+
+def _columns_airspeed_autocal(c, text):
+    return None, None, [("eas2tas", "AIRSPEED_AUTOCAL", _f8(c["EAS2TAS"]), 1, None)]
+
+
+def _columns_extended_sys_state(c, text):
+    on_ground = np.where(c["landed_state"] == MAV_LANDED_STATE_ON_GROUND, 1.0, 0.0)
+    return None, None, [("landed", "EXTENDED_SYS_STATE", on_ground, 1, None)]
+
+
+#: The types :meth:`MavlinkAdapter.feed_table` reads a column at a time (their handlers use only
+#: the frame's fields and the clock).
+COLUMNAR_TYPES = {
+    "HIGHRES_IMU": _columns_highres_imu,
+    "RAW_IMU": _columns_raw_imu,
+    "SCALED_IMU": _columns_scaled_imu("SCALED_IMU"),
+    "SCALED_IMU2": _columns_scaled_imu("SCALED_IMU2"),
+    "SCALED_IMU3": _columns_scaled_imu("SCALED_IMU3"),
+    "ATTITUDE": _columns_attitude,
+    "AIRSPEED": _columns_airspeed,
+    "AOA_SSA": _columns_aoa_ssa,
+    "NAMED_VALUE_FLOAT": _columns_named_value_float,
+    "SCALED_PRESSURE": _columns_scaled_pressure,
+    "GLOBAL_POSITION_INT": _columns_global_position_int,
+    "GPS_RAW_INT": _columns_gps_raw_int,
+    "AIRSPEED_AUTOCAL": _columns_airspeed_autocal,
+    "EXTENDED_SYS_STATE": _columns_extended_sys_state,
+}
+#: The types whose boot times set the clock.
+CLOCK_TYPES = frozenset(
+    (
+        "HIGHRES_IMU",
+        "RAW_IMU",
+        "SCALED_IMU",
+        "SCALED_IMU2",
+        "SCALED_IMU3",
+        "ATTITUDE",
+        "AOA_SSA",
+        "NAMED_VALUE_FLOAT",
+        "SCALED_PRESSURE",
+        "GLOBAL_POSITION_INT",
+        "GPS_RAW_INT",
+    )
+)
+
+
+def _text(value) -> str:
+    """A char field: pymavlink's str (NULs stripped), or bytes."""
+    return value.rstrip("\x00") if isinstance(value, str) else value.decode(errors="replace")
+
+
+def _triplex_kind(name: str) -> str | None:
+    """The kind of a NAMED_VALUE_FLOAT of the triplex convention (TAS1, AOA2, SSA3), else None."""
+    kind = TRIPLEX_NAMES.get(name[:3])
+    return kind if kind is not None and name[3:].isdigit() else None
 
 
 def _milli_imu(m) -> tuple[float, ...]:

@@ -14,9 +14,10 @@ Message layouts come from the pymavlink dialect module pymavlink itself would us
 (:func:`dialect_for`): the message classes' ``crc_extra``, ``unpacker`` (wire-order struct
 format), ``ordered_fieldnames`` and ``fieldnames``; nothing here is typed by hand. The wanted
 messages' payloads are decoded columnar (a numpy structured dtype from the struct format,
-little-endian) and handed to the same :class:`~adsmon.sources.adapter.MavlinkAdapter` as light
-message objects with the same attributes, in file order, so the Recording is the one the
-pymavlink path builds.
+little-endian) and handed to the same :class:`~adsmon.sources.adapter.MavlinkAdapter` as a
+:class:`FrameTable`: the frequent types a column at a time, the others as light message objects
+with pymavlink's attributes (:meth:`~adsmon.sources.adapter.MavlinkAdapter.feed_table`), so the
+Recording is the one the pymavlink path builds.
 
 Fallback to pymavlink (``read_tlog`` decides; :func:`fast_path_refusal` says why): the
 ``MAV_IGNORE_CRC`` environment variable set, a wanted message with array fields (none of
@@ -27,12 +28,15 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 import os
 import re
 
 import numpy as np
 from numba import njit
 from pymavlink import mavutil
+
+from .adapter import REBOOT_JUMP_S, boot_clock
 
 #: pymavlink's robust tlog reader re-synchronises a receive stamp further than this from the last
 #: good one after a BAD_DATA (mavlogfile.scan_timestamp: 3 days), s.
@@ -390,40 +394,107 @@ def _decodes_strings_as_generated(cls, dtype) -> bool:
     )
 
 
-def decode_messages(module, classes, scan) -> list:
-    """The kept frames as message objects, in file order (fields as pymavlink decodes them)."""
-    msgid, sysid, start, length, store, _ = scan
-    out: list = [None] * len(msgid)
-    for mid, cls in classes.items():
-        rows = np.flatnonzero(msgid == mid)
-        if not len(rows):
-            continue
-        dtype = payload_dtype(cls)
-        raw = gather_payloads(store, start, length, rows, dtype.itemsize).view(dtype).ravel()
-        names = cls.ordered_fieldnames
-        strings = [i for i, name in enumerate(names) if dtype[name].kind == "S"]
-        values = raw.tolist()
-        if strings and not _decodes_strings_as_generated(cls, dtype):
-            # A class that decodes its char fields otherwise: its own constructor, message by message.
-            order = [names.index(f) for f in cls.fieldnames]
-            for r, row in zip(rows.tolist(), values, strict=True):
-                m = cls(*(row[i] for i in order))
-                m._header = module.MAVLink_header(mid, srcSystem=int(sysid[r]))
-                out[r] = m
-            continue
-        if strings:
-            values = [list(row) for row in values]
-            for row in values:
-                for i in strings:
-                    row[i] = _decode(row[i])
-        # The field dicts are built in C (map), the loop only wraps them.
-        fields = map(dict, map(zip, itertools.repeat(names), values))
-        make, mtype = object.__new__, cls.msgname
-        for r, d, src in zip(rows.tolist(), fields, sysid[rows].tolist()):
-            m = make(message_class(mtype, src))
-            m.__dict__ = d
-            out[r] = m
+def _objects(module, mid, cls, rows, sysid, raw) -> list:
+    """Message objects of one class, fields as pymavlink decodes them (``raw``: their payloads)."""
+    dtype = raw.dtype
+    names = cls.ordered_fieldnames
+    strings = [i for i, name in enumerate(names) if dtype[name].kind == "S"]
+    values = raw.tolist()
+    if strings and not _decodes_strings_as_generated(cls, dtype):
+        # A class that decodes its char fields otherwise: its own constructor, message by message.
+        order = [names.index(f) for f in cls.fieldnames]
+        out = []
+        for r, row in zip(rows.tolist(), values, strict=True):
+            m = cls(*(row[i] for i in order))
+            m._header = module.MAVLink_header(mid, srcSystem=int(sysid[r]))
+            out.append(m)
+        return out
+    if strings:
+        values = [list(row) for row in values]
+        for row in values:
+            for i in strings:
+                row[i] = _decode(row[i])
+    # The field dicts are built in C (map), the loop only wraps them.
+    fields = map(dict, map(zip, itertools.repeat(names), values))
+    make, mtype = object.__new__, cls.msgname
+    out = []
+    for d, src in zip(fields, sysid[rows].tolist()):
+        m = make(message_class(mtype, src))
+        m.__dict__ = d
+        out.append(m)
     return out
+
+
+class FrameTable:
+    """A scan's kept frames by message type, for :meth:`MavlinkAdapter.feed_table
+    <adsmon.sources.adapter.MavlinkAdapter.feed_table>`: columns, or message objects.
+
+    Parameters
+    ----------
+    module
+        The pymavlink dialect module the frames were scanned with.
+    classes : dict
+        The wanted message classes by message id (:func:`tables`).
+    scan : tuple
+        What :func:`scan_tlog` returned.
+
+    Attributes
+    ----------
+    src : ndarray of int32, shape (k,)
+        Each frame's sending system, in file order (a frame's row is its place in the file).
+    """
+
+    def __init__(self, module, classes, scan) -> None:
+        self._module = module
+        self._msgid, self.src, self._start, self._length, self._store, _ = scan
+        self._ids = {cls.msgname: (mid, cls) for mid, cls in classes.items()}
+        present = np.unique(self._msgid).tolist()
+        self._rows = {
+            cls.msgname: np.flatnonzero(self._msgid == mid) for mid, cls in classes.items() if mid in present
+        }
+
+    def __len__(self) -> int:
+        return len(self._msgid)
+
+    def types(self) -> list[str]:
+        """The message types present."""
+        return list(self._rows)
+
+    def rows(self, mtype: str) -> np.ndarray:
+        """Rows (file order, int64, shape (m,)) of the frames of one type; empty if there are none."""
+        return self._rows.get(mtype, np.zeros(0, np.int64))
+
+    def _raw(self, mtype: str) -> np.ndarray:
+        mid, cls = self._ids[mtype]
+        dtype = payload_dtype(cls)
+        return (
+            gather_payloads(self._store, self._start, self._length, self.rows(mtype), dtype.itemsize)
+            .view(dtype)
+            .ravel()
+        )
+
+    def columns(self, mtype: str) -> np.ndarray | None:
+        """One type's payloads as a structured array (fields by name, wire types), shape (m,).
+
+        None when its class decodes char fields otherwise than :meth:`text` (message objects then).
+        """
+        mid, cls = self._ids[mtype]
+        raw = self._raw(mtype)
+        if any(raw.dtype[name].kind == "S" for name in raw.dtype.names) and not _decodes_strings_as_generated(
+            cls, raw.dtype
+        ):
+            return None
+        return raw
+
+    @staticmethod
+    def text(raw: bytes) -> str:
+        """A char field of :meth:`columns` as the message objects hold it."""
+        return _decode(raw)
+
+    def messages(self, mtype: str) -> list:
+        """One type's frames as message objects (pymavlink's attributes), in :meth:`rows` order."""
+        mid, cls = self._ids[mtype]
+        return _objects(self._module, mid, cls, self.rows(mtype), self.src, self._raw(mtype))
 
 
 def warm_up() -> None:
@@ -435,3 +506,4 @@ def warm_up() -> None:
     empty = np.zeros(0, np.uint8)
     scan = scan_tlog(empty, np.full(1, -1, np.int16), np.zeros(1, np.bool_), False, 0.0)
     gather_payloads(scan[4], scan[2], scan[3], np.zeros(0, np.int64), 1)
+    boot_clock(np.zeros(0), math.nan, 0, REBOOT_JUMP_S)

@@ -71,7 +71,7 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool 
 
     ``tracker`` is told the file offset as reading goes (progress bar, stall guard). With
     ``fast`` (the default) the file is scanned by :mod:`adsmon.sources.fast_mavlink`, which gives
-    the Recording pymavlink gives, about 20 times sooner; pymavlink's own reader is used when
+    the Recording pymavlink gives, tens of times sooner; pymavlink's own reader is used when
     ``fast`` is off or the fast path declines the file (see
     :func:`~adsmon.sources.fast_mavlink.fast_path_refusal`).
     """
@@ -140,10 +140,8 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         # and logs then parse as MAVLink 2, as they would have after pymavlink read this one).
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect(mavutil.current_dialect)
-    feed = adapter.feed
     with _collector_paused():
-        for msg in fast_mavlink.decode_messages(module, classes, scan):
-            feed(msg)
+        adapter.feed_table(fast_mavlink.FrameTable(module, classes, scan))
     if bad:
         counts["bad_data"] = bad
     return _recording(path, collector, counts, received - errors, errors, adapter.system)
