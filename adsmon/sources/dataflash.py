@@ -20,7 +20,7 @@ from ..core.recording import ChannelCollector, Recording
 from . import fast_dataflash
 from .adapter import DATAFLASH_TYPES, DataflashAdapter
 from .errors import SourceError
-from .progress import ReadProgress, read_whole_file
+from .progress import ReadProgress, collector_paused, read_whole_file
 
 
 @contextlib.contextmanager
@@ -71,7 +71,8 @@ def read_dataflash(
         if tracker is not None:
             # Read; the index and the walk end by construction (each step moves on a byte).
             tracker.parsed = True
-        recording = fast_dataflash.read_fast(path, data)
+        with collector_paused():
+            recording = fast_dataflash.read_fast(path, data)
         if recording is not None:
             return recording
         if tracker is not None:

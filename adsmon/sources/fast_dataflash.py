@@ -233,6 +233,9 @@ class _Channels:
         self.blocks: dict[tuple[str, str], list] = {}
         self.priority: dict[tuple[str, str], int] = {}
         self.estimates: dict[tuple[str, str], str] = {}
+        # Channels of one block each, made whole (the parameters: a thousand or more), with the
+        # message number of their first sample; their keys are in no block.
+        self.made: list[tuple[int, Channel]] = []
 
     def add(self, kind, label, index, t, values, priority=1) -> None:
         """Samples of one channel: message numbers ``index`` (n,), times ``t`` (n,) s, values (n, k)."""
@@ -244,7 +247,10 @@ class _Channels:
         self.priority.setdefault(key, priority)
 
     def channels(self) -> list[Channel]:
-        out = []
+        for _, c in self.made:
+            c.estimate = self.estimates.get((c.kind, c.label), "")
+        # Made first: a PARM's parameter comes before its minimum airspeed (the sort is stable).
+        out = list(self.made)
         priority, estimates = self.priority, self.estimates
         for key, blocks in self.blocks.items():
             if len(blocks) == 1:  # one message type: already in file order
@@ -341,10 +347,13 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
     has_time_us = np.zeros(256, np.bool_)
     fmt_offsets = offsets[types == FMT_TYPE]
     null_term = DFReader.null_term
-    for ofs in fmt_offsets.tolist():
-        if ofs + builtin.len > n:
-            return None  # DFReader stops parsing FMTs here; the rest of the index disagrees
-        elements = struct.unpack(builtin.msg_struct, data[ofs + 3 : ofs + builtin.len].tobytes())
+    if len(fmt_offsets) and fmt_offsets[-1] + builtin.len > n:
+        return None  # DFReader stops parsing FMTs there; the rest of the index disagrees
+    # The FMT bodies as columns of the builtin FMT's own struct (numpy drops the char fields'
+    # trailing NULs; null_term cuts at the first NUL anyway).
+    fmt_dtype = _dtype(builtin)
+    bodies = _gather(data, fmt_offsets + 3, fmt_dtype.itemsize).view(fmt_dtype).ravel().tolist()
+    for elements in bodies:
         ftype = elements[0]
         spec = (elements[1], null_term(elements[2]), null_term(elements[3]), null_term(elements[4]))
         if seen.setdefault(ftype, spec) != spec:
@@ -385,7 +394,9 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
         why = _refusal(formats[ftype])
         if why:
             return None
-    pick = np.isin(types, wanted)
+    want = np.zeros(256, np.bool_)
+    want[wanted] = True
+    pick = want[types]
     offs = offsets[pick]
     typs = types[pick]
     ends = offs + lengths[typs]
@@ -411,7 +422,7 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
         if kind == "IMU":
             t = _time(rec, fmt)
             v = np.column_stack([_column(rec, fmt, c) for c in _NEEDS["IMU"]])
-            for i in np.unique(instance).tolist():
+            for i in _distinct(instance):
                 sel = instance == i
                 out.add("imu", f"IMU[{i}]", index[sel], t[sel], v[sel])
         elif kind == "ATT":
@@ -428,7 +439,7 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
                     )
             t = _time(rec, fmt)
             v = _column(rec, fmt, "Airspeed")
-            for i in np.unique(instance).tolist():
+            for i in _distinct(instance):
                 sel = instance == i
                 out.add("eas", f"ARSP[{i}]", index[sel], t[sel], v[sel], priority=1)
         elif kind == "AOA":
@@ -489,29 +500,38 @@ def _parameters(out: _Channels, index, t, rec, fmt) -> None:
     """
     values = _column(rec, fmt, "Value")
     raw_names, row_raw = np.unique(rec["Name"], return_inverse=True)
+    row_raw = row_raw.ravel()
+    raws = raw_names.tolist()  # numpy drops the trailing NULs
     group_of_name: dict[str, int] = {}
-    raw_group = np.empty(len(raw_names), np.int64)
-    for r, name_raw in enumerate(raw_names.tolist()):
-        try:
-            name = name_raw.decode("utf-8")
-        except UnicodeDecodeError:
-            name = name_raw.decode("ISO-8859-1")
-        raw_group[r] = group_of_name.setdefault(name.partition("\0")[0], len(group_of_name))  # null_term
-    row_group = raw_group[row_raw.ravel()]
+    try:
+        # Usually: no NUL inside a name and all UTF-8, so each distinct raw name is a name; one
+        # decode of them all joined by NULs (a NUL is no part of a multi-byte character).
+        joined = b"\0".join(raws)
+        if joined.count(b"\0") != len(raws) - 1:
+            raise UnicodeDecodeError("utf-8", b"", 0, 0, "a NUL inside a name")
+        group_of_name = dict(zip(joined.decode("utf-8").split("\0"), range(len(raws))))
+        row_group = row_raw
+    except UnicodeDecodeError:
+        group_of_name = {}
+        raw_group = np.empty(len(raws), np.int64)
+        for r, name_raw in enumerate(raws):
+            try:
+                name = name_raw.decode("utf-8")
+            except UnicodeDecodeError:
+                name = name_raw.decode("ISO-8859-1")
+            raw_group[r] = group_of_name.setdefault(name.partition("\0")[0], len(group_of_name))  # null_term
+        row_group = raw_group[row_raw]
     order = np.argsort(row_group, kind="stable")  # file order within a name
     starts = np.searchsorted(row_group[order], np.arange(len(group_of_name) + 1))
     index_sorted, t_sorted = np.asarray(index)[order], np.asarray(t, float)[order]
     values_sorted = values[order].reshape(-1, 1)
-    blocks, priority = out.blocks, out.priority
     bounds = starts.tolist()
-    for name, g in group_of_name.items():
-        a, b = bounds[g], bounds[g + 1]
-        key = ("parameter", name)
-        if key in blocks:
-            blocks[key].append((index_sorted[a:b], t_sorted[a:b], values_sorted[a:b]))
-        else:
-            blocks[key] = [(index_sorted[a:b], t_sorted[a:b], values_sorted[a:b])]
-            priority[key] = 1
+    first = index_sorted.tolist()
+    # One PARM type per log, so each name's channel is one slice: made whole here.
+    out.made.extend(
+        (first[a], Channel("parameter", name, t_sorted[a:b], values_sorted[a:b]))
+        for name, a, b in zip(group_of_name, bounds, bounds[1:])
+    )
     for name in (*ARSPD_TYPE_PARAMETERS, *MIN_AIRSPEED_PARAMETERS):
         g = group_of_name.get(name)
         if g is None:
@@ -536,21 +556,33 @@ def _parameters(out: _Channels, index, t, rec, fmt) -> None:
             )
 
 
-@njit(cache=True)
 def _gather(data, starts, size):
-    """Rows of ``size`` bytes from ``data`` at ``starts``: shape (len(starts), size)."""
-    out = np.empty((starts.shape[0], size), np.uint8)
-    for r in range(starts.shape[0]):
-        out[r, :] = data[starts[r] : starts[r] + size]
-    return out
+    """Rows of ``size`` bytes from ``data`` at ``starts``: shape (len(starts), size).
+
+    One take of the rows of a window view (each row ``size`` bytes on from the next byte), which
+    numpy copies row by row in C.
+    """
+    windows = np.lib.stride_tricks.as_strided(
+        data,
+        shape=(max(len(data) - size + 1, 0), size),
+        strides=(data.strides[0], data.strides[0]),
+        writeable=False,
+    )
+    return windows[starts]
+
+
+def _distinct(values: np.ndarray) -> list[int]:
+    """The distinct values of an integer column, ascending (``np.unique`` sorts: slower)."""
+    if len(values) and 0 <= values.min() and values.max() < 1 << 16:
+        return np.flatnonzero(np.bincount(values)).tolist()
+    return np.unique(values).tolist()
 
 
 def warm_up() -> None:
-    """Load (or compile) the indexer, walk and gather: before a read's stall guard (see
+    """Load (or compile) the indexer and the walk: before a read's stall guard (see
     :func:`adsmon.sources.fast_mavlink.warm_up`)."""
     empty = np.zeros(0, np.uint8)
     index_dataflash(empty, FMT_TYPE, 89, 3, 4, True)
     walk_to_first_time(
         empty, np.zeros(256, np.int64), np.zeros(256, np.bool_), FMT_TYPE, True, np.zeros(256, np.bool_)
     )
-    _gather(empty, np.zeros(0, np.int64), 1)

@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import gc
 import io
 import math
 import os
 import select
 import socket
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -28,7 +26,7 @@ from ..core.recording import ChannelCollector, Recording
 from . import fast_mavlink
 from .adapter import MAVLINK_TYPES, MavlinkAdapter
 from .errors import SourceError
-from .progress import ReadProgress, TrackedFile, read_whole_file
+from .progress import ReadProgress, TrackedFile, collector_paused, read_whole_file
 
 #: Stop reading after this many exceptions in a row from the parser (a file that is all garbage).
 MAX_CONSECUTIVE_ERRORS = 1000
@@ -100,29 +98,6 @@ def _recording(
     return Recording(str(path), "tlog", collector.channels(), counts, notes, system_id=system)
 
 
-_collector_lock = threading.Lock()
-_collector_pauses = [0, False]  # reads in progress, whether the collector was on before the first
-
-
-@contextlib.contextmanager
-def _collector_paused():
-    """The garbage collector off while tens of thousands of small objects (none cyclic) are made:
-    its passes over them cost a tenth of a read. Process-wide, so counted across threads: the
-    first read in turns it off, the last one out restores it."""
-    with _collector_lock:
-        if _collector_pauses[0] == 0:
-            _collector_pauses[1] = gc.isenabled()
-            gc.disable()
-        _collector_pauses[0] += 1
-    try:
-        yield
-    finally:
-        with _collector_lock:
-            _collector_pauses[0] -= 1
-            if _collector_pauses[0] == 0 and _collector_pauses[1]:
-                gc.enable()
-
-
 def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) -> Recording:
     counts: dict[str, int] = {}
     collector = ChannelCollector()
@@ -140,7 +115,7 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         # and logs then parse as MAVLink 2, as they would have after pymavlink read this one).
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect(mavutil.current_dialect)
-    with _collector_paused():
+    with collector_paused():
         adapter.feed_table(fast_mavlink.FrameTable(module, classes, scan))
     if bad:
         counts["bad_data"] = bad

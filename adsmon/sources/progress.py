@@ -9,6 +9,7 @@ parser down but never stops its offset, so a valid log is never called corrupt f
 from __future__ import annotations
 
 import contextlib
+import gc
 import signal
 import threading
 import time
@@ -134,7 +135,7 @@ def read_whole_file(path, progress: ReadProgress | None = None):
     with open(path, "rb") as f:
         size = f.seek(0, 2)
         f.seek(0)
-        data = bytearray(size)
+        data = np.empty(size, np.uint8)  # not zeroed: every byte is read into it
         view = memoryview(data)
         step = max(size // REPORT_STEPS, READ_PIECE_BYTES)
         done = 0
@@ -145,4 +146,28 @@ def read_whole_file(path, progress: ReadProgress | None = None):
             done += got
             if progress is not None:
                 progress.at(done)
-    return np.frombuffer(data, dtype=np.uint8)[:done]
+    return data[:done]
+
+
+_collector_lock = threading.Lock()
+_collector_pauses = [0, False]  # reads in progress, whether the collector was on before the first
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """The garbage collector off while a fast reader makes thousands of small objects, none
+    cyclic (message objects, a channel per parameter): its passes over them, which stay alive,
+    cost a tenth to a third of a read. Process-wide, so counted across threads: the first read
+    in turns it off, the last one out restores it."""
+    with _collector_lock:
+        if _collector_pauses[0] == 0:
+            _collector_pauses[1] = gc.isenabled()
+            gc.disable()
+        _collector_pauses[0] += 1
+    try:
+        yield
+    finally:
+        with _collector_lock:
+            _collector_pauses[0] -= 1
+            if _collector_pauses[0] == 0 and _collector_pauses[1]:
+                gc.enable()
