@@ -48,6 +48,11 @@ class ReadProgress:
         self._step = max(self.total_bytes // REPORT_STEPS, 1)
         self._next_report = 0
 
+    @property
+    def reporting(self) -> bool:
+        """Whether a callback is told the progress."""
+        return self._callback is not None
+
     def at(self, offset: int) -> None:
         """The reader is at byte ``offset`` of the file."""
         if offset > self.furthest:
@@ -123,6 +128,9 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
 
 #: A whole-file read is done in pieces of at least this many bytes (and one per report step).
 READ_PIECE_BYTES = 4096
+#: The pieces when no one is told the progress (the stall guard needs none: reading a file into
+#: memory cannot stall); 4 KiB calls take three times as long as the reading.
+QUIET_PIECE_BYTES = 1 << 20
 
 
 def read_whole_file(path, progress: ReadProgress | None = None):
@@ -138,6 +146,8 @@ def read_whole_file(path, progress: ReadProgress | None = None):
         data = np.empty(size, np.uint8)  # not zeroed: every byte is read into it
         view = memoryview(data)
         step = max(size // REPORT_STEPS, READ_PIECE_BYTES)
+        if progress is None or not progress.reporting:
+            step = QUIET_PIECE_BYTES
         done = 0
         while done < size:
             got = f.readinto(view[done : done + step])
