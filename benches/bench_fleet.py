@@ -97,9 +97,12 @@ def start_cluster(folder: Path, workers: int) -> tuple[list[subprocess.Popen], s
         + ["--scheduler-file", str(scheduler_file)],
         **common,
     )
+    # As the README deploys them: without Dask's profiler, whose history grows a worker's RSS.
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
     worker = subprocess.Popen(
         [DASK, "worker", "--scheduler-file", str(scheduler_file), "--nworkers", str(workers)]
         + ["--nthreads", "1", "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
+        env=env,
         **common,
     )
     from distributed import Client

@@ -154,6 +154,36 @@ def test_a_cluster_adsmon_starts_binds_to_localhost():
         assert {ip for ip, _ in opened} == {"127.0.0.1"}
 
 
+def _held_results(dask_worker) -> int:
+    return len(dask_worker.data)
+
+
+def _profiling(dask_worker) -> bool:
+    import dask
+
+    return dask.config.get("distributed.worker.profile.enabled")
+
+
+def test_a_worker_lets_each_result_go_once_the_client_has_it():
+    """A fleet run's results do not pile up in its workers (their memory stays flat), and the
+    workers of a cluster adsmon starts run without Dask's profiler, whose history grows."""
+    from adsmon.fleet import LogJob
+    from adsmon.fleet.cluster import run_logs
+
+    jobs = [LogJob(str(p)) for p in sorted(LOGS.glob("*.tlog"))[:4]]
+    with cluster_client("local", workers=1) as client:
+        assert set(client.run(_profiling).values()) == {False}
+        outcomes = run_logs(client, jobs)
+        for _ in jobs[:-1]:
+            assert next(outcomes)[1].report is not None
+        assert next(outcomes)[1].report is not None  # the last: the run is still open
+        deadline = time.monotonic() + 60
+        while sum(client.run(_held_results).values()) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert sum(client.run(_held_results).values()) == 0
+        outcomes.close()
+
+
 def test_same_reports_as_local_and_a_worker_killed_mid_run_loses_nothing(cluster, tmp_path):
     """Byte for byte the local path's reports, though a worker is killed while it runs a log."""
     logs = [str(p) for p in sorted(LOGS.glob("*.tlog"))] + [ALFA.as_uri()]  # a file:// URL too

@@ -10,7 +10,10 @@ This module alone imports dask. What it adds to what Dask does by itself:
   again elsewhere, and a task on which ``distributed.scheduler.allowed-failures`` + 1 workers died
   (3 + 1 by default) is given up: the log is reported as crashing its worker;
 - a cluster that adsmon starts itself (``--scheduler local``) binds its scheduler, workers and
-  dashboard to 127.0.0.1 unless told otherwise.
+  dashboard to 127.0.0.1 unless told otherwise, and its workers run without Dask's statistical
+  profiler (:data:`WORKER_CONFIG`);
+- a finished task's result is let go as soon as the client has it (a worker keeps the result of
+  every task whose future is held: a run of many logs would keep them all).
 """
 
 from __future__ import annotations
@@ -30,6 +33,11 @@ import distributed
 
 from .tasks import ClusterError, LogJob, LogOutcome, analyze_job
 
+#: The workers of a cluster adsmon starts: Dask's statistical profiler off. It keeps the last
+#: 1000 one-second profiles of each worker's thread (distributed.admin.low-level-log-length), of
+#: adsmon's deep call trees: a worker's RSS rose by 40 MB over 1200 logs with it, and still rose;
+#: without it, flat after the first 300 (benches/RESULTS.md).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 #: ``--scheduler local``: adsmon starts a cluster of local processes for the run.
 LOCAL_CLUSTER = "local"
 #: How long a refused connection to a scheduler is tried again (one starting up), s.
@@ -75,7 +83,9 @@ def cluster_client(
     """
     with contextlib.ExitStack() as stack:
         if scheduler == LOCAL_CLUSTER:
-            stack.enter_context(dask.config.set({"distributed.scheduler.worker-saturation": SATURATION}))
+            stack.enter_context(
+                dask.config.set({"distributed.scheduler.worker-saturation": SATURATION, **WORKER_CONFIG})
+            )
             try:
                 cluster = stack.enter_context(
                     distributed.LocalCluster(
@@ -154,14 +164,24 @@ def run_logs(
     finished: queue.SimpleQueue = queue.SimpleQueue()
     for future in futures:
         future.add_done_callback(finished.put)
+
+    def forget(future: distributed.Future) -> int:
+        # A result stays in its worker's memory while a future of it is held: each one is let
+        # go as soon as it is taken, so that a worker holds no log's report after its task.
+        pending.discard(future)
+        by_key.pop(future.key, None)
+        i = futures.pop(future)
+        future.release()
+        return i
+
     next_check = time.monotonic() + POLL_S
     while pending:
         with contextlib.suppress(queue.Empty):
             future = finished.get(timeout=POLL_S)
             while True:
                 if future in pending:  # not one given up on a timeout (its cancel ends it too)
-                    pending.discard(future)
-                    yield futures[future], _outcome(future, jobs[futures[future]])
+                    outcome = _outcome(future, jobs[futures[future]])
+                    yield forget(future), outcome
                 future = finished.get_nowait()
         if task_timeout_s is None or not pending or time.monotonic() < next_check:
             continue
@@ -170,10 +190,10 @@ def run_logs(
             over = [by_key[k] for k, s in tasks.items() if s > task_timeout_s and by_key.get(k) in pending]
             for future in over:
                 client.cancel(future, force=True)
-                pending.discard(future)
-                source = jobs[futures[future]].source
+                i = forget(future)
+                source = jobs[i].source
                 error = f"{source}: not analysed: its task ran over {task_timeout_s:g} s (the task timeout)"
-                yield futures[future], LogOutcome(source, error=error, failure="timeout")
+                yield i, LogOutcome(source, error=error, failure="timeout")
             if over:
                 # The stuck thread cannot be stopped from outside: its worker's nanny restarts it.
                 with contextlib.suppress(Exception):
