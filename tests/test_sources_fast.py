@@ -282,3 +282,18 @@ def test_collector_bulk_samples_follow_single_ones_in_order():
     assert (a.label, b.label, third.label) == ("A", "B", "C")
     assert a.t.tolist() == [1.0, 2.0, 3.0, 4.0] and a.values[:, 0].tolist() == [1, 0, 6, 6]
     assert (b.session, b.priority, b.values.shape) == (1, 2, (1, 1))
+
+
+def test_a_clock_type_without_columns_is_read_frame_by_frame(tmp_path, monkeypatch):
+    """A type whose char fields its class decodes otherwise has no columns (FrameTable.columns
+    None): if its boot times set the clock, the whole file goes frame by frame, as pymavlink's."""
+    path = tmp_path / "busy.tlog"
+    _busy_log(path, 5)
+    slow = read_tlog(path, fast=False)
+    columns = fast_mavlink.FrameTable.columns
+    monkeypatch.setattr(
+        fast_mavlink.FrameTable,
+        "columns",
+        lambda self, mtype: None if mtype == "NAMED_VALUE_FLOAT" else columns(self, mtype),
+    )
+    assert_same(read_tlog(path), slow)

@@ -184,7 +184,9 @@ class MavlinkAdapter:
         n = len(table)
         src = np.asarray(table.src)
         present = [t for t in table.types() if t in self._handlers and len(table.rows(t))]
-        if any(t in CLOCK_TYPES and t not in COLUMNAR_TYPES for t in present):
+        columns_of = {t: table.columns(t) for t in present if t in COLUMNAR_TYPES}
+        if any(t in CLOCK_TYPES and columns_of.get(t) is None for t in present):
+            # A type whose boot times set the clock cannot be read as columns: frame by frame.
             self._feed_each(table)
             return
         # The vehicle: before its first IMU or ATTITUDE frame every system is read.
@@ -211,12 +213,8 @@ class MavlinkAdapter:
         for mtype in present:
             rows = table.rows(mtype)
             mine = accepted[rows]
-            columns = table.columns(mtype) if mtype in COLUMNAR_TYPES else None
+            columns = columns_of.get(mtype)
             if columns is None:
-                if mtype in CLOCK_TYPES:
-                    # Its boot times set the clock but cannot be read as columns: frame by frame.
-                    self._feed_each(table)
-                    return
                 messages = table.messages(mtype)
                 by_row.extend((int(r), m) for r, m, ok in zip(rows, messages, mine, strict=True) if ok)
                 continue
