@@ -9,6 +9,7 @@ parser down but never stops its offset, so a valid log is never called corrupt f
 from __future__ import annotations
 
 import contextlib
+import gc
 import signal
 import threading
 import time
@@ -46,6 +47,11 @@ class ReadProgress:
         self._callback = callback
         self._step = max(self.total_bytes // REPORT_STEPS, 1)
         self._next_report = 0
+
+    @property
+    def reporting(self) -> bool:
+        """Whether a callback is told the progress."""
+        return self._callback is not None
 
     def at(self, offset: int) -> None:
         """The reader is at byte ``offset`` of the file."""
@@ -122,6 +128,9 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
 
 #: A whole-file read is done in pieces of at least this many bytes (and one per report step).
 READ_PIECE_BYTES = 4096
+#: The pieces when no one is told the progress (the stall guard needs none: reading a file into
+#: memory cannot stall); 4 KiB calls take three times as long as the reading.
+QUIET_PIECE_BYTES = 1 << 20
 
 
 def read_whole_file(path, progress: ReadProgress | None = None):
@@ -134,9 +143,11 @@ def read_whole_file(path, progress: ReadProgress | None = None):
     with open(path, "rb") as f:
         size = f.seek(0, 2)
         f.seek(0)
-        data = bytearray(size)
+        data = np.empty(size, np.uint8)  # not zeroed: every byte is read into it
         view = memoryview(data)
         step = max(size // REPORT_STEPS, READ_PIECE_BYTES)
+        if progress is None or not progress.reporting:
+            step = QUIET_PIECE_BYTES
         done = 0
         while done < size:
             got = f.readinto(view[done : done + step])
@@ -145,4 +156,28 @@ def read_whole_file(path, progress: ReadProgress | None = None):
             done += got
             if progress is not None:
                 progress.at(done)
-    return np.frombuffer(data, dtype=np.uint8)[:done]
+    return data[:done]
+
+
+_collector_lock = threading.Lock()
+_collector_pauses = [0, False]  # reads in progress, whether the collector was on before the first
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """The garbage collector off while a fast reader makes thousands of small objects, none
+    cyclic (message objects, a channel per parameter): its passes over them, which stay alive,
+    cost a tenth to a third of a read. Process-wide, so counted across threads: the first read
+    in turns it off, the last one out restores it."""
+    with _collector_lock:
+        if _collector_pauses[0] == 0:
+            _collector_pauses[1] = gc.isenabled()
+            gc.disable()
+        _collector_pauses[0] += 1
+    try:
+        yield
+    finally:
+        with _collector_lock:
+            _collector_pauses[0] -= 1
+            if _collector_pauses[0] == 0 and _collector_pauses[1]:
+                gc.enable()
