@@ -76,17 +76,22 @@ class TrackedFile:
     def __init__(self, raw, progress: ReadProgress) -> None:
         self._raw = raw
         self._progress = progress
+        # The offset is counted here: asking the file for it after each of pyulog's many small
+        # reads cost more than the reads.
+        self._offset = raw.tell()
 
     def read(self, size: int = -1) -> bytes:
         data = self._raw.read(size)
-        self._progress.at(self._raw.tell())
+        self._offset += len(data)
+        self._progress.at(self._offset)
         return data
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        return self._raw.seek(offset, whence)
+        self._offset = self._raw.seek(offset, whence)
+        return self._offset
 
     def tell(self) -> int:
-        return self._raw.tell()
+        return self._offset
 
     def close(self) -> None:
         self._raw.close()
