@@ -92,7 +92,7 @@ def test_fig3_adaptive_ekf_isolates_the_faulty_pair_and_follows_probe_3():
     after = batch.t > 22.0
     assert np.max(np.abs(out.state[after, 1] - x_true[after, 1])) < np.radians(0.1)
     col3 = LAYOUT.column("alpha", 3)
-    assert np.all(out.weight[after, col3][batch.probes_fresh[after, col3]] == 1.0)
+    np.testing.assert_allclose(out.weight[after, col3][batch.probes_fresh[after, col3]], 1.0, rtol=1e-12)
 
 
 def test_fig3_median_voter_follows_the_faulty_pair():

@@ -640,9 +640,8 @@ def run_steps(
             if res[2, v] != 0.0:
                 restart_variable(x, P, v, res[3, v], p0_diag)
             elif math.isfinite(res[0, v]):
-                r_v = res[1, v]
-                if v > 0 and math.isfinite(z_lift[v - 1]):
-                    r_v += res[4, v]  # disagreeing vanes: their mean is only as good as their spread
+                # Disagreeing probes: their mean is only as good as their spread.
+                r_v = res[1, v] + res[4, v]
                 # x[v] may already hold earlier scalar updates: the innovation is against it.
                 scalar_update(x, P, v, xp[v] + res[0, v] - x[v], r_v, K, AP)
         for a in range(2):

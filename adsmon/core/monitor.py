@@ -862,9 +862,9 @@ def monitor_variables(
             variance = sw2r / (sw * sw)
             consolidated = s_ok / n_ok
             excess = 0.0
-            for p in range(n_v):
+            for p in range(n_v if adaptive else 0):
                 j = cols[p]
-                if valid[j] and not (adaptive and isolated[j]) and not (arbitrate and flag[j]):
+                if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
                     w = o_weight[k, j]
                     d = z_k[j] - pred - innovation
                     excess += w * (d * d - r_eff[j] * (1.0 - w))

@@ -306,7 +306,7 @@ class ReferenceEngine:
                 elif np.isfinite(innov):
                     H_rows.append(v)
                     innovations.append(innov)
-                    variances.append(var + (res[4, v] if v > 0 and np.isfinite(z_lift[v - 1]) else 0.0))
+                    variances.append(var + res[4, v])
             for a, v in ((0, 1), (1, 2)):
                 if np.isfinite(z_lift[a]):
                     H_rows.append(v)
