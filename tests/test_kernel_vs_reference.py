@@ -61,3 +61,26 @@ def test_series_transition_matches_expm(dt):
     Phi_ref, Gamma_ref = discretise(F, G, dt)
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(Psi @ G, Gamma_ref, rtol=1e-11, atol=1e-12)
+
+
+def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path):
+    """A real JSBSim c172p flight in light turbulence with an oscillating pair of vanes: the lift and
+    side-force fits become ready, and the kernel and the reference still agree (their lift
+    measurements, restarts and decisions included)."""
+    from adsmon.core import lift
+    from adsmon.evaluate import simulated_run, world_campaign
+
+    campaign = world_campaign(cache_dir=str(tmp_path))
+    run = simulated_run(campaign, "c172p", "world-turb-light-table1-1", 1)
+    engine = FdiEngine(run.layout, campaign.config)
+    fast = engine.run(run.batch)
+    fits = engine._state[7]
+    assert fits[0][lift.L_SLOPE_KNOWN] == 1.0 and fits[1][lift.L_SLOPE_KNOWN] == 1.0
+    slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
+    for name in ("state", "fused", "innovation", "mse", "threshold", "weight"):
+        np.testing.assert_allclose(
+            getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
+        )
+    assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
+        (e.t, e.kind, e.variable, e.probe) for e in slow.events
+    ]

@@ -26,7 +26,7 @@ def test_the_slope_and_the_prediction_error_are_learnt_from_moving_data():
     state = fitted(x, alpha)
     assert state[lift.L_SLOPE_KNOWN] == 1.0
     assert state[lift.L_SLOPE] == pytest.approx(0.05, rel=0.02)
-    value, variance = lift.predict(state, 1.2)
+    value, variance = lift.predict(state, state[lift.L_T], 1.2)
     assert value == pytest.approx(0.02 + 0.05 * 1.2, abs=3e-4)
     # The variance is that of its a-priori errors (noise 0.001 rad), times the safety factor.
     assert variance == pytest.approx(lift.LIFT_R_FACTOR * 0.001**2, rel=0.3)
@@ -39,7 +39,16 @@ def test_no_slope_is_trusted_while_the_load_factor_does_not_move():
     alpha = 0.05 + rng.normal(0.0, 0.001, n)
     state = fitted(x, alpha)
     assert state[lift.L_SLOPE_KNOWN] == 0.0
-    assert all(math.isnan(v) for v in lift.predict(state, 1.0))
+    assert all(math.isnan(v) for v in lift.predict(state, state[lift.L_T], 1.0))
+
+
+def test_a_fit_that_has_learnt_nothing_for_its_time_constant_is_not_used():
+    rng = np.random.default_rng(5)
+    x = 1.0 + 0.3 * rng.standard_normal(2000)
+    state = fitted(x, 0.02 + 0.05 * x + rng.normal(0.0, 0.001, len(x)))
+    last = state[lift.L_T]
+    assert np.isfinite(lift.predict(state, last + 0.5 * lift.LIFT_TAU_S, 1.0)[0])
+    assert all(math.isnan(v) for v in lift.predict(state, last + 2.0 * lift.LIFT_TAU_S, 1.0))
 
 
 def test_a_slope_once_known_is_kept_through_steady_flight():

@@ -141,10 +141,10 @@ class EngineConfig:
     gap_s : float
         An IMU step longer than this (or a time going back) is a ``data_gap``: the filter restarts.
     lift_alpha : bool
-        The five-state model also takes an alpha from the accelerometers, through a lift relation
-        identified in flight while the alpha probes agree (:mod:`adsmon.core.lift`): gusts then reach
-        the model through the IMU, and a pair of vanes that does not follow them cannot outvote
-        the one that does.
+        The five-state model (adaptive) also takes alpha and beta from the accelerometers, through a
+        lift and a side-force relation identified in flight while the vanes agree
+        (:mod:`adsmon.core.lift`): gusts then reach the model through the IMU, and a pair of vanes
+        that does not follow them cannot outvote the one that does. False switches both off.
     default_latitude_deg, default_altitude_m : float
         Where the source gives no position, gravity is WGS-84 normal gravity here.
     """

@@ -377,6 +377,16 @@ def _make_workspace(n_probes):
 
 
 @njit(cache=True, error_model="numpy")
+def _healthy_read(v, var_of_probe, valid, isolated):
+    """How many healthy probes of variable v were read this step."""
+    n = 0
+    for j in range(var_of_probe.shape[0]):
+        if var_of_probe[j] == v and valid[j] and not isolated[j]:
+            n += 1
+    return n
+
+
+@njit(cache=True, error_model="numpy")
 def consolidated(v, last_z, var_of_probe, isolated, scratch):
     """Median of variable v's latest readings, healthy probes first (NaN if none)."""
     for healthy_only in (True, False):
@@ -635,7 +645,8 @@ def run_steps(
             if use_lift and n_per_var[v] > 0 and res[2, v] == 0.0 and math.isfinite(res[0, v]):
                 sign = lift_.LOAD_SIGN[a]
                 x_lift[a] = lift_.regressor(sign * uk[3 - v], sign * xp[8 - v], xp[0], grav[k], v_min)
-                z_lift[a], r_lift[a] = lift_.predict(lift_fit[a], x_lift[a])
+                if not mism[v]:
+                    z_lift[a], r_lift[a] = lift_.predict(lift_fit[a], tk, x_lift[a])
         for v in range(3):
             if res[2, v] != 0.0:
                 restart_variable(x, P, v, res[3, v], p0_diag)
@@ -650,6 +661,7 @@ def run_steps(
                 scalar_update(x, P, v, z_lift[a] - x[v], r_lift[a], K, AP)
             if (
                 math.isfinite(x_lift[a])
+                and _healthy_read(v, var_of_probe, valid, isolated) >= 2
                 and spread_v[v] < mon_.CALM_DISAGREE
                 and not mism[v]
                 and math.isfinite(res[3, v])

@@ -22,8 +22,10 @@ variance says so: it matters where the vanes disagree by far more than that.
 
 The slope is only trusted once the regressor has moved enough for its standard error to be below
 :data:`LIFT_SLOPE_REL_ERROR` of its value (a manoeuvre or bumpy air); in steady calm flight the last
-such slope is kept, and before any the relation is not used. Not used on the ground (the wheels
-carry the weight) nor by the pitot-only and cross-check models.
+such slope is kept, and before any the relation is not used. It learns only while two or more
+healthy vanes are read and agree (a layout with one vane gets no relation), and is not used while
+its variable is in model mismatch. Not used on the ground (the wheels carry the weight) nor by the
+plain EKF, the pitot-only and the cross-check models.
 """
 
 from __future__ import annotations
@@ -77,11 +79,14 @@ def regressor(a_m_s2, bias_m_s2, tas_m_s, g_m_s2, v_min_m_s):
 
 
 @njit(cache=True, error_model="numpy")
-def predict(state, x):
-    """One fit's (``state``, shape (N_LIFT,)) alpha or beta (rad) at regressor ``x`` and its
-    measurement variance (rad^2); NaN, NaN when the fit is not ready (no trusted slope yet, too few
-    samples for its error)."""
+def predict(state, t, x):
+    """One fit's (``state``, shape (N_LIFT,)) alpha or beta (rad) at time ``t`` (s) and regressor
+    ``x``, and its measurement variance (rad^2); NaN, NaN when the fit is not ready (no trusted slope
+    yet, too few samples for its error) or has learnt nothing for :data:`LIFT_TAU_S` (after a gap, a
+    new flight phase, a dispute: its means are stale)."""
     if state[L_SLOPE_KNOWN] == 0.0 or state[L_E2_N] < LIFT_MIN_SAMPLES or state[L_W] <= 0.0:
+        return np.nan, np.nan
+    if not t - state[L_T] <= LIFT_TAU_S:
         return np.nan, np.nan
     w = state[L_W]
     mean_x, mean_y = state[L_X] / w, state[L_Y] / w

@@ -719,7 +719,7 @@ def monitor_variables(
                         for p in range(n_v):
                             j = cols[p]
                             if not isolated[j]:
-                                if ring_cnt[j] >= window[j]:
+                                if valid[j] and ring_cnt[j] >= window[j]:
                                     n_full -= 1
                                     if o_mse[k, j] > o_thr[k, j]:
                                         n_exceed -= 1

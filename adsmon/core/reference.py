@@ -299,7 +299,8 @@ class ReferenceEngine:
                     x_lift[a] = lift.regressor(
                         sign * u[3 - v], sign * x_prior[8 - v], x_prior[0], batch.gravity[k], self.v_min
                     )
-                    z_lift[a], r_lift[a] = lift.predict(self.lift[a], x_lift[a])
+                    if not m[16][v]:
+                        z_lift[a], r_lift[a] = lift.predict(self.lift[a], tk, x_lift[a])
             for v, innov, var, reinit, cons in results:
                 if reinit:
                     kernel.restart_variable(x, P, v, cons, self.p0)
@@ -312,7 +313,8 @@ class ReferenceEngine:
                     H_rows.append(v)
                     innovations.append(z_lift[a] - x[v])
                     variances.append(r_lift[a])
-                calm = m[19][v] < monitor.CALM_DISAGREE and not m[16][v]
+                read = int(np.sum((self.var == v) & valid & ~isolated))
+                calm = read >= 2 and m[19][v] < monitor.CALM_DISAGREE and not m[16][v]
                 if np.isfinite(x_lift[a]) and calm and np.isfinite(res[3, v]):
                     lift.learn(self.lift[a], tk, x_lift[a], res[3, v], lift.SLOPE_SIGN[a])
             if att_ok:
