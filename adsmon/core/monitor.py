@@ -480,6 +480,18 @@ def median(values, n):
 
 
 @njit(cache=True, error_model="numpy")
+def _sample_variance(values, n):
+    """Sample variance of ``values[:n]`` (n - 1 in the denominator, at least 1)."""
+    mean, sq = 0.0, 0.0
+    for b in range(n):
+        mean += values[b]
+    mean /= n
+    for b in range(n):
+        sq += (values[b] - mean) ** 2
+    return sq / max(n - 1, 1)
+
+
+@njit(cache=True, error_model="numpy")
 def _common_mode(v, tk, correction, buckets, cm, base, limit):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
@@ -511,24 +523,11 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
         cm[v, 1] = n_closed + 1
         cm[v, 0] += CM_BUCKET_S
         # The buckets' spread about their mean over the window: turbulence, not a steady runaway.
-        m = min(n_closed + 1, CM_BUCKETS)
-        mean, sq = 0.0, 0.0
-        for b in range(m):
-            mean += buckets[v, b]
-        mean /= m
-        for b in range(m):
-            sq += (buckets[v, b] - mean) ** 2
-        cm[v, 6] = sq / max(m - 1, 1)
+        cm[v, 6] = _sample_variance(buckets[v], min(n_closed + 1, CM_BUCKETS))
         n_base = min(int(cm[v, 3]), CM_BASE_BUCKETS)
         if n_base >= CM_BASE_MIN:
             # 20 buckets are a noisy measure of the air's spread: the longer history steadies it.
-            mean, sq = 0.0, 0.0
-            for b in range(n_base):
-                mean += base[v, b]
-            mean /= n_base
-            for b in range(n_base):
-                sq += (base[v, b] - mean) ** 2
-            cm[v, 6] = max(cm[v, 6], sq / (n_base - 1))
+            cm[v, 6] = max(cm[v, 6], _sample_variance(base[v], n_base))
     cm[v, 4] += correction
     if cm[v, 1] < CM_BUCKETS:
         return False

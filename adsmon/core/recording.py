@@ -206,12 +206,17 @@ class ChannelCollector:
         key = (kind, label, self.session)
         entry = self._data.get(key)
         if entry is None:
-            entry = self._data[key] = ([], [])
-            self._meta[key] = priority
-            if estimated and (kind, label) not in self._estimates:
-                self._estimates[(kind, label)] = ESTIMATE
+            entry = self._new_channel(key, priority, estimated)
         entry[0].append(t)
         entry[1].append(values)
+
+    def _new_channel(self, key: tuple[str, str, int], priority: int, estimated: bool) -> tuple[list, list]:
+        """A channel ``(kind, label, session)`` with no samples yet: its ``(times, values)`` lists."""
+        entry = self._data[key] = ([], [])
+        self._meta[key] = priority
+        if estimated and key[:2] not in self._estimates:
+            self._estimates[key[:2]] = ESTIMATE
+        return entry
 
     def appenders(self, kind: str, label: str, priority: int = 1, estimated: bool = False):
         """``(append_t, append_values)`` of one channel, for adapters that feed it in a hot loop.
@@ -221,10 +226,7 @@ class ChannelCollector:
         key = (kind, label, self.session)
         entry = self._data.get(key)
         if entry is None:
-            entry = self._data[key] = ([], [])
-            self._meta[key] = priority
-            if estimated and (kind, label) not in self._estimates:
-                self._estimates[(kind, label)] = ESTIMATE
+            entry = self._new_channel(key, priority, estimated)
         return entry[0].append, entry[1].append
 
     def extend(
@@ -254,10 +256,7 @@ class ChannelCollector:
         values = np.asarray(values, dtype=float).reshape(len(t), width)
         entry = self._data.get(key)
         if entry is None:
-            entry = self._data[key] = ([], [])
-            self._meta[key] = priority
-            if estimated and (kind, label) not in self._estimates:
-                self._estimates[(kind, label)] = ESTIMATE
+            entry = self._new_channel(key, priority, estimated)
         chunks = self._chunks.setdefault(key, [])
         if entry[0]:
             # Samples added one by one before these: they come first (cleared in place, so that

@@ -290,16 +290,10 @@ class MavlinkAdapter:
         return self._untimed()
 
     def _seen(self, t: float) -> None:
-        # The newest boot time so far (streams interleave slightly older stamps); a big jump back
-        # towards zero is a reboot: a new boot session with its own clock.
-        if self.boot_s != self.boot_s:
-            self.boot_s = t
-        elif t < self.boot_s - REBOOT_JUMP_S and t < 0.5 * self.boot_s:
+        self.boot_s, reboot = clock_step(self.boot_s, t, REBOOT_JUMP_S)
+        if reboot:
             self.counts["reboots"] = self.counts.get("reboots", 0) + 1
             self.out.new_session()
-            self.boot_s = t
-        elif t > self.boot_s:
-            self.boot_s = t
 
     def _untimed(self) -> float:
         # Before any boot time was seen the sample has no place on the clock: NaN, which the
@@ -438,8 +432,26 @@ class MavlinkAdapter:
 
 
 @njit(cache=True)
+def clock_step(boot_s, t, jump_s):
+    """The newest boot time after one at ``t`` (s), and whether ``t`` is a reboot.
+
+    Streams interleave slightly older stamps, so the clock keeps the newest; a jump back of more
+    than ``jump_s`` and towards zero (under half the clock) is a reboot: a new boot session with
+    its own clock. ``boot_s`` NaN: no boot time yet.
+    """
+    if boot_s != boot_s:
+        return t, False
+    if t < boot_s - jump_s and t < 0.5 * boot_s:
+        return t, True
+    if t > boot_s:
+        return t, False
+    return boot_s, False
+
+
+@njit(cache=True)
 def boot_clock(t, boot_s, session, jump_s):
-    """:meth:`MavlinkAdapter._seen` over a whole file: the clock each frame meets, and its session.
+    """:func:`clock_step` (what :meth:`MavlinkAdapter._seen` does) over a whole file: the clock
+    each frame meets, and its session.
 
     Parameters
     ----------
@@ -471,14 +483,10 @@ def boot_clock(t, boot_s, session, jump_s):
         before[i] = boot_s
         x = t[i]
         if x == x:
-            if boot_s != boot_s:
-                boot_s = x
-            elif x < boot_s - jump_s and x < 0.5 * boot_s:
+            boot_s, reboot = clock_step(boot_s, x, jump_s)
+            if reboot:
                 reboots += 1
                 session += 1
-                boot_s = x
-            elif x > boot_s:
-                boot_s = x
         sessions[i] = session
     return before, sessions, boot_s, reboots
 
