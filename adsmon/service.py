@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,8 +24,9 @@ from .sinks import RunInfo, Sink
 from .sinks.report import ReportSink
 from .sources import SourceError, read_log
 
-#: Steps per engine call offline (bounded memory for long logs).
-CHUNK_STEPS = 65536
+#: Steps per engine call offline: bounded memory for long logs, and chunks small enough that the
+#: sinks writing one overlap the engine filtering the next (:func:`filtered_chunks`).
+CHUNK_STEPS = 16384
 #: Smallest chunk when a progress bar is shown (about 100 updates over a log).
 PROGRESS_CHUNK_STEPS = 2048
 LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg")
@@ -152,6 +154,30 @@ def with_log_parameters(config: EngineConfig, assembly: Assembly) -> EngineConfi
     return dataclasses.replace(config, min_airspeed_m_s=float(assembly.min_airspeed_m_s))
 
 
+def filtered_chunks(
+    engine, batch: StepBatch, chunk_steps: int, injector: Callable[[StepBatch], StepBatch] | None = None
+):
+    """``(chunk, outputs)`` of ``batch`` in order, ``chunk_steps`` at a time, the engine one chunk
+    ahead in a worker thread: its compiled kernels release the GIL, so on a machine with two cores
+    the sinks write one chunk while the engine filters the next (the engine's state passes from
+    chunk to chunk as in a plain loop; only one chunk is ever filtering)."""
+    starts = range(0, len(batch), chunk_steps)
+
+    def filtered(start: int) -> tuple[StepBatch, object]:
+        chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
+        if injector is not None:
+            chunk = injector(chunk)
+        return chunk, engine.run(chunk)
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine") as pool:
+        ahead = None
+        for start in starts:
+            current = ahead.result() if ahead is not None else filtered(start)
+            nxt = start + chunk_steps
+            ahead = pool.submit(filtered, nxt) if nxt < len(batch) else None
+            yield current
+
+
 def analyze_log(
     path: str | Path,
     config: EngineConfig | None = None,
@@ -217,11 +243,7 @@ def analyze_log(
         else:
             report.begin_session(info, session_counts, assembly.session + 1)
         followers = [report, *sinks] if layout == first_layout else [report]
-        for start in range(0, len(batch), chunk_steps):
-            chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
-            if injector is not None:
-                chunk = injector(chunk)
-            out = engine.run(chunk)
+        for chunk, out in filtered_chunks(engine, batch, chunk_steps, injector):
             for s in followers:
                 s.write(chunk, out)
             done += len(chunk)

@@ -1,7 +1,11 @@
 """Post-flight analysis speed: ``adsmon analyze --save --report`` on a 30-minute simulated log,
 against only reading its samples (read + assemble), in the same run. Prints ``analyze_over_read``.
 
-Usage: ``python benches/bench_analyze.py [--minutes 30]`` (simulates the log into a temp folder).
+The two are timed in turn ``--repeats`` times and each one's fastest run is kept: on a shared
+machine one slow run (another process, a page cache still cold) would otherwise decide the figure.
+
+Usage: ``python benches/bench_analyze.py [--minutes 30] [--repeats 3]`` (simulates the log into a
+temp folder).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from tests.replay import simulated_tlog  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "long.tlog"
@@ -33,15 +38,20 @@ def main() -> None:
             f"in {time.perf_counter() - start:.0f} s"
         )
         warm_up()
-        start = time.perf_counter()
-        steps = len(assemble(read_log(log)).batch)
-        read_s = time.perf_counter() - start
-        start = time.perf_counter()
-        report = analyze_log(
-            log, sinks=[RerunSink(save=Path(tmp) / "long.rrd")], report_path=Path(tmp) / "long.json"
-        )
-        analyze_s = time.perf_counter() - start
+        read_s, analyze_s = [], []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            steps = len(assemble(read_log(log)).batch)
+            read_s.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            report = analyze_log(
+                log, sinks=[RerunSink(save=Path(tmp) / "long.rrd")], report_path=Path(tmp) / "long.json"
+            )
+            analyze_s.append(time.perf_counter() - start)
         rrd_mb = (Path(tmp) / "long.rrd").stat().st_size / 1e6
+    print(f"read_s, each run: {', '.join(f'{s:.1f}' for s in read_s)}")
+    print(f"analyze_s, each run: {', '.join(f'{s:.1f}' for s in analyze_s)}")
+    read_s, analyze_s = min(read_s), min(analyze_s)
     print(f"steps: {steps}; isolations: {len(report['isolations'])}; rrd: {rrd_mb:.0f} MB")
     print(f"read_s: {read_s:.1f}")
     print(f"analyze_s: {analyze_s:.1f}")

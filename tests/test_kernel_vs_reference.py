@@ -37,7 +37,7 @@ def test_kernel_equals_reference(plain, gusts):
     cfg = EngineConfig(gust_sigma=(0.3, 0.002, 0.002)) if gusts else EngineConfig()
     fast = (PlainEkf if plain else FdiEngine)(LAYOUT, cfg).run(batch)
     slow = ReferenceEngine(LAYOUT, cfg, plain=plain).run(batch)
-    for name in ("state", "fused", "innovation", "mse", "threshold", "weight"):
+    for name in ("state", "fused", "innovation", "mse", "threshold", "weight", "noise"):
         np.testing.assert_allclose(
             getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
         )
@@ -77,7 +77,7 @@ def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path):
     fits = engine._state[7]
     assert fits[0][lift.L_SLOPE_KNOWN] == 1.0 and fits[1][lift.L_SLOPE_KNOWN] == 1.0
     slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
-    for name in ("state", "fused", "innovation", "mse", "threshold", "weight"):
+    for name in ("state", "fused", "innovation", "mse", "threshold", "weight", "noise"):
         np.testing.assert_allclose(
             getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
         )

@@ -344,3 +344,34 @@ def test_bar_chart_columns_hold_what_logged_bar_charts_hold(tmp_path):
 
     assert len(printed(logged)) == 3
     assert printed(columns) == printed(logged)
+
+
+def test_chunks_filtered_ahead_in_a_thread_equal_one_run():
+    """The engine filters the next chunk in a worker thread while the sinks write this one: the
+    chunks come in order, and the outputs are those of one run over the whole flight."""
+    from adsmon.core.engine import FdiEngine
+    from adsmon.core.types import ProbeLayout
+    from adsmon.service import filtered_chunks
+    from adsmon.synthetic import SensorNoise, flight_batch, pitch_manoeuvre
+
+    layout = ProbeLayout((3, 3, 3))
+    batch, _ = flight_batch(pitch_manoeuvre(), 30.0, layout=layout, noise=SensorNoise(air_every=2), seed=3)
+    batch.probes[1500:, layout.column("alpha", 2)] += 0.05  # a fault, for events to compare
+    whole = FdiEngine(layout).run(batch)
+    threads = set()
+    engine = FdiEngine(layout)
+    run = engine.run
+    engine.run = lambda chunk: threads.add(threading.current_thread().name) or run(chunk)
+    pieces = list(filtered_chunks(engine, batch, 700))
+    assert [len(c) for c, _ in pieces] == [700] * 4 + [len(batch) - 2800]
+    assert any(name.startswith("adsmon-engine") for name in threads)
+    np.testing.assert_array_equal(np.concatenate([c.t for c, _ in pieces]), batch.t)
+    for name in ("state", "mse", "isolated"):
+        joined = np.concatenate([getattr(o, name) for _, o in pieces])
+        np.testing.assert_array_equal(joined, getattr(whole, name))
+
+    def said(events):
+        return [(e.t, e.kind, e.variable, e.probe, e.detail) for e in events]
+
+    assert said(e for _, o in pieces for e in o.events) == said(whole.events)
+    assert ("alpha", 2) in {(e.variable, e.probe) for e in whole.events if e.kind == "isolated"}

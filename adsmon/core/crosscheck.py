@@ -43,7 +43,7 @@ from .types import ProbeLayout, StepBatch, StepOutputs
 MODEL_NAME = "cross-check (airspeed probes against each other: no ground velocity, no model)"
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def run_crosscheck_steps(
     mode, t, att, att_fresh, z, z_fresh, landed, prm, fprm, scal, phase, mon, counts, outs, evb
 ):

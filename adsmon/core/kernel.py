@@ -448,7 +448,7 @@ def _ready(last_z, last_att, var_of_probe, n_per_var):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def run_steps(
     mode,
     t,

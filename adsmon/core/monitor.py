@@ -541,6 +541,48 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
     return abs(total) > max(limit, turbulence)
 
 
+@njit(cache=True, error_model="numpy")
+def isolate_silent(mon, evb, t, v, j, threshold):
+    """A silent probe (dropout) is out; re-admission needs a full window of new readings."""
+    mon[5][j] = True
+    reset_window(mon, j)
+    event(evb, t, EV_ISOLATED, v, j, np.nan, threshold, D_SILENT)
+
+
+@njit(cache=True, error_model="numpy")
+def _any_read(cols, m, valid):
+    """Some probe of ``cols[:m]`` read this step."""
+    for p in range(m):
+        if valid[cols[p]]:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
+def _unread_variable(k, tk, v, cols, m, pvar, prm, mon, outs, evb, judge):
+    """:func:`monitor_variables` for a variable none of whose probes read at step ``k`` (the IMU
+    steps faster than the air data): what the full pass would do, without its work. The pair
+    statistics, noise estimates and MSE windows only change with readings (computed again they give
+    the values the last step left), so only the threshold, which follows the prediction's variance
+    ``pvar``, is new; and while ``judge``, a silent probe is isolated."""
+    r_cfg, thr_mult, thr_abs, silent_s = prm[0], prm[2], prm[3], prm[6]
+    isolated, last_fresh, noise_var, r_eff = mon[5], mon[8], mon[9], mon[22]
+    ring_cnt, ring_sum = mon[2], mon[3]
+    o_mse, o_thr, o_noise = outs[2], outs[3], outs[5]
+    for p in range(m):
+        j = cols[p]
+        est = noise_var[j]
+        r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
+        o_noise[k, j] = math.sqrt(est) if math.isfinite(est) else np.nan
+        o_thr[k, j] = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
+        o_mse[k, j] = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+    if judge:
+        for p in range(m):
+            j = cols[p]
+            if not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
+                isolate_silent(mon, evb, tk, v, j, o_thr[k, j])
+
+
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def monitor_variables(
     k,
@@ -615,6 +657,9 @@ def monitor_variables(
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
         pred = pred_v[v]
         pvar = pvar_v[v]
+        if not _any_read(cols, n_v, valid):
+            _unread_variable(k, tk, v, cols, n_v, pvar, prm, mon, outs, evb, adaptive and decide)
+            continue
 
         # Noise: pairs first (they need this step's readings), then each probe's estimate.
         spread = _update_pairs(
@@ -798,10 +843,7 @@ def monitor_variables(
                         if ev >= 0:
                             event(evb, tk, ev, v, j, o_mse[k, j], o_thr[k, j], D_NONE)
                     elif not isolated[j] and is_silent(last_fresh, j, tk, silent_s):
-                        # A silent probe (dropout) is out; re-admission needs a full window of new readings.
-                        isolated[j] = True
-                        reset_window(mon, j)
-                        event(evb, tk, EV_ISOLATED, v, j, np.nan, o_thr[k, j], D_SILENT)
+                        isolate_silent(mon, evb, tk, v, j, o_thr[k, j])
                 if mism[v] and n_exceed == 0 and n_full == n_healthy and n_full > 0:
                     all_low = True
                     for p in range(n_v):

@@ -116,7 +116,7 @@ def _start_wind(x, P, v, mean, p0_wind):
     P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def run_wind_steps(
     mode, t, att, att_fresh, z, z_fresh, vel, landed, prm, fprm, x, P, scal, phase, mon, counts, outs, evb
 ):

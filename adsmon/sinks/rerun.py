@@ -114,6 +114,25 @@ def _bar_chart_layout():
     return example.component_descriptor(), rr.BarChart(np.zeros(1)).values.as_arrow_array().type
 
 
+def _snapshot_marks(t: np.ndarray, first_t: float, period: float) -> list[int]:
+    """Indexes of ``t`` (s, shape (n,)) a snapshot takes: the first at or after ``first_t``, then the
+    first at least ``period`` after the last taken. A search per snapshot where ``t`` is sorted
+    (a step per sample otherwise)."""
+    marks: list[int] = []
+    next_t = first_t
+    if len(t) > 1 and not np.all(np.diff(t) >= 0.0):
+        for i in range(len(t)):
+            if t[i] >= next_t:
+                marks.append(i)
+                next_t = t[i] + period
+        return marks
+    i = int(np.searchsorted(t, next_t, side="left"))
+    while i < len(t):
+        marks.append(i)
+        i = max(i + 1, int(np.searchsorted(t, t[i] + period, side="left")))
+    return marks
+
+
 def _bar_chart_column(rows: np.ndarray):
     """One ``BarChart.values`` per row of ``rows`` (N, bars), as a single column for send_columns.
 
@@ -461,6 +480,7 @@ class RerunSink:
         lay = self.info.layout
         t = batch.t
         deg = math.degrees(1.0)
+        marks = _snapshot_marks(t, self._last_bar_t + self.bars_period, self.bars_period)
         for v, var in enumerate(MONITORED):
             if not lay.counts[v]:
                 continue
@@ -481,7 +501,7 @@ class RerunSink:
                 self._column(f"mse/{var}/probe{p}", t[ok], ratio[ok])
                 ratios.append(ratio)
             self._column(f"mse/{var}/threshold", t[[0, -1]], np.ones(2))
-            self._bars(var, t, np.stack(ratios, axis=1))
+            self._bars(var, t, np.stack(ratios, axis=1), marks)
             for p in range(1, lay.counts[v] + 1):
                 noise = out.noise[:, lay.column(var, p)] * scale
                 ok = np.isfinite(noise)
@@ -499,14 +519,8 @@ class RerunSink:
             for stream in self._streams():
                 self._guard(stream, rr.send_columns, path, indexes=indexes, columns=columns, recording=stream)
 
-    def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray) -> None:
+    def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray, marks: list[int]) -> None:
         # A snapshot every bars_period seconds of source time (and the last row of a live chunk).
-        marks = []
-        next_t = self._last_bar_t + self.bars_period
-        for i in range(len(t)):
-            if t[i] >= next_t:
-                marks.append(i)
-                next_t = t[i] + self.bars_period
         if marks:
             rows = np.nan_to_num(ratios[marks], nan=0.0)
             indexes = [rr.TimeColumn("t", duration=t[marks])]
