@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -366,12 +367,34 @@ def test_chunks_filtered_ahead_in_a_thread_equal_one_run():
     assert [len(c) for c, _ in pieces] == [700] * 4 + [len(batch) - 2800]
     assert any(name.startswith("adsmon-engine") for name in threads)
     np.testing.assert_array_equal(np.concatenate([c.t for c, _ in pieces]), batch.t)
-    for name in ("state", "mse", "isolated"):
+    arrays = [f.name for f in dataclasses.fields(whole) if isinstance(getattr(whole, f.name), np.ndarray)]
+    assert {"state", "fused", "mse", "threshold", "weight", "noise", "isolated", "bias"} <= set(arrays)
+    for name in arrays:
         joined = np.concatenate([getattr(o, name) for _, o in pieces])
-        np.testing.assert_array_equal(joined, getattr(whole, name))
+        np.testing.assert_array_equal(joined, getattr(whole, name), err_msg=name)
 
     def said(events):
         return [(e.t, e.kind, e.variable, e.probe, e.detail) for e in events]
 
     assert said(e for _, o in pieces for e in o.events) == said(whole.events)
     assert ("alpha", 2) in {(e.variable, e.probe) for e in whole.events if e.kind == "isolated"}
+
+
+def test_a_sink_that_fails_stops_the_engine_thread_and_says_why():
+    """A sink raising while the engine filters the next chunk: the error comes out, and no engine
+    thread is left running."""
+    from adsmon.core.engine import FdiEngine
+    from adsmon.core.types import ProbeLayout
+    from adsmon.service import filtered_chunks
+    from adsmon.synthetic import flight_batch, pitch_manoeuvre
+
+    layout = ProbeLayout((3, 3, 3))
+    batch, _ = flight_batch(pitch_manoeuvre(), 20.0, layout=layout, seed=2)
+    written = []
+    with pytest.raises(OSError, match="disk full"):
+        for chunk, _ in filtered_chunks(FdiEngine(layout), batch, 300):
+            written.append(len(chunk))
+            if len(written) == 2:
+                raise OSError("disk full")
+    assert written == [300, 300]
+    assert not [t for t in threading.enumerate() if t.name.startswith("adsmon-engine")]

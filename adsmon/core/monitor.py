@@ -549,6 +549,27 @@ def isolate_silent(mon, evb, t, v, j, threshold):
     event(evb, t, EV_ISOLATED, v, j, np.nan, threshold, D_SILENT)
 
 
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
+def _take_noise(k, j, est, r_cfg, r_eff, o_noise):
+    """Probe j's noise variance ``est`` (NaN: not known) into its effective variance (never below
+    the configured one) and its output row ``k`` (a standard deviation)."""
+    r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
+    o_noise[k, j] = math.sqrt(est) if math.isfinite(est) else np.nan
+
+
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
+def _threshold(j, pvar, thr_abs, thr_mult, r_eff):
+    """Probe j's MSE threshold (eq. 29): absolute if configured, else a multiple of the innovation's
+    expected variance, the prediction's ``pvar`` plus the probe's noise."""
+    return thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
+
+
+@njit(cache=True, error_model="numpy")
+def _window_mse(ring_sum, ring_cnt, j):
+    """Probe j's windowed MSE (NaN while its window is empty)."""
+    return ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+
+
 @njit(cache=True, error_model="numpy")
 def _any_read(cols, m, valid):
     """Some probe of ``cols[:m]`` read this step."""
@@ -571,11 +592,9 @@ def _unread_variable(k, tk, v, cols, m, pvar, prm, mon, outs, evb, judge):
     o_mse, o_thr, o_noise = outs[2], outs[3], outs[5]
     for p in range(m):
         j = cols[p]
-        est = noise_var[j]
-        r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
-        o_noise[k, j] = math.sqrt(est) if math.isfinite(est) else np.nan
-        o_thr[k, j] = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
-        o_mse[k, j] = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+        _take_noise(k, j, noise_var[j], r_cfg, r_eff, o_noise)
+        o_thr[k, j] = _threshold(j, pvar, thr_abs, thr_mult, r_eff)
+        o_mse[k, j] = _window_mse(ring_sum, ring_cnt, j)
     if judge:
         for p in range(m):
             j = cols[p]
@@ -706,14 +725,13 @@ def monitor_variables(
                 if e2_n[j] >= window[j]:
                     est = max(e2_single[j], 0.0)
             noise_var[j] = est
-            r_eff[j] = max(r_cfg[j], est) if math.isfinite(est) else r_cfg[j]
-            o_noise[k, j] = math.sqrt(est) if math.isfinite(est) else np.nan
+            _take_noise(k, j, est, r_cfg, r_eff, o_noise)
 
         # Windowed MSE and thresholds (eqs. 27-29).
         n_healthy, n_full, n_exceed = 0, 0, 0
         for p in range(n_v):
             j = cols[p]
-            thr = thr_abs[j] if thr_abs[j] > 0.0 else thr_mult[j] * (pvar + r_eff[j])
+            thr = _threshold(j, pvar, thr_abs, thr_mult, r_eff)
             o_thr[k, j] = thr
             if valid[j]:
                 e = z_k[j] - pred
@@ -723,7 +741,7 @@ def monitor_variables(
                     run_value[j] = z_k[j]
                     run_since[j] = tk
                     stuck[j] = False
-            mse = ring_sum[j] / ring_cnt[j] if ring_cnt[j] > 0 else np.nan
+            mse = _window_mse(ring_sum, ring_cnt, j)
             o_mse[k, j] = mse
             if not isolated[j]:
                 n_healthy += 1

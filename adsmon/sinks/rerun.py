@@ -116,11 +116,11 @@ def _bar_chart_layout():
 
 def _snapshot_marks(t: np.ndarray, first_t: float, period: float) -> list[int]:
     """Indexes of ``t`` (s, shape (n,)) a snapshot takes: the first at or after ``first_t``, then the
-    first at least ``period`` after the last taken. A search per snapshot where ``t`` is sorted
-    (a step per sample otherwise)."""
+    first at least ``period`` after the last taken. A search per snapshot where ``t`` is finite
+    and sorted (a step per sample otherwise)."""
     marks: list[int] = []
     next_t = first_t
-    if len(t) > 1 and not np.all(np.diff(t) >= 0.0):
+    if not np.all(np.isfinite(t)) or not np.all(np.diff(t) >= 0.0):
         for i in range(len(t)):
             if t[i] >= next_t:
                 marks.append(i)
