@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble, assemble_sessions
 from .core.config import EngineConfig
+from .core.engine import Method
 from .core.models import airspeed_only, engine_for, model_name, uses_wind_model
 from .core.recording import SETTING_KINDS, Recording
-from .core.types import StepBatch
+from .core.types import StepBatch, StepOutputs
 from .sinks import RunInfo, Sink
 from .sinks.report import ReportSink
 from .sources import SourceError, read_log
@@ -155,15 +156,17 @@ def with_log_parameters(config: EngineConfig, assembly: Assembly) -> EngineConfi
 
 
 def filtered_chunks(
-    engine, batch: StepBatch, chunk_steps: int, injector: Callable[[StepBatch], StepBatch] | None = None
-):
+    engine: Method,
+    batch: StepBatch,
+    chunk_steps: int,
+    injector: Callable[[StepBatch], StepBatch] | None = None,
+) -> Iterator[tuple[StepBatch, StepOutputs]]:
     """``(chunk, outputs)`` of ``batch`` in order, ``chunk_steps`` at a time, the engine one chunk
     ahead in a worker thread: its compiled kernels release the GIL, so on a machine with two cores
     the sinks write one chunk while the engine filters the next (the engine's state passes from
     chunk to chunk as in a plain loop; only one chunk is ever filtering)."""
-    starts = range(0, len(batch), chunk_steps)
 
-    def filtered(start: int) -> tuple[StepBatch, object]:
+    def filtered(start: int) -> tuple[StepBatch, StepOutputs]:
         chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
         if injector is not None:
             chunk = injector(chunk)
@@ -171,7 +174,7 @@ def filtered_chunks(
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine") as pool:
         ahead = None
-        for start in starts:
+        for start in range(0, len(batch), chunk_steps):
             current = ahead.result() if ahead is not None else filtered(start)
             nxt = start + chunk_steps
             ahead = pool.submit(filtered, nxt) if nxt < len(batch) else None

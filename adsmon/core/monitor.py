@@ -771,21 +771,13 @@ def monitor_variables(
                             event(evb, tk, EV_ISOLATED, v, j, o_mse[k, j], o_thr[k, j], D_STUCK)
                             n_healthy -= 1
                             n_stuck += 1
-                            if ring_cnt[j] >= window[j]:
-                                n_full -= 1
-                                if o_mse[k, j] > o_thr[k, j]:
-                                    n_exceed -= 1
                     if n_stuck > 0:
                         # The stuck probes steered the model until now: the others' windows measured
-                        # them against it, so they start new ones.
+                        # them against it, so they start new ones (none full, none exceeding).
                         for p in range(n_v):
-                            j = cols[p]
-                            if not isolated[j]:
-                                if valid[j] and ring_cnt[j] >= window[j]:
-                                    n_full -= 1
-                                    if o_mse[k, j] > o_thr[k, j]:
-                                        n_exceed -= 1
-                                reset_window(mon, j)
+                            if not isolated[cols[p]]:
+                                reset_window(mon, cols[p])
+                        n_full, n_exceed = 0, 0
             # An exceeding probe is isolated only if it also disagrees with another healthy probe (or it
             # has none left to compare with). Every healthy probe off the model while they agree with
             # each other is a model mismatch.
@@ -889,7 +881,7 @@ def monitor_variables(
                 flag[j] = read_healthy and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 if read_healthy and not flag[j]:
                     arbitrate = True
-        sw, swe, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0, 0
+        sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
             if not valid[j]:
@@ -908,6 +900,8 @@ def monitor_variables(
             o_weight[k, j] = w
             sw += w
             swe += w * (z_k[j] - pred)
+            swe2 += w * (z_k[j] - pred) ** 2
+            swr += w * r_eff[j]
             sw2r += w * w * r_eff[j]
             s_ok += z_k[j]
             n_ok += 1
@@ -920,14 +914,11 @@ def monitor_variables(
             innovation = swe / sw
             variance = sw2r / (sw * sw)
             consolidated = s_ok / n_ok
-            excess = 0.0
-            for p in range(n_v if adaptive else 0):
-                j = cols[p]
-                if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
-                    w = o_weight[k, j]
-                    d = z_k[j] - pred - innovation
-                    excess += w * (d * d - r_eff[j] * (1.0 - w))
-            res[4, v] = max(excess, 0.0)
+            if adaptive:
+                # sum_j w_j ((e_j - innovation)^2 - r_j (1 - w_j)), normalised weights w_j, from
+                # the sums above.
+                excess = swe2 / sw - innovation * innovation - swr / sw + variance
+                res[4, v] = max(excess, 0.0)
             o_fused[k, v] = pred + innovation
             if v == 0:
                 mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
