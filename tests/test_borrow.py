@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
-from numba import njit
+from numba import njit, types
+from numba.core.datamodel import default_manager
 from numba.core.errors import TypingError
 
-from adsmon.core.borrow import borrowed, keep_alive
+from adsmon.core.borrow import BorrowedArray, borrowed, keep_alive
 
 
 @njit
@@ -52,3 +53,44 @@ def test_scalars_are_not_borrowed():
 
     with pytest.raises(TypingError):
         borrow_a_scalar(1.0)
+
+
+@njit
+def _helper_sum(a):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i]
+    return s
+
+
+@njit
+def _hand_to_a_helper(pair):
+    first, second = borrowed(pair)
+    return _helper_sum(first) + _helper_sum(second)
+
+
+def test_borrowed_views_carry_no_memory_record_to_count():
+    """The views are of a type whose layout has no memory record for numba to count (the point of
+    the type): the helper they are handed to is compiled for it."""
+    assert _hand_to_a_helper((np.ones(3), np.arange(4.0))) == pytest.approx(9.0)
+    borrowed_views = [sig[0] for sig in _helper_sum.signatures if isinstance(sig[0], BorrowedArray)]
+    assert len(borrowed_views) == 1
+    assert not default_manager[borrowed_views[0]].contains_nrt_meminfo()
+    # An ordinary array of the same kind has one: the test can fail.
+    assert default_manager[types.Array(types.float64, 1, "C")].contains_nrt_meminfo()
+
+
+@njit
+def _copy_and_slice(a):
+    b = borrowed(a)
+    row = b[1]  # an ordinary view (null record)
+    owned = b[0].copy()  # an ordinary array that owns its memory
+    owned[0] = -1.0
+    return row.sum(), owned
+
+
+def test_what_a_borrowed_view_copies_is_owned():
+    a = np.arange(6.0).reshape(2, 3)
+    row_sum, owned = _copy_and_slice(a)
+    assert row_sum == pytest.approx(12.0)
+    assert owned.tolist() == [-1.0, 1.0, 2.0] and a[0, 0] == 0.0

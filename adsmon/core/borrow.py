@@ -10,6 +10,12 @@ carry no memory record, so that the counting is a null test.
 A borrowed view does not keep its memory alive: borrow only arrays that something else owns for
 the whole call (a kernel's arguments, which the caller holds; or locals kept alive by
 :func:`keep_alive` after their last use), and never return one to Python.
+
+The views are of their own numba type, :class:`BorrowedArray`, whose memory record is a plain
+pointer: numba then emits no counting call at all for them. (A null record in an ordinary array
+type still costs a call per count, which numba keeps out of line; that was 13 % of the five-state
+kernel's time once the records were null.) What a borrowed view slices or copies is an ordinary
+array again: a slice is a view with a null record (counted, cheaply), a copy owns its memory.
 """
 
 from __future__ import annotations
@@ -17,7 +23,45 @@ from __future__ import annotations
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
-from numba.extending import intrinsic, overload
+from numba.core.datamodel import models
+from numba.extending import intrinsic, overload, register_model
+
+
+class BorrowedArray(types.Array):
+    """An array view whose memory is owned elsewhere: no reference counting (see the module doc)."""
+
+    def __init__(self, dtype, ndim, layout, readonly=False, aligned=True):
+        name = f"borrowed {'readonly ' if readonly else ''}array({dtype}, {ndim}d, {layout})"
+        super().__init__(dtype, ndim, layout, readonly=readonly, name=name, aligned=aligned)
+
+
+@register_model(BorrowedArray)
+class _BorrowedArrayModel(models.StructModel):
+    """numba's array layout, the memory record typed as a plain pointer (so never counted)."""
+
+    def __init__(self, dmm, fe_type):
+        members = [
+            ("meminfo", types.voidptr),
+            ("parent", types.pyobject),
+            ("nitems", types.intp),
+            ("itemsize", types.intp),
+            ("data", types.CPointer(fe_type.dtype)),
+            ("shape", types.UniTuple(types.intp, fe_type.ndim)),
+            ("strides", types.UniTuple(types.intp, fe_type.ndim)),
+        ]
+        super().__init__(dmm, fe_type, members)
+
+
+def _borrowed_type(ty):
+    """The numba type of ``ty`` with every array borrowed."""
+    if isinstance(ty, BorrowedArray):
+        return ty
+    if isinstance(ty, types.Array):
+        return BorrowedArray(ty.dtype, ty.ndim, ty.layout, readonly=not ty.mutable, aligned=ty.aligned)
+    if isinstance(ty, types.BaseTuple):
+        pyclass = ty.instance_class if isinstance(ty, types.BaseNamedTuple) else None
+        return types.BaseTuple.from_types([_borrowed_type(t) for t in ty], pyclass)
+    return ty
 
 
 def _strip(context, builder, ty, value):
@@ -36,6 +80,23 @@ def _strip(context, builder, ty, value):
     return value
 
 
+def _retype(context, builder, ty, new_ty, value):
+    """``value`` of type ``ty`` as the same bits under ``new_ty`` (its borrowed twin)."""
+    if isinstance(ty, types.Array):
+        old = context.make_array(ty)(context, builder, value=value)
+        new = cgutils.create_struct_proxy(new_ty)(context, builder)
+        for field in ("meminfo", "parent", "nitems", "itemsize", "data", "shape", "strides"):
+            setattr(new, field, getattr(old, field))
+        return new._getvalue()
+    if isinstance(ty, types.BaseTuple):
+        out = cgutils.get_null_value(context.get_value_type(new_ty))
+        for i, (item_ty, new_item_ty) in enumerate(zip(ty, new_ty)):
+            item = builder.extract_value(value, i)
+            out = builder.insert_value(out, _retype(context, builder, item_ty, new_item_ty, item), i)
+        return out
+    return value
+
+
 def _holds_arrays(ty) -> bool:
     if isinstance(ty, types.Array):
         return True
@@ -48,9 +109,11 @@ def _uncounted(typingctx, value):
         return None
 
     def codegen(context, builder, signature, args):
-        return _strip(context, builder, signature.args[0], args[0])
+        stripped = _strip(context, builder, signature.args[0], args[0])
+        # Same LLVM layout under the borrowed type: rebuild the value field by field.
+        return _retype(context, builder, signature.args[0], signature.return_type, stripped)
 
-    return value(value), codegen
+    return _borrowed_type(value)(value), codegen
 
 
 @intrinsic
