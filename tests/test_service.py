@@ -67,10 +67,13 @@ def test_analyze_command_writes_report_csv_and_rrd(tmp_path):
     entities = rrd_rows(rrd)
     for var in ("tas", "alpha", "beta"):
         assert entities[f"/{var}/estimate"] == 3000
-        assert 2900 <= entities[f"/mse/{var}/probe1"] <= 3000  # from the monitored phase on (1 s hold)
+        # At the probe's readings from the monitored phase on (1 s hold).
+        assert 1450 <= entities[f"/mse/{var}/probe1"] <= 1500
         for p in (1, 2, 3):
             assert entities[f"/{var}/probe{p}"] == 1500  # air data at 25 Hz
+            assert 550 <= entities[f"/noise/{var}/probe{p}"] <= 601  # the slow series at 10 Hz (60 s)
         assert entities[f"/bars/{var}"] > 100
+    assert 550 <= entities["/bias/accel/x"] <= 601 and 550 <= entities["/bias/gyro/r"] <= 601
     assert 0 < entities["/beta/isolated/probe1"] < 1500 and "/beta/isolated/probe3" not in entities
     assert entities["/events"] == len(report["events"])  # monitoring started, the isolations
 

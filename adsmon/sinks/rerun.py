@@ -219,6 +219,7 @@ class RerunSink:
         self._last_send = -math.inf
         self._last_slow = -math.inf
         self._last_bar_t = -math.inf
+        self._last_slow_t = -math.inf
         self._server: subprocess.Popen | None = None  # serve-web's server: stopped at close
         self._viewer: subprocess.Popen | None = None  # a spawned viewer: left open for the user
         self.rec: rr.RecordingStream | None = None
@@ -481,6 +482,13 @@ class RerunSink:
         t = batch.t
         deg = math.degrees(1.0)
         marks = _snapshot_marks(t, self._last_bar_t + self.bars_period, self.bars_period)
+        # The learnt noise and IMU biases move over tens of seconds: SLOW_SERIES_PERIOD_S apart.
+        slow = np.asarray(
+            _snapshot_marks(t, self._last_slow_t + SLOW_SERIES_PERIOD_S, SLOW_SERIES_PERIOD_S), dtype=np.intp
+        )
+        if len(slow):
+            self._last_slow_t = float(t[slow[-1]])
+        t_slow = t[slow]
         for v, var in enumerate(MONITORED):
             if not lay.counts[v]:
                 continue
@@ -497,20 +505,22 @@ class RerunSink:
                 if iso.any():
                     self._column(f"{var}/isolated/probe{p}", t[iso], batch.probes[iso, j] * scale)
                 ratio = out.mse[:, j] / out.threshold[:, j]
-                ok = np.isfinite(ratio)
+                # At the probe's readings: what the monitor judges (its MSE moves only then).
+                ok = np.isfinite(ratio) & fresh
                 self._column(f"mse/{var}/probe{p}", t[ok], ratio[ok])
                 ratios.append(ratio)
             self._column(f"mse/{var}/threshold", t[[0, -1]], np.ones(2))
             self._bars(var, t, np.stack(ratios, axis=1), marks)
             for p in range(1, lay.counts[v] + 1):
-                noise = out.noise[:, lay.column(var, p)] * scale
+                noise = out.noise[slow, lay.column(var, p)] * scale
                 ok = np.isfinite(noise)
-                self._column(f"noise/{var}/probe{p}", t[ok], noise[ok])
+                self._column(f"noise/{var}/probe{p}", t_slow[ok], noise[ok])
+        bias = out.bias[slow]
         for i, axis in enumerate(("x", "y", "z")):
-            ok = np.isfinite(out.bias[:, i])
-            self._column(f"bias/accel/{axis}", t[ok], out.bias[ok, i])
-            ok = np.isfinite(out.bias[:, 3 + i])
-            self._column(f"bias/gyro/{'pqr'[i]}", t[ok], out.bias[ok, 3 + i] * deg)
+            ok = np.isfinite(bias[:, i])
+            self._column(f"bias/accel/{axis}", t_slow[ok], bias[ok, i])
+            ok = np.isfinite(bias[:, 3 + i])
+            self._column(f"bias/gyro/{'pqr'[i]}", t_slow[ok], bias[ok, 3 + i] * deg)
 
     def _column(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
         if len(t):
@@ -586,6 +596,10 @@ class RerunSink:
                 self._server.wait(5)
         self._server = None
 
+
+#: Source time between two samples of the slow series (noise estimates, IMU biases) in a bulk
+#: .rrd, s: a tenth of the data at a 100 Hz IMU, nothing a plot of them shows lost.
+SLOW_SERIES_PERIOD_S = 0.1
 
 #: Longest wait for a started viewer to listen, for a flush to the viewer at the end, and the
 #: period of the viewer watch, s.
