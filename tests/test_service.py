@@ -78,6 +78,23 @@ def test_analyze_command_writes_report_csv_and_rrd(tmp_path):
     assert entities["/events"] == len(report["events"])  # monitoring started, the isolations
 
 
+def test_snapshots_take_the_first_sample_of_each_interval_whatever_the_chunks():
+    from adsmon.sinks.rerun import _snapshot_marks
+
+    t = np.arange(0.0, 10.0, 0.01)
+    whole = t[_snapshot_marks(t, -np.inf, 0.5)]
+    assert len(whole) == 20 and np.allclose(np.diff(whole), 0.5)
+    taken, last = [], -np.inf
+    for chunk in np.array_split(t, 7):  # the sink sees a log chunk by chunk
+        marks = _snapshot_marks(chunk, last, 0.5)
+        taken.extend(chunk[marks])
+        if len(marks):
+            last = chunk[marks[-1]]
+    assert np.array_equal(taken, whole)
+    odd = np.array([0.0, 0.6, np.nan, 0.7, 0.2, 1.1, 1.2])  # NaN and a time going back take nothing
+    assert _snapshot_marks(odd, -np.inf, 0.5).tolist() == [0, 1, 5]
+
+
 def rrd_rows(path: Path) -> Counter:
     """Data rows per entity path, from Rerun's own `rerun rrd print` (static style rows left out)."""
     out = subprocess.run(

@@ -114,23 +114,14 @@ def _bar_chart_layout():
     return example.component_descriptor(), rr.BarChart(np.zeros(1)).values.as_arrow_array().type
 
 
-def _snapshot_marks(t: np.ndarray, first_t: float, period: float) -> list[int]:
-    """Indexes of ``t`` (s, shape (n,)) a snapshot takes: the first at or after ``first_t``, then the
-    first at least ``period`` after the last taken. A search per snapshot where ``t`` is finite
-    and sorted (a step per sample otherwise)."""
-    marks: list[int] = []
-    next_t = first_t
-    if not np.all(np.isfinite(t)) or not np.all(np.diff(t) >= 0.0):
-        for i in range(len(t)):
-            if t[i] >= next_t:
-                marks.append(i)
-                next_t = t[i] + period
-        return marks
-    i = int(np.searchsorted(t, next_t, side="left"))
-    while i < len(t):
-        marks.append(i)
-        i = max(i + 1, int(np.searchsorted(t, t[i] + period, side="left")))
-    return marks
+def _snapshot_marks(t: np.ndarray, last_taken_t: float, period: float) -> np.ndarray:
+    """Indexes of ``t`` (s, shape (n,)) a snapshot takes: the first sample in each ``period``-long
+    interval of source time (intervals at whole multiples of ``period``) later than the interval of
+    ``last_taken_t`` and of every sample before it (a time that goes back, or NaN, takes nothing)."""
+    bins = np.floor(t / period)
+    bins[~np.isfinite(bins)] = -np.inf
+    reached = np.maximum.accumulate(np.concatenate(([np.floor(last_taken_t / period)], bins)))
+    return np.flatnonzero(bins > reached[:-1])
 
 
 def _bar_chart_column(rows: np.ndarray):
@@ -481,11 +472,9 @@ class RerunSink:
         lay = self.info.layout
         t = batch.t
         deg = math.degrees(1.0)
-        marks = _snapshot_marks(t, self._last_bar_t + self.bars_period, self.bars_period)
+        marks = _snapshot_marks(t, self._last_bar_t, self.bars_period)
         # The learnt noise and IMU biases move over tens of seconds: SLOW_SERIES_PERIOD_S apart.
-        slow = np.asarray(
-            _snapshot_marks(t, self._last_slow_t + SLOW_SERIES_PERIOD_S, SLOW_SERIES_PERIOD_S), dtype=np.intp
-        )
+        slow = _snapshot_marks(t, self._last_slow_t, SLOW_SERIES_PERIOD_S)
         if len(slow):
             self._last_slow_t = float(t[slow[-1]])
         t_slow = t[slow]
@@ -529,9 +518,9 @@ class RerunSink:
             for stream in self._streams():
                 self._guard(stream, rr.send_columns, path, indexes=indexes, columns=columns, recording=stream)
 
-    def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray, marks: list[int]) -> None:
+    def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray, marks: np.ndarray) -> None:
         # A snapshot every bars_period seconds of source time (and the last row of a live chunk).
-        if marks:
+        if len(marks):
             rows = np.nan_to_num(ratios[marks], nan=0.0)
             indexes = [rr.TimeColumn("t", duration=t[marks])]
             columns = [_bar_chart_column(rows)]
@@ -539,7 +528,7 @@ class RerunSink:
                 self._guard(
                     stream, rr.send_columns, f"bars/{var}", indexes=indexes, columns=columns, recording=stream
                 )
-        if var == self.info.layout.monitored[-1] and marks:
+        if var == self.info.layout.monitored[-1] and len(marks):
             self._last_bar_t = float(t[marks[-1]])
 
     def event(self, event: Event) -> None:
