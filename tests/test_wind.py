@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from adsmon.core import monitor
 from adsmon.core.engine import FdiEngine
 from adsmon.core.models import engine_for, model_name
 from adsmon.core.types import ProbeLayout, StepBatch
@@ -163,3 +164,31 @@ def test_real_wind_estimate_agrees_with_the_autopilots(name):
     frm = math.radians(last.direction)
     autopilot = np.array([-last.speed * math.cos(frm), -last.speed * math.sin(frm)])
     assert np.hypot(*(engine.wind - autopilot)) < 2.0, (engine.wind, autopilot)
+
+
+def _first_common_mode_alarm(imu_driven, seed, runaway_from_s):
+    """The common-mode test fed 60 s of bumpy corrections at 10 Hz (1-s buckets spread 0.5 m/s:
+    enough that the test waits for the usual rate) and, from ``runaway_from_s``, a common runaway of
+    1 m/s a second; the first time it fires (s), or None."""
+    rng = np.random.default_rng(seed)
+    buckets = np.zeros((3, monitor.CM_BUCKETS))
+    cm = np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0]] * 3)
+    base = np.zeros((3, 2 * monitor.CM_BASE_BUCKETS))
+    for k in range(600):
+        t = 0.1 * k
+        correction = rng.normal(0.0, 0.5 / np.sqrt(10.0)) + (0.1 if t >= runaway_from_s else 0.0)
+        if monitor._common_mode(0, t, correction, buckets, cm, base, 10.0, imu_driven):
+            return t
+    return None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
+    """A runaway of every pitot that starts before the usual rate is known: the wind model's rate
+    learns nothing while the window is beyond its limit, so the runaway is found once the rate
+    counts (40 s); a model that integrates the IMU lets it learn (its biases leave such rates),
+    and there the runaway hides in the rate. Bumpy air with no runaway: no alarm either way."""
+    assert _first_common_mode_alarm(False, seed, 5.0) == pytest.approx(40.0, abs=1.0)
+    assert _first_common_mode_alarm(True, seed, 5.0) is None
+    assert _first_common_mode_alarm(False, seed, np.inf) is None
+    assert _first_common_mode_alarm(True, seed, np.inf) is None

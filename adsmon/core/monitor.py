@@ -266,6 +266,7 @@ def restart_calibration(mon):
     cm[:, 2] = 0.0
     cm[:, 3] = 0.0
     cm[:, 6] = 0.0
+    cm[:, 7] = 0.0
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -492,7 +493,7 @@ def _sample_variance(values, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _common_mode(v, tk, correction, buckets, cm, base, limit):
+def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
@@ -511,13 +512,23 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
         n_closed = int(cm[v, 1])
         i = n_closed % CM_BUCKETS
         if n_closed >= CM_BUCKETS:
-            # The usual rate: the median of the buckets that left the window (a gust front's bucket
-            # is an outlier there, not a rate).
             n_base = int(cm[v, 3])
             base[v, n_base % CM_BASE_BUCKETS] = buckets[v, i]
             cm[v, 3] = n_base + 1
-            m = min(n_base + 1, CM_BASE_BUCKETS)
-            cm[v, 2] = median(base[v, :m].copy(), m)
+            # The usual rate: the median of the buckets that left the window (a gust front's bucket
+            # is an outlier there, not a rate). Not in bumpy air while the window is beyond its
+            # limit, unless the model integrates the IMU: there the test waits for the rate, and a
+            # runaway under way would teach it (a wind does not run away at a metre a second each
+            # second; an IMU's bias and scale errors leave such steady rates).
+            turbulence = CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+            if imu_driven or not (
+                turbulence > 0.5 * limit and _window_beyond(v, buckets, cm, max(limit, turbulence))
+            ):
+                n_rate = int(cm[v, 7])
+                base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
+                cm[v, 7] = n_rate + 1
+                m = min(n_rate + 1, CM_BASE_BUCKETS)
+                cm[v, 2] = median(base[v, CM_BASE_BUCKETS : CM_BASE_BUCKETS + m].copy(), m)
         buckets[v, i] = cm[v, 4]
         cm[v, 4] = 0.0
         cm[v, 1] = n_closed + 1
@@ -539,6 +550,16 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit):
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
     return abs(total) > max(limit, turbulence)
+
+
+@njit(cache=True, error_model="numpy")
+def _window_beyond(v, buckets, cm, limit):
+    """The closed buckets of variable v's window, less the usual rate, sum beyond ``limit``."""
+    rate = cm[v, 2] if cm[v, 3] >= CM_BASE_MIN else 0.0
+    total = -rate * CM_BUCKETS
+    for b in range(CM_BUCKETS):
+        total += buckets[v, b]
+    return abs(total) > limit
 
 
 @njit(cache=True, error_model="numpy")
@@ -942,7 +963,9 @@ def monitor_variables(
 
 
 @njit(cache=True, error_model="numpy")
-def common_mode(k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, valid, outs, evb, scratch):
+def common_mode(
+    k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, valid, outs, evb, scratch, imu_driven=True
+):
     """The common-mode test of every variable after the model's update at step ``k``, time ``tk``.
 
     ``correction_v`` (3,) is what the step's measurement updates (or a re-initialisation) changed in
@@ -951,6 +974,12 @@ def common_mode(k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, val
     (``prm[8]``; for the angles as the wind across the airflow, m/s) every healthy probe is
     isolated (``detail: common_mode``), the output row becomes their median and the process-noise
     gain returns to 1 (the model coasts on the IMU). Returns the number of variables isolated.
+
+    ``imu_driven``: the model's prediction integrates the IMU (the five-state model), whose biases and
+    scale errors leave a steady rate in the corrections that the usual rate must learn even while a
+    window is beyond its limit; False for the wind model (a prediction from the ground velocity), where
+    in bumpy air the rate does not learn while the window is beyond its limit (see
+    :func:`_common_mode`).
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
     buckets, cm, base = mon[31], mon[32], mon[33]
@@ -975,7 +1004,9 @@ def common_mode(k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, val
             # Angles as the wind across the airflow that would explain them (m/s): one limit,
             # whatever the aircraft flies at.
             correction *= cm[0, 5]
-        if not math.isfinite(correction) or not _common_mode(v, tk, correction, buckets, cm, base, limit):
+        if not math.isfinite(correction) or not _common_mode(
+            v, tk, correction, buckets, cm, base, limit, imu_driven
+        ):
             continue
         found += 1
         n_read = 0
@@ -1058,10 +1089,11 @@ class MonitorState:
     windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's unchanged reading and
     since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns (3, n) and their
     number (3,; -1 until found); 31 the common-mode test's buckets of corrections (3,
-    ``CM_BUCKETS``) and 32 its scalars (3, 7: current bucket's start, buckets closed, the
-    corrections' usual rate per bucket, buckets it has learnt from, the current bucket's sum, in
-    row 0 the latest consolidated airspeed, the variance of the window's buckets); 33 the buckets
-    that left the window (3, ``CM_BASE_BUCKETS``); 34 each pair's windowed squared deviation and
+    ``CM_BUCKETS``) and 32 its scalars (3, 8: current bucket's start, buckets closed, the
+    corrections' usual rate per bucket, buckets that left the window, the current bucket's sum, in
+    row 0 the latest consolidated airspeed, the variance of the window's buckets, buckets the rate
+    has learnt from); 33 the buckets that left the window, then those the rate learnt from (3,
+    2 ``CM_BASE_BUCKETS``); 34 each pair's windowed squared deviation and
     mean deviation (2, n, n), whose larger reading is ``pair_dis``.
     """
 
@@ -1101,8 +1133,8 @@ class MonitorState:
             np.zeros((3, max(n, 1)), dtype=np.int64),
             np.full(3, -1, dtype=np.int64),
             np.zeros((3, CM_BUCKETS)),
-            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0]] * 3),
-            np.zeros((3, CM_BASE_BUCKETS)),
+            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0]] * 3),
+            np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
         )
         self.buffers = event_buffers()

@@ -255,7 +255,9 @@ def run_wind_steps(
         if adaptive and decide:
             # The airspeed the update moved beyond the prediction (a wind change the data forced).
             corr[0] = airspeed(x, v) - h
-            common_mode(k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch)
+            common_mode(
+                k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch, False
+            )
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
             o_isolated[k, j] = isolated[j]
