@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from numba import njit, types
 from numba.core.datamodel import default_manager
-from numba.core.errors import TypingError
+from numba.core.errors import NumbaError, TypingError
+from numba.typed import List
 
 from adsmon.core.borrow import BorrowedArray, borrowed, keep_alive
 
@@ -94,3 +95,55 @@ def test_what_a_borrowed_view_copies_is_owned():
     row_sum, owned = _copy_and_slice(a)
     assert row_sum == pytest.approx(12.0)
     assert owned.tolist() == [-1.0, 1.0, 2.0] and a[0, 0] == 0.0
+
+
+def test_a_copy_of_a_borrowed_view_is_an_ordinary_array():
+    _copy_and_slice(np.arange(6.0).reshape(2, 3))
+    returned = _copy_and_slice.nopython_signatures[0].return_type[1]
+    assert isinstance(returned, types.Array) and not isinstance(returned, BorrowedArray)
+
+
+@njit
+def _mixed(a, c):
+    b = borrowed(a)
+    x = b if c else np.zeros(3)  # one variable, a borrowed or an owned array
+    y = b
+    for _ in range(2):
+        y = y[1:]  # a loop that slices it
+    return x.sum() + y.sum() + np.nan_to_num(b).sum()
+
+
+def test_a_borrowed_view_mixes_with_ordinary_arrays():
+    assert _mixed(np.arange(3.0), True) == pytest.approx(3.0 + 2.0 + 3.0)
+    assert _mixed(np.arange(3.0), False) == pytest.approx(0.0 + 2.0 + 3.0)
+
+
+def test_what_would_lose_its_memory_is_refused_at_compile_time():
+    @njit
+    def return_a_view(a):
+        return borrowed(a)
+
+    @njit
+    def owned_into_a_borrowed_list(a):
+        values = List()
+        values.append(borrowed(a)[::2])  # an ordinary view: fine
+        values.append(np.ones(3))
+        b = List()
+        b.append(borrowed(a))
+        b.append(np.ones(3))  # owned, typed as borrowed: refused
+        return len(values) + len(b)
+
+    @njit
+    def a_tuple_with_a_typed_list(a):
+        items = List()
+        items.append(1.0)
+        first, second = borrowed((a, items))
+        return len(second)
+
+    for compiled, why in (
+        (return_a_view, "cannot be returned to Python"),
+        (owned_into_a_borrowed_list, "would no longer keep its memory"),
+        (a_tuple_with_a_typed_list, "borrowed"),
+    ):
+        with pytest.raises(NumbaError, match=why):
+            compiled(np.zeros(4))

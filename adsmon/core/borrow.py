@@ -22,17 +22,23 @@ from __future__ import annotations
 
 from llvmlite import ir
 from numba import types
-from numba.core import cgutils
-from numba.core.datamodel import models
-from numba.extending import intrinsic, overload, register_model
+from numba.core import cgutils, errors
+from numba.core.datamodel import default_manager, models
+from numba.core.imputils import lower_cast
+from numba.extending import box, intrinsic, overload, register_model
 
 
 class BorrowedArray(types.Array):
     """An array view whose memory is owned elsewhere: no reference counting (see the module doc)."""
 
     def __init__(self, dtype, ndim, layout, readonly=False, aligned=True):
-        name = f"borrowed {'readonly ' if readonly else ''}array({dtype}, {ndim}d, {layout})"
+        kind = ("readonly " if readonly else "") + ("" if aligned else "unaligned ")
+        name = f"borrowed {kind}array({dtype}, {ndim}d, {layout})"
         super().__init__(dtype, ndim, layout, readonly=readonly, name=name, aligned=aligned)
+
+    def __repr__(self) -> str:
+        readonly, aligned = not self.mutable, self.aligned
+        return f"BorrowedArray({self.dtype}, {self.ndim}, {self.layout!r}, {readonly}, aligned={aligned})"
 
 
 @register_model(BorrowedArray)
@@ -50,6 +56,38 @@ class _BorrowedArrayModel(models.StructModel):
             ("strides", types.UniTuple(types.intp, fe_type.ndim)),
         ]
         super().__init__(dmm, fe_type, members)
+
+
+def _rebuild(context, builder, fromty, toty, value):
+    """The same array struct under another array type (the layouts are the same, field by field)."""
+    old = cgutils.create_struct_proxy(fromty)(context, builder, value=value)
+    new = cgutils.create_struct_proxy(toty)(context, builder)
+    for field in ("meminfo", "parent", "nitems", "itemsize", "data", "shape", "strides"):
+        setattr(new, field, getattr(old, field))
+    return new._getvalue()
+
+
+@lower_cast(BorrowedArray, types.Array)
+def _borrowed_as_ordinary(context, builder, fromty, toty, value):
+    """A borrowed view where an ordinary one is expected (``b if c else np.zeros(3)``, a loop that
+    slices it): an ordinary view with a null record, as a slice of it is."""
+    return _rebuild(context, builder, fromty, toty, value)
+
+
+@lower_cast(BorrowedArray, BorrowedArray)
+def _borrowed_as_borrowed(context, builder, fromty, toty, value):
+    return _rebuild(context, builder, fromty, toty, value)
+
+
+@lower_cast(types.Array, BorrowedArray)
+def _owned_as_borrowed(context, builder, fromty, toty, value):
+    # An owned array typed as borrowed would no longer be counted: freed while still in use.
+    raise errors.NumbaTypeError(f"{fromty} cannot become {toty}: it would no longer keep its memory")
+
+
+@box(BorrowedArray)
+def _box_borrowed(typ, value, c):
+    raise errors.NumbaTypeError(f"{typ} cannot be returned to Python: it does not keep its memory alive")
 
 
 def _borrowed_type(ty):
@@ -83,11 +121,7 @@ def _strip(context, builder, ty, value):
 def _retype(context, builder, ty, new_ty, value):
     """``value`` of type ``ty`` as the same bits under ``new_ty`` (its borrowed twin)."""
     if isinstance(ty, types.Array):
-        old = context.make_array(ty)(context, builder, value=value)
-        new = cgutils.create_struct_proxy(new_ty)(context, builder)
-        for field in ("meminfo", "parent", "nitems", "itemsize", "data", "shape", "strides"):
-            setattr(new, field, getattr(old, field))
-        return new._getvalue()
+        return _rebuild(context, builder, ty, new_ty, value)
     if isinstance(ty, types.BaseTuple):
         out = cgutils.get_null_value(context.get_value_type(new_ty))
         for i, (item_ty, new_item_ty) in enumerate(zip(ty, new_ty)):
@@ -103,9 +137,19 @@ def _holds_arrays(ty) -> bool:
     return isinstance(ty, types.BaseTuple) and any(_holds_arrays(t) for t in ty)
 
 
+def _counted_non_array(ty) -> bool:
+    """``ty`` holds a counted object that is not an array (a typed list...): the view of a tuple
+    would hand it on uncounted and release it twice."""
+    if isinstance(ty, types.Array):
+        return False
+    if isinstance(ty, types.BaseTuple):
+        return any(_counted_non_array(t) for t in ty)
+    return default_manager[ty].contains_nrt_meminfo()
+
+
 @intrinsic
 def _uncounted(typingctx, value):
-    if not _holds_arrays(value):
+    if not _holds_arrays(value) or _counted_non_array(value):
         return None
 
     def codegen(context, builder, signature, args):
@@ -137,7 +181,10 @@ def borrowed(value):
 
     Returns
     -------
-    Same type as ``value``: views of the same memory.
+    Views of the same memory, of the same Python type as ``value``; in compiled code each array is a
+    :class:`BorrowedArray`. Never store one in a container, return it to Python (refused at compile
+    time) or let an owned array take its type (refused); a tuple that holds counted objects other
+    than arrays is refused.
     """
     return value
 
