@@ -446,9 +446,10 @@ def warm_up() -> None:
             np.zeros((1, 3)),
         )
 
-    # Both models: which one a link needs is known only after discovery.
+    # Every model: which one a link or a log needs is known only after discovery.
     engine_for(ProbeLayout((1, 1, 1)), True).run(one_step(3))
     engine_for(ProbeLayout((1, 0, 0)), True).run(one_step(1))
+    engine_for(ProbeLayout((2, 0, 0)), False).run(one_step(2))  # airspeed only, no GPS: the cross-check
 
 
 def inspect_log(path: str | Path) -> dict:

@@ -112,6 +112,20 @@ def rrd_rows(path: Path) -> Counter:
     return rows
 
 
+def test_warm_up_compiles_every_models_kernel():
+    """A first analysis says "compiling" while warm_up runs: nothing may compile after it (in a
+    fresh interpreter, so that no other test has compiled them)."""
+    script = (
+        "from adsmon.service import warm_up\n"
+        "from adsmon.core import crosscheck, kernel, wind\n"
+        "warm_up()\n"
+        "kernels = (kernel.run_steps, wind.run_wind_steps, crosscheck.run_crosscheck_steps)\n"
+        "print([bool(k.signatures) for k in kernels])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[True, True, True]", out.stdout + out.stderr
+
+
 def test_rrd_verifies_with_rerun(tmp_path):
     rrd = tmp_path / "v.rrd"
     assert (
