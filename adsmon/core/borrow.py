@@ -58,12 +58,16 @@ class _BorrowedArrayModel(models.StructModel):
         super().__init__(dmm, fe_type, members)
 
 
-def _rebuild(context, builder, fromty, toty, value):
-    """The same array struct under another array type (the layouts are the same, field by field)."""
+def _rebuild(context, builder, fromty, toty, value, null_record=False):
+    """The same array struct under another array type (the layouts are the same, field by field);
+    with ``null_record`` its memory record and parent null."""
     old = cgutils.create_struct_proxy(fromty)(context, builder, value=value)
     new = cgutils.create_struct_proxy(toty)(context, builder)
     for field in ("meminfo", "parent", "nitems", "itemsize", "data", "shape", "strides"):
-        setattr(new, field, getattr(old, field))
+        item = getattr(old, field)
+        if null_record and field in ("meminfo", "parent"):
+            item = cgutils.get_null_value(item.type)
+        setattr(new, field, item)
     return new._getvalue()
 
 
@@ -102,31 +106,16 @@ def _borrowed_type(ty):
     return ty
 
 
-def _strip(context, builder, ty, value):
-    """``value`` of numba type ``ty`` with every array's memory record and parent set to null."""
+def _borrow_value(context, builder, ty, new_ty, value):
+    """``value`` of numba type ``ty`` under ``new_ty`` (its borrowed twin: the same LLVM layout),
+    every array's memory record and parent set to null."""
     if isinstance(ty, types.Array):
-        array = context.make_array(ty)(context, builder, value=value)
-        array.meminfo = cgutils.get_null_value(array.meminfo.type)
-        array.parent = cgutils.get_null_value(array.parent.type)
-        return array._getvalue()
-    if isinstance(ty, types.BaseTuple):
-        out = value
-        for i, item_ty in enumerate(ty):
-            item = builder.extract_value(value, i)
-            out = builder.insert_value(out, _strip(context, builder, item_ty, item), i)
-        return out
-    return value
-
-
-def _retype(context, builder, ty, new_ty, value):
-    """``value`` of type ``ty`` as the same bits under ``new_ty`` (its borrowed twin)."""
-    if isinstance(ty, types.Array):
-        return _rebuild(context, builder, ty, new_ty, value)
+        return _rebuild(context, builder, ty, new_ty, value, null_record=True)
     if isinstance(ty, types.BaseTuple):
         out = cgutils.get_null_value(context.get_value_type(new_ty))
         for i, (item_ty, new_item_ty) in enumerate(zip(ty, new_ty)):
             item = builder.extract_value(value, i)
-            out = builder.insert_value(out, _retype(context, builder, item_ty, new_item_ty, item), i)
+            out = builder.insert_value(out, _borrow_value(context, builder, item_ty, new_item_ty, item), i)
         return out
     return value
 
@@ -153,9 +142,7 @@ def _uncounted(typingctx, value):
         return None
 
     def codegen(context, builder, signature, args):
-        stripped = _strip(context, builder, signature.args[0], args[0])
-        # Same LLVM layout under the borrowed type: rebuild the value field by field.
-        return _retype(context, builder, signature.args[0], signature.return_type, stripped)
+        return _borrow_value(context, builder, signature.args[0], signature.return_type, args[0])
 
     return _borrowed_type(value)(value), codegen
 

@@ -501,7 +501,8 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     last ``CM_BASE_BUCKETS`` buckets that left the window, so a new common error cannot teach it
     before it is judged. In turbulence (buckets spread about their mean; a runaway's are steady)
     the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
-    would sum to), and the test waits for the usual rate.
+    would sum to), and the test waits for the usual rate; unless ``imu_driven``, the rate learns
+    nothing in that wait from a window already beyond its limit.
     """
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
@@ -520,9 +521,10 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
             # limit, unless the model integrates the IMU: there the test waits for the rate, and a
             # runaway under way would teach it (a wind does not run away at a metre a second each
             # second; an IMU's bias and scale errors leave such steady rates).
-            turbulence = CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+            turbulence = _turbulence_limit(v, cm)
             if imu_driven or not (
-                turbulence > 0.5 * limit and _window_beyond(v, buckets, cm, max(limit, turbulence))
+                turbulence > 0.5 * limit
+                and abs(_window_total(v, buckets, cm, 0.0, 0.0)) > max(limit, turbulence)
             ):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
@@ -542,24 +544,29 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     cm[v, 4] += correction
     if cm[v, 1] < CM_BUCKETS:
         return False
-    turbulence = CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+    turbulence = _turbulence_limit(v, cm)
     if cm[v, 3] < CM_BASE_MIN and turbulence > 0.5 * limit:
         return False  # bumpy air: judge once the usual rate is known
-    rate = cm[v, 2] if cm[v, 3] >= CM_BASE_MIN else 0.0  # a few buckets are not a usual rate
-    total = cm[v, 4] - rate * (CM_BUCKETS + (tk - cm[v, 0]) / CM_BUCKET_S)
-    for b in range(CM_BUCKETS):
-        total += buckets[v, b]
+    total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     return abs(total) > max(limit, turbulence)
 
 
 @njit(cache=True, error_model="numpy")
-def _window_beyond(v, buckets, cm, limit):
-    """The closed buckets of variable v's window, less the usual rate, sum beyond ``limit``."""
+def _turbulence_limit(v, cm):
+    """What variable v's window would sum to in the air's spread: ``CM_TURBULENCE_SIGMAS`` times
+    that of ``CM_BUCKETS`` independent buckets."""
+    return CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+
+
+@njit(cache=True, error_model="numpy")
+def _window_total(v, buckets, cm, open_sum, open_buckets):
+    """Variable v's closed buckets plus ``open_sum`` (the open bucket's, ``open_buckets`` of a
+    bucket long), less the usual rate over them (none while a few buckets are not a usual rate)."""
     rate = cm[v, 2] if cm[v, 3] >= CM_BASE_MIN else 0.0
-    total = -rate * CM_BUCKETS
+    total = open_sum - rate * (CM_BUCKETS + open_buckets)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
-    return abs(total) > limit
+    return total
 
 
 @njit(cache=True, error_model="numpy")

@@ -210,7 +210,7 @@ class RerunSink:
         self._last_send = -math.inf
         self._last_slow = -math.inf
         self._last_bar_t = -math.inf
-        self._last_slow_t = -math.inf
+        self._last_slow_series_t = -math.inf
         self._server: subprocess.Popen | None = None  # serve-web's server: stopped at close
         self._viewer: subprocess.Popen | None = None  # a spawned viewer: left open for the user
         self.rec: rr.RecordingStream | None = None
@@ -474,9 +474,9 @@ class RerunSink:
         deg = math.degrees(1.0)
         marks = _snapshot_marks(t, self._last_bar_t, self.bars_period)
         # The learnt noise and IMU biases move over tens of seconds: SLOW_SERIES_PERIOD_S apart.
-        slow = _snapshot_marks(t, self._last_slow_t, SLOW_SERIES_PERIOD_S)
+        slow = _snapshot_marks(t, self._last_slow_series_t, SLOW_SERIES_PERIOD_S)
         if len(slow):
-            self._last_slow_t = float(t[slow[-1]])
+            self._last_slow_series_t = float(t[slow[-1]])
         t_slow = t[slow]
         for v, var in enumerate(MONITORED):
             if not lay.counts[v]:
