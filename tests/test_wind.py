@@ -171,9 +171,7 @@ def _first_common_mode_alarm(imu_driven, seed, runaway_from_s):
     enough that the test waits for the usual rate) and, from ``runaway_from_s``, a common runaway of
     1 m/s a second; the first time it fires (s), or None."""
     rng = np.random.default_rng(seed)
-    buckets = np.zeros((3, monitor.CM_BUCKETS))
-    cm = np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0]] * 3)
-    base = np.zeros((3, 2 * monitor.CM_BASE_BUCKETS))
+    buckets, cm, base = monitor.MonitorState(1, 2).arrays[31:34]
     for k in range(600):
         t = 0.1 * k
         correction = rng.normal(0.0, 0.5 / np.sqrt(10.0)) + (0.1 if t >= runaway_from_s else 0.0)

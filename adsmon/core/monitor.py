@@ -523,8 +523,8 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
             # second; an IMU's bias and scale errors leave such steady rates).
             turbulence = _turbulence_limit(v, cm)
             if imu_driven or not (
-                turbulence > 0.5 * limit
-                and abs(_window_total(v, buckets, cm, 0.0, 0.0)) > max(limit, turbulence)
+                _bumpy(turbulence, limit)
+                and _beyond(_window_total(v, buckets, cm, 0.0, 0.0), limit, turbulence)
             ):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
@@ -545,9 +545,21 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     if cm[v, 1] < CM_BUCKETS:
         return False
     turbulence = _turbulence_limit(v, cm)
-    if cm[v, 3] < CM_BASE_MIN and turbulence > 0.5 * limit:
-        return False  # bumpy air: judge once the usual rate is known
-    total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
+    if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
+        return False  # judge once the usual rate is known
+    return _beyond(_window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S), limit, turbulence)
+
+
+@njit(cache=True, error_model="numpy")
+def _bumpy(turbulence, limit):
+    """Air bumpy enough for the common-mode test to wait for the usual rate: the window's spread
+    (``turbulence``, :func:`_turbulence_limit`) beyond half the variable's limit."""
+    return turbulence > 0.5 * limit
+
+
+@njit(cache=True, error_model="numpy")
+def _beyond(total, limit, turbulence):
+    """A window's ``total`` (:func:`_window_total`) beyond the variable's limit and the air's spread."""
     return abs(total) > max(limit, turbulence)
 
 

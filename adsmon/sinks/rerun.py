@@ -473,6 +473,8 @@ class RerunSink:
         t = batch.t
         deg = math.degrees(1.0)
         marks = _snapshot_marks(t, self._last_bar_t, self.bars_period)
+        if len(marks):
+            self._last_bar_t = float(t[marks[-1]])
         # The learnt noise and IMU biases move over tens of seconds: SLOW_SERIES_PERIOD_S apart.
         slow = _snapshot_marks(t, self._last_slow_series_t, SLOW_SERIES_PERIOD_S)
         if len(slow):
@@ -519,7 +521,7 @@ class RerunSink:
                 self._guard(stream, rr.send_columns, path, indexes=indexes, columns=columns, recording=stream)
 
     def _bars(self, var: str, t: np.ndarray, ratios: np.ndarray, marks: np.ndarray) -> None:
-        # A snapshot every bars_period seconds of source time (and the last row of a live chunk).
+        # A snapshot every bars_period seconds of source time (the marks of _snapshot_marks).
         if len(marks):
             rows = np.nan_to_num(ratios[marks], nan=0.0)
             indexes = [rr.TimeColumn("t", duration=t[marks])]
@@ -528,8 +530,6 @@ class RerunSink:
                 self._guard(
                     stream, rr.send_columns, f"bars/{var}", indexes=indexes, columns=columns, recording=stream
                 )
-        if var == self.info.layout.monitored[-1] and len(marks):
-            self._last_bar_t = float(t[marks[-1]])
 
     def event(self, event: Event) -> None:
         self._set_time(float(event.t))
