@@ -8,6 +8,7 @@ Shell completion: ``eval "$(_ADSMON_COMPLETE=bash_source adsmon)"`` (zsh_source,
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -22,6 +23,19 @@ def fail(message: str) -> None:
     """One line on stderr, exit code 2."""
     click.echo(f"adsmon: {message}", err=True)
     sys.exit(2)
+
+
+def end_past_blocked_viewer(sinks: list, code: int = 0) -> None:
+    """Exit now, without interpreter finalization, if a Rerun thread is still blocked on a viewer.
+
+    Every output is closed by then; finalizing with such a thread can abort the process (see
+    RerunSink.blocked_threads).
+    """
+    blocked = [name for sink in sinks for name in getattr(sink, "blocked_threads", list)()]
+    if blocked:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def user_errors():
@@ -264,8 +278,10 @@ def analyze(
     else:
         for line in summary_lines(result):
             click.echo(line)
-    if fail_on_fault and result["isolations"]:
-        sys.exit(1)
+    code = 1 if fail_on_fault and result["isolations"] else 0
+    end_past_blocked_viewer(sinks, code)
+    if code:
+        sys.exit(code)
 
 
 class PhaseProgress:
@@ -572,6 +588,7 @@ def run(
         fail(str(exc))
     for line in summary_lines(result):
         click.echo(line)
+    end_past_blocked_viewer(sinks)
 
 
 @main.command()

@@ -625,3 +625,59 @@ def test_vehicle_chooser_takes_the_aircraft_a_given_id_or_falls_back_to_a_silent
     assert silent.choose() is None  # still waiting for a HEARTBEAT
     silent.observe(attitude(4, 13.5))
     assert silent.choose() == 4 and silent.chosen_without_heartbeat
+
+
+def test_close_joins_its_threads_inside_rerun_and_names_those_a_hung_viewer_blocks(tmp_path, monkeypatch):
+    # A thread inside Rerun's native code that returns while the interpreter finalizes aborts the
+    # process ("terminate called without an active exception", exit -6). A viewer that accepts the
+    # connection and never answers blocks Rerun's calls for good: close() names what it could not join.
+    import rerun as rr
+
+    import adsmon.sinks.rerun as rerun_sink
+    from adsmon.core.config import EngineConfig
+    from adsmon.core.types import ProbeLayout
+    from adsmon.sinks import RunInfo
+
+    monkeypatch.setattr(rerun_sink, "VIEWER_START_S", 2.0)
+    monkeypatch.setattr(rerun_sink, "VIEWER_JOIN_S", 1.0)
+    hung = socket.socket()
+    hung.bind(("127.0.0.1", 0))
+    hung.listen(16)
+    url = f"rerun+http://127.0.0.1:{hung.getsockname()[1]}/proxy"
+    before = set(threading.enumerate())
+    notices: list[str] = []
+    sink = rerun_sink.RerunSink(
+        save=str(tmp_path / "v.rrd"), connect=url, live=True, on_notice=notices.append
+    )
+    try:
+        labels = {v: [f"{v} {p}" for p in (1, 2, 3)] for v in ("tas", "alpha", "beta")}
+        sink.start(
+            RunInfo(source="test", layout=ProbeLayout((3, 3, 3)), probe_labels=labels, config=EngineConfig())
+        )
+        for k in range(200):
+            sink._set_time(0.01 * k)
+            sink._log("tas/probe1", rr.Scalars([100.0 + k]))
+        sink.close({})
+        new = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+        assert new and sorted(t.name for t in new) == sorted(sink.blocked_threads())
+    finally:
+        hung.close()  # the viewer's end goes away: the blocked calls fail and return
+    for t in new:
+        t.join(60.0)
+    assert not sink.blocked_threads()
+    assert sum("Rerun viewer unavailable" in n for n in notices) == 1
+    assert rrd_ok(tmp_path / "v.rrd")
+
+
+def test_the_command_line_ends_past_a_blocked_viewer_with_its_exit_code_and_its_output():
+    code = (
+        "from adsmon.cli import end_past_blocked_viewer\n"
+        "class Blocked:\n"
+        "    def blocked_threads(self): return ['Thread-1 (_quiet_disconnect)']\n"
+        "print('summary', end='')\n"
+        "end_past_blocked_viewer([object()], 0)\n"
+        "end_past_blocked_viewer([Blocked()], 3)\n"
+        "print('not reached')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stdout) == (3, "summary")

@@ -220,6 +220,8 @@ class RerunSink:
         self._say_once = threading.Lock()
         self._watch_stop = threading.Event()
         self._connected = threading.Event()
+        # Threads that call into Rerun's native code, joined at close: see blocked_threads().
+        self._threads: list[threading.Thread] = []
 
     # -- streams ------------------------------------------------------------------------------------
     def start(self, info: RunInfo) -> None:
@@ -237,7 +239,7 @@ class RerunSink:
             # Until the connector sets its sink, the stream buffers what is logged; setting a gRPC
             # sink blocks for seconds on a viewer that is not listening yet, so not on this thread.
             self.view = rr.RecordingStream("adsmon", recording_id=recording_id)
-            threading.Thread(target=self._connect_and_watch, args=(url, blueprint(info)), daemon=True).start()
+            self._background(self._connect_and_watch, url, blueprint(info))
         self._static_styles()
 
     def _streams(self) -> list:
@@ -358,9 +360,36 @@ class RerunSink:
         """Say once that the viewer is gone and go on without it."""
         view, self.view = self.view, None
         if view is not None:
-            # Its gRPC client may wait seconds for a server that is gone: not on this thread.
-            threading.Thread(target=_quiet_disconnect, args=(view,), daemon=True).start()
+            # Its gRPC client waits up to 5 s for a server that is gone: not on this thread.
+            self._background(_quiet_disconnect, view)
         self._say(reason)
+
+    def _background(self, target: Callable, *args) -> None:
+        """Run target(*args), a call into Rerun that may block on a viewer, on a thread close() joins.
+
+        A daemon, for a hung viewer can block it for good and the process must still end: see
+        blocked_threads() for what the command line does with one still inside Rerun at the end.
+        """
+        thread = threading.Thread(target=target, args=args, daemon=True)
+        thread.start()
+        self._threads.append(thread)
+
+    def _join_background(self) -> None:
+        """Wait for the threads inside Rerun to return, at most VIEWER_JOIN_S in all."""
+        end = time.monotonic() + VIEWER_JOIN_S
+        for thread in self._threads:
+            thread.join(max(0.0, end - time.monotonic()))
+        self._threads = [t for t in self._threads if t.is_alive()]
+
+    def blocked_threads(self) -> list[str]:
+        """Threads still inside Rerun's native code after close() (a viewer that hangs), by name.
+
+        Python 3.11 ends a daemon thread that takes the GIL back during interpreter finalization
+        with pthread_exit, which aborts the process when it unwinds through native frames
+        ("terminate called without an active exception", CPython gh-87135). A process with one left
+        must end with os._exit once its outputs are flushed.
+        """
+        return [t.name for t in self._threads if t.is_alive()]
 
     def _flag_lost(self, reason: str) -> None:
         """From the watch thread: said now; the stream is dropped by the logging thread."""
@@ -561,12 +590,11 @@ class RerunSink:
             except Exception as exc:  # noqa: BLE001 - the viewer went away at the end
                 self._lose(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
             else:
-                done = threading.Thread(target=_quiet_disconnect, args=(self.view,), daemon=True)
-                done.start()
-                done.join(VIEWER_FLUSH_S)
+                self._background(_quiet_disconnect, self.view)
         if self.rec is not None:
             self.rec.flush()
             self.rec.disconnect()
+        self._join_background()
         self._stop_server()
 
     def abort(self) -> None:
@@ -575,6 +603,7 @@ class RerunSink:
         if self.rec is not None:
             with contextlib.suppress(Exception):
                 self.rec.flush(timeout_sec=VIEWER_FLUSH_S)
+        self._join_background()
         self._stop_server()
 
     def _stop_server(self) -> None:
@@ -595,6 +624,10 @@ SLOW_SERIES_PERIOD_S = 0.1
 VIEWER_START_S = 15.0
 VIEWER_FLUSH_S = 3.0
 WATCH_PERIOD_S = 0.5
+
+#: Longest wait at close for the threads inside Rerun, s: a disconnect from a viewer that is gone
+#: waits Rerun's own 5 s for a last connection attempt; one from a viewer that hangs, for ever.
+VIEWER_JOIN_S = 10.0
 
 
 def _quiet_disconnect(stream) -> None:
