@@ -143,6 +143,27 @@ def _analyze_with_stderr(stderr_fd, *args):
     )
 
 
+def test_a_ulog_read_costs_the_guard_no_call_per_message(shared_logs):
+    """pyulog reads a message at a time: a wrapper counting its reads doubled the read (1.07 ->
+    1.8 x pyulog's own parse); the guard takes the offset from the file instead, a few times a second."""
+    import adsmon.sources.progress as progress_module
+
+    calls = []
+
+    def count(frame, event, arg):
+        if event == "call" and frame.f_code.co_filename == progress_module.__file__:
+            calls.append(frame.f_code.co_name)
+
+    path = shared_logs / "px4_fw_ground_airspeed_corrupt_fixture.ulg"
+    sys.setprofile(count)
+    try:
+        recording = read_log(path)
+    finally:
+        sys.setprofile(None)
+    assert recording.counts["messages"] > 10_000
+    assert len(calls) < 100, sorted(set(calls))
+
+
 def test_progress_on_a_terminal_names_each_phase_and_nothing_otherwise(tmp_path):
     import pty
 

@@ -47,6 +47,7 @@ class ReadProgress:
         self._callback = callback
         self._step = max(self.total_bytes // REPORT_STEPS, 1)
         self._next_report = 0
+        self._followed = None
 
     @property
     def reporting(self) -> bool:
@@ -60,6 +61,18 @@ class ReadProgress:
             if self._callback is not None and offset >= self._next_report:
                 self._next_report = offset + self._step
                 self._callback(min(offset, self.total_bytes), self.total_bytes)
+
+    def follow(self, file) -> None:
+        """Take the offset from ``file.tell()`` at each :meth:`poll` (None: stop): for a parser
+        making many small reads, which a wrapper that counts them would slow down twofold (pyulog)."""
+        self._followed = file
+
+    def poll(self) -> None:
+        """Move the mark to the followed file's offset (the stall guard calls it at each check)."""
+        file = self._followed
+        if file is not None:
+            with contextlib.suppress(OSError, ValueError):  # closed meanwhile
+                self.at(file.tell())
 
     def done(self) -> None:
         """The whole file was read (the bar ends full)."""
@@ -117,6 +130,8 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
         cpu = time.thread_time()  # the handler runs in the main thread: the reader's own CPU time
         if progress.parsed:
             return
+        # Between two bytecodes of the reading thread: never inside a call on the followed file.
+        progress.poll()
         if progress.furthest != last["offset"]:
             last["offset"], last["cpu"] = progress.furthest, cpu
         elif cpu - last["cpu"] > stall_cpu_s:
