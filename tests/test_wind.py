@@ -166,15 +166,19 @@ def test_real_wind_estimate_agrees_with_the_autopilots(name):
     assert np.hypot(*(engine.wind - autopilot)) < 2.0, (engine.wind, autopilot)
 
 
-def _first_common_mode_alarm(imu_driven, seed, runaway_from_s):
-    """The common-mode test fed 60 s of bumpy corrections at 10 Hz (1-s buckets spread 0.5 m/s:
-    enough that the test waits for the usual rate) and, from ``runaway_from_s``, a common runaway of
-    1 m/s a second; the first time it fires (s), or None."""
+def _first_common_mode_alarm(
+    imu_driven, seed, runaway_from_s, spread=0.5, rate=1.0, runaway_to_s=np.inf, seconds=60.0
+):
+    """The common-mode test fed ``seconds`` of bumpy corrections at 10 Hz (1-s buckets spread
+    ``spread`` m/s; 0.5 is enough that the test waits for the usual rate) and, from
+    ``runaway_from_s`` to ``runaway_to_s``, a common runaway of ``rate`` m/s a second; the first
+    time it fires (s), or None."""
     rng = np.random.default_rng(seed)
     buckets, cm, base = monitor.MonitorState(1, 2).arrays[31:34]
-    for k in range(600):
+    for k in range(int(round(10 * seconds))):
         t = 0.1 * k
-        correction = rng.normal(0.0, 0.5 / np.sqrt(10.0)) + (0.1 if t >= runaway_from_s else 0.0)
+        running = runaway_from_s <= t < runaway_to_s
+        correction = rng.normal(0.0, spread / np.sqrt(10.0)) + (0.1 * rate if running else 0.0)
         if monitor._common_mode(0, t, correction, buckets, cm, base, 10.0, imu_driven):
             return t
     return None
@@ -190,3 +194,14 @@ def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
     assert _first_common_mode_alarm(True, seed, 5.0) is None
     assert _first_common_mode_alarm(False, seed, np.inf) is None
     assert _first_common_mode_alarm(True, seed, np.inf) is None
+
+
+@pytest.mark.parametrize("seed", [2, 3, 4])
+def test_in_severe_air_the_common_mode_test_does_not_judge(seed):
+    """A wind swinging one way for 15 s in severe air (buckets spread 4.5 m/s) sums like a runaway:
+    c172p:pitot seed 44 of the campaign isolated its three pitots so. Not judged there; the same
+    swing in moderate air (spread 2) is a common error beyond the air's spread, and found."""
+    swing = dict(runaway_from_s=130.0, runaway_to_s=145.0, rate=6.0, seconds=150.0)
+    assert 2.0 < monitor.CM_SEVERE_SPREAD < 4.5
+    assert _first_common_mode_alarm(False, seed, spread=4.5, **swing) is None
+    assert _first_common_mode_alarm(False, seed, spread=2.0, **swing) is not None

@@ -145,6 +145,11 @@ CM_BASE_BUCKETS = 120
 #: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits.
 CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
+#: Buckets that left the window spread beyond this (m/s; for the angles the wind across the
+#: airflow) are severe air, where the test does not judge: a wind swinging one way for tens of
+#: seconds sums like a runaway (campaign, 1 s buckets: moderate 1.4-2.7, severe 3.3-6.8, both
+#: aircraft and the pitot-only model).
+CM_SEVERE_SPREAD = 3.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -267,6 +272,7 @@ def restart_calibration(mon):
     cm[:, 3] = 0.0
     cm[:, 6] = 0.0
     cm[:, 7] = 0.0
+    cm[:, 8] = 0.0
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -540,13 +546,18 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
         n_base = min(int(cm[v, 3]), CM_BASE_BUCKETS)
         if n_base >= CM_BASE_MIN:
             # 20 buckets are a noisy measure of the air's spread: the longer history steadies it.
-            cm[v, 6] = max(cm[v, 6], _sample_variance(base[v], n_base))
+            cm[v, 8] = _sample_variance(base[v], n_base)
+            cm[v, 6] = max(cm[v, 6], cm[v, 8])
     cm[v, 4] += correction
     if cm[v, 1] < CM_BUCKETS:
         return False
     turbulence = _turbulence_limit(v, cm)
     if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
         return False  # judge once the usual rate is known
+    if cm[v, 8] > CM_SEVERE_SPREAD * CM_SEVERE_SPREAD:
+        # Severe air (told by the buckets that left the window: a runaway in it spreads the window's
+        # own): its slow swings sum like a common error.
+        return False
     return _beyond(_window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S), limit, turbulence)
 
 
@@ -1108,12 +1119,12 @@ class MonitorState:
     windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's unchanged reading and
     since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns (3, n) and their
     number (3,; -1 until found); 31 the common-mode test's buckets of corrections (3,
-    ``CM_BUCKETS``) and 32 its scalars (3, 8: current bucket's start, buckets closed, the
+    ``CM_BUCKETS``) and 32 its scalars (3, 9: current bucket's start, buckets closed, the
     corrections' usual rate per bucket, buckets that left the window, the current bucket's sum, in
     row 0 the latest consolidated airspeed, the variance of the window's buckets, buckets the rate
-    has learnt from); 33 the buckets that left the window, then those the rate learnt from (3,
-    2 ``CM_BASE_BUCKETS``); 34 each pair's windowed squared deviation and
-    mean deviation (2, n, n), whose larger reading is ``pair_dis``.
+    has learnt from, the variance of the buckets that left the window); 33 the buckets that left
+    the window, then those the rate learnt from (3, 2 ``CM_BASE_BUCKETS``); 34 each pair's
+    windowed squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``.
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1152,7 +1163,7 @@ class MonitorState:
             np.zeros((3, max(n, 1)), dtype=np.int64),
             np.full(3, -1, dtype=np.int64),
             np.zeros((3, CM_BUCKETS)),
-            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0]] * 3),
+            np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
             np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
         )
