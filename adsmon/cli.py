@@ -7,11 +7,13 @@ Shell completion: ``eval "$(_ADSMON_COMPLETE=bash_source adsmon)"`` (zsh_source,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import sys
 import threading
+import traceback
 from pathlib import Path
 
 import click
@@ -31,11 +33,27 @@ def end_past_blocked_viewer(sinks: list, code: int = 0) -> None:
     Every output is closed by then; finalizing with such a thread can abort the process (see
     RerunSink.blocked_threads).
     """
-    blocked = [name for sink in sinks for name in getattr(sink, "blocked_threads", list)()]
-    if blocked:
-        sys.stdout.flush()
-        sys.stderr.flush()
+    if any(getattr(sink, "blocked_threads", lambda: [])() for sink in sinks):
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe must not skip the exit
+                stream.flush()
         os._exit(code)
+
+
+@contextlib.contextmanager
+def past_blocked_viewer(sinks: list):
+    """The command's end, however it ends (its exit code, a failure, Ctrl-C), past a blocked viewer."""
+    try:
+        yield
+    except SystemExit as exc:
+        end_past_blocked_viewer(sinks, exc.code if isinstance(exc.code, int) else 1)
+        raise
+    except BaseException:
+        if any(getattr(sink, "blocked_threads", lambda: [])() for sink in sinks):
+            traceback.print_exc()
+            end_past_blocked_viewer(sinks, 1)
+        raise
+    end_past_blocked_viewer(sinks)
 
 
 def user_errors():
@@ -254,34 +272,33 @@ def analyze(
         faulty = any(rep and rep["isolations"] for _, rep, _ in results)
         sys.exit(2 if bad else 1 if fail_on_fault and faulty else 0)
     sinks = []
-    with outputs:  # renamed into place only if the whole analysis went through
-        if save_file or spawn:
-            from .sinks.rerun import RerunSink
+    with past_blocked_viewer(sinks):
+        with outputs:  # renamed into place only if the whole analysis went through
+            if save_file or spawn:
+                from .sinks.rerun import RerunSink
 
-            sinks.append(RerunSink(save=save_file, spawn=spawn))
-        if csv_file:
-            from .sinks.report import CsvSink
+                sinks.append(RerunSink(save=save_file, spawn=spawn))
+            if csv_file:
+                from .sinks.report import CsvSink
 
-            sinks.append(CsvSink(csv_file))
-        try:
-            result = analyze_log(
-                paths[0], config, options, injection, sinks, report_path=report_file, progress=progress
-            )
-        except user_errors() as exc:
-            outputs.discard()
-            fail(str(exc))
-        finally:
-            if progress is not None:
-                progress.close()
-    if as_json:
-        click.echo(json.dumps(result, indent=1, default=str))
-    else:
-        for line in summary_lines(result):
-            click.echo(line)
-    code = 1 if fail_on_fault and result["isolations"] else 0
-    end_past_blocked_viewer(sinks, code)
-    if code:
-        sys.exit(code)
+                sinks.append(CsvSink(csv_file))
+            try:
+                result = analyze_log(
+                    paths[0], config, options, injection, sinks, report_path=report_file, progress=progress
+                )
+            except user_errors() as exc:
+                outputs.discard()
+                fail(str(exc))
+            finally:
+                if progress is not None:
+                    progress.close()
+        if as_json:
+            click.echo(json.dumps(result, indent=1, default=str))
+        else:
+            for line in summary_lines(result):
+                click.echo(line)
+        if fail_on_fault and result["isolations"]:
+            sys.exit(1)
 
 
 class PhaseProgress:
@@ -292,8 +309,6 @@ class PhaseProgress:
     """
 
     def __init__(self) -> None:
-        import os
-
         self._file = os.fdopen(os.dup(sys.stderr.fileno()), "w", buffering=1)
         self._bar = None
         self._phase = None
@@ -567,28 +582,30 @@ def run(
                 on_notice=status,
             )
         )
-    try:
-        with outputs:  # the files (temporary until now) are renamed into place when the run ends
-            result = run_live(
-                connection,
-                config,
-                options,
-                injection,
-                sinks,
-                report_path=report,
-                should_stop=lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline),
-                alert=alert,
-                quiet_s=quiet_after,
-                baud=baud,
-                on_status=status,
-                system_id=system_id,
-                reorder_s=reorder_window,
-            )
-    except user_errors() as exc:
-        fail(str(exc))
-    for line in summary_lines(result):
-        click.echo(line)
-    end_past_blocked_viewer(sinks)
+    with past_blocked_viewer(sinks):
+        try:
+            with outputs:  # the files (temporary until now) are renamed into place when the run ends
+                result = run_live(
+                    connection,
+                    config,
+                    options,
+                    injection,
+                    sinks,
+                    report_path=report,
+                    should_stop=lambda: (
+                        stop.is_set() or (deadline is not None and time.monotonic() > deadline)
+                    ),
+                    alert=alert,
+                    quiet_s=quiet_after,
+                    baud=baud,
+                    on_status=status,
+                    system_id=system_id,
+                    reorder_s=reorder_window,
+                )
+        except user_errors() as exc:
+            fail(str(exc))
+        for line in summary_lines(result):
+            click.echo(line)
 
 
 @main.command()
@@ -636,8 +653,6 @@ def _require_jsbsim(command: str) -> None:
 
 
 def _default_cache_dir() -> str:
-    import os
-
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return str(Path(base) / "adsmon" / "flights")
 

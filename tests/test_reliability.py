@@ -155,13 +155,29 @@ def test_a_ulog_read_costs_the_guard_no_call_per_message(shared_logs):
             calls.append(frame.f_code.co_name)
 
     path = shared_logs / "px4_fw_ground_airspeed_corrupt_fixture.ulg"
+    seen = []
     sys.setprofile(count)
     try:
-        recording = read_log(path)
+        recording = read_log(path, progress=lambda done, total: seen.append((done, total)))
     finally:
         sys.setprofile(None)
     assert recording.counts["messages"] > 10_000
-    assert len(calls) < 100, sorted(set(calls))
+    assert "follow" in calls and "read" not in calls, sorted(set(calls))
+    size = path.stat().st_size
+    assert seen[-1] == (size, size)
+
+
+def test_a_ulog_read_off_the_main_thread_counts_its_reads_for_the_progress(shared_logs):
+    """No guard polls there: the reads are counted as they go, so a progress bar still moves."""
+    import threading
+
+    path = shared_logs / "px4_fw_ground_airspeed_corrupt_fixture.ulg"
+    seen = []
+    reader = threading.Thread(target=lambda: read_log(path, progress=lambda d, t: seen.append(d)))
+    reader.start()
+    reader.join(300)
+    size = path.stat().st_size
+    assert len(seen) > 50 and 0 < seen[len(seen) // 2] < size and seen[-1] == size
 
 
 def test_progress_on_a_terminal_names_each_phase_and_nothing_otherwise(tmp_path):

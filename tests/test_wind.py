@@ -205,3 +205,12 @@ def test_in_severe_air_the_common_mode_test_does_not_judge(seed):
     assert 2.0 < monitor.CM_SEVERE_SPREAD < 4.5
     assert _first_common_mode_alarm(False, seed, spread=4.5, **swing) is None
     assert _first_common_mode_alarm(False, seed, spread=2.0, **swing) is not None
+
+
+def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():
+    """The spread of the buckets that left the window is the air of this phase only."""
+    state = monitor.MonitorState(1, 2)
+    cm = state.arrays[32]
+    cm[:, 8] = 30.0
+    monitor.restart_calibration(state.arrays)
+    assert (cm[:, 8] == 0.0).all()

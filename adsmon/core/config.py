@@ -56,7 +56,9 @@ class VariableConfig:
         beyond which all its probes are isolated as a common-mode error (every pitot iced, a runaway
         of all); m/s: for alpha and beta the wind across the airflow that would explain it (the
         angle times the airspeed), so one limit fits every aircraft. A gust front or turbulence
-        comes and goes well within it. 0: never (also for alpha and beta without an airspeed).
+        comes and goes well within it. Not judged in severe turbulence (where the 1-s sums spread
+        beyond 3 m/s a wind swinging one way sums like a runaway). 0: never (also for alpha and
+        beta without an airspeed).
     """
 
     sigma: float

@@ -138,7 +138,8 @@ MISMATCH_Q_BOOST = 10.0
 #: The common-mode test: the model's corrections by the probes (the change of the variable that the
 #: IMU did not explain) summed in buckets of CM_BUCKET_S over a window of CM_BUCKETS, less their
 #: usual rate (the median of the last CM_BASE_BUCKETS buckets that left the window): beyond the
-#: limit, an error no motion explains (a gust comes and goes within the window, a runaway does not).
+#: limit, an error no motion explains (a gust comes and goes within the window, a runaway does not);
+#: not judged in severe air (CM_SEVERE_SPREAD).
 CM_BUCKET_S = 1.0
 CM_BUCKETS = 20
 CM_BASE_BUCKETS = 120
@@ -508,7 +509,9 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     before it is judged. In turbulence (buckets spread about their mean; a runaway's are steady)
     the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
     would sum to), and the test waits for the usual rate; unless ``imu_driven``, the rate learns
-    nothing in that wait from a window already beyond its limit.
+    nothing in that wait from a window already beyond its limit. In severe air (the buckets that
+    left the window spread beyond ``CM_SEVERE_SPREAD``) it does not judge, until calmer buckets
+    have replaced them (up to ``CM_BASE_BUCKETS`` of them).
     """
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
@@ -555,8 +558,8 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
         return False  # judge once the usual rate is known
     if cm[v, 8] > CM_SEVERE_SPREAD * CM_SEVERE_SPREAD:
-        # Severe air (told by the buckets that left the window: a runaway in it spreads the window's
-        # own): its slow swings sum like a common error.
+        # Severe air (told by the buckets that left the window: a runaway's onset spreads the
+        # window's own): its slow swings sum like a common error.
         return False
     return _beyond(_window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S), limit, turbulence)
 

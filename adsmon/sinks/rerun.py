@@ -330,7 +330,9 @@ class RerunSink:
             if proc.poll() is not None:
                 self._flag_lost(f"it exited at start (code {proc.returncode}; no display?)")
                 return
-            if time.monotonic() > deadline or self._watch_stop.wait(0.1):
+            if self._watch_stop.wait(0.1):
+                return  # closing or aborting: close() says what it found
+            if time.monotonic() > deadline:
                 self._flag_lost(f"it did not listen on {host}:{port} within {VIEWER_START_S:g} s")
                 return
         view = self.view

@@ -48,6 +48,8 @@ class ReadProgress:
         self._step = max(self.total_bytes // REPORT_STEPS, 1)
         self._next_report = 0
         self._followed = None
+        #: Set while a stall guard checks (and so polls) this progress.
+        self.polled = False
 
     @property
     def reporting(self) -> bool:
@@ -64,7 +66,9 @@ class ReadProgress:
 
     def follow(self, file) -> None:
         """Take the offset from ``file.tell()`` at each :meth:`poll` (None: stop): for a parser
-        making many small reads, which a wrapper that counts them would slow down twofold (pyulog)."""
+        making many small reads, which a wrapper that counts them would slow down twofold (pyulog).
+        Only while :attr:`polled`; the mark is then the furthest offset sampled at the guard's checks
+        (a parser looping over a stretch still stops: new highs within it come ever more rarely)."""
         self._followed = file
 
     def poll(self) -> None:
@@ -83,14 +87,15 @@ class ReadProgress:
 class TrackedFile:
     """A binary file object that tells a :class:`ReadProgress` its offset after every read.
 
-    For parsers that take a file object (pyulog); only what they use is forwarded.
+    For parsers that take a file object where no guard polls it (:meth:`ReadProgress.follow`): a
+    Python call per read, as much as a small read itself costs. Only what they use is forwarded.
     """
 
     def __init__(self, raw, progress: ReadProgress) -> None:
         self._raw = raw
         self._progress = progress
-        # The offset is counted here: asking the file for it after each of pyulog's many small
-        # reads cost more than the reads.
+        # The offset is counted here: asking the file for it after each of many small reads cost
+        # more than the reads.
         self._offset = raw.tell()
 
     def read(self, size: int = -1) -> bytes:
@@ -139,9 +144,11 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
 
     previous = signal.signal(signal.SIGALRM, check)
     signal.setitimer(signal.ITIMER_REAL, CHECK_EVERY_S, CHECK_EVERY_S)
+    progress.polled = True
     try:
         yield
     finally:
+        progress.polled = False
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 
