@@ -27,13 +27,18 @@ def fail(message: str) -> None:
     sys.exit(2)
 
 
+def _viewer_blocked(sinks: list) -> bool:
+    """A sink has a thread still blocked inside Rerun (RerunSink.blocked_threads)."""
+    return any(getattr(sink, "blocked_threads", lambda: [])() for sink in sinks)
+
+
 def end_past_blocked_viewer(sinks: list, code: int = 0) -> None:
     """Exit now, without interpreter finalization, if a Rerun thread is still blocked on a viewer.
 
     Every output is closed by then; finalizing with such a thread can abort the process (see
     RerunSink.blocked_threads).
     """
-    if any(getattr(sink, "blocked_threads", lambda: [])() for sink in sinks):
+    if _viewer_blocked(sinks):
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(OSError, ValueError):  # a closed pipe must not skip the exit
                 stream.flush()
@@ -49,7 +54,7 @@ def past_blocked_viewer(sinks: list):
         end_past_blocked_viewer(sinks, exc.code if isinstance(exc.code, int) else 1)
         raise
     except BaseException:
-        if any(getattr(sink, "blocked_threads", lambda: [])() for sink in sinks):
+        if _viewer_blocked(sinks):
             traceback.print_exc()
             end_past_blocked_viewer(sinks, 1)
         raise

@@ -381,7 +381,6 @@ class RerunSink:
         end = time.monotonic() + VIEWER_JOIN_S
         for thread in self._threads:
             thread.join(max(0.0, end - time.monotonic()))
-        self._threads = [t for t in self._threads if t.is_alive()]
 
     def blocked_threads(self) -> list[str]:
         """Threads still inside Rerun's native code after close() (a viewer that hangs), by name.

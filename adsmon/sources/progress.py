@@ -78,6 +78,21 @@ class ReadProgress:
             with contextlib.suppress(OSError, ValueError):  # closed meanwhile
                 self.at(file.tell())
 
+    @contextlib.contextmanager
+    def reading(self, file) -> Iterator:
+        """The file object to hand a parser that makes many small reads (pyulog), for the ``with``:
+        the file itself where a stall guard polls this progress (:meth:`follow`), else a
+        :class:`TrackedFile` that counts its reads (off the main thread, so that a bar still moves)."""
+        if not self.polled:
+            yield TrackedFile(file, self)
+            return
+        self.follow(file)
+        try:
+            yield file
+        finally:
+            self.poll()  # where the parser raised before closing the file: the offset it reached
+            self.follow(None)
+
     def done(self) -> None:
         """The whole file was read (the bar ends full)."""
         if self._callback is not None:

@@ -11,7 +11,7 @@ from pyulog import ULog
 from ..core.recording import Recording
 from .adapter import ULOG_TOPICS, ulog_channels
 from .errors import SourceError
-from .progress import ReadProgress, TrackedFile
+from .progress import ReadProgress
 
 
 def read_ulog(path: str | Path, tracker: ReadProgress | None = None) -> Recording:
@@ -22,20 +22,14 @@ def read_ulog(path: str | Path, tracker: ReadProgress | None = None) -> Recordin
         raw = path.open("rb")
     except OSError as exc:
         raise SourceError(f"{path}: cannot read: {exc.strerror}") from None
-    source = raw
-    if tracker is not None and tracker.polled:
-        tracker.follow(raw)  # the stall guard polls its offset: pyulog reads a message at a time
-    elif tracker is not None:
-        source = TrackedFile(raw, tracker)  # no guard here (not the main thread): counted per read
+    # pyulog reads a message at a time: the tracker says how to follow it.
+    source = tracker.reading(raw) if tracker is not None else contextlib.nullcontext(raw)
     try:
-        with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            ulog = ULog(source, message_name_filter_list=list(ULOG_TOPICS), disable_str_exceptions=True)
+        with source as parsed, contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            ulog = ULog(parsed, message_name_filter_list=list(ULOG_TOPICS), disable_str_exceptions=True)
     except Exception as exc:  # noqa: BLE001 - pyulog fails in many ways on corrupt files
         raise SourceError(f"{path}: not a readable ULog file ({type(exc).__name__}: {exc})") from None
     finally:
-        if tracker is not None:
-            tracker.poll()  # where pyulog raised before closing the file: the offset it reached
-            tracker.follow(None)
         raw.close()
     if tracker is not None:
         tracker.parsed = True
