@@ -60,6 +60,25 @@ def test_the_guard_stops_a_parser_that_burns_cpu_without_advancing():
     assert progress.furthest == 10
 
 
+def test_the_guard_stops_a_parser_whose_sampled_offset_only_creeps():
+    """A followed file's offset is sampled at the checks: in a stretch a parser loops over, it finds
+    new highs by chance (a fuzzed ULog took 8 CPU-s to stop, not 5); a few bytes are no progress."""
+
+    class Looping:  # each check finds the offset a few bytes further on
+        offset = 0
+
+        def tell(self):
+            self.offset += 7
+            return self.offset
+
+    progress = ReadProgress(10**6)
+    start = time.thread_time()
+    with pytest.raises(ParserStalled), stall_guard(progress, stall_cpu_s=0.3), progress.reading(Looping()):
+        while time.thread_time() - start < 5.0:  # busy, as a looping parser is
+            pass
+    assert time.thread_time() - start < 5.0
+
+
 def test_the_guard_leaves_a_slow_or_waiting_parser_alone():
     progress = ReadProgress(10**9)
     with stall_guard(progress, stall_cpu_s=0.3):

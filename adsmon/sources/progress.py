@@ -21,6 +21,8 @@ from collections.abc import Callable, Iterator
 STALL_CPU_S = 5.0
 #: How often the guard looks (wall clock; the decision itself counts CPU time only).
 CHECK_EVERY_S = 0.5
+#: What a sampled offset must gain to count as progress, bytes: pyulog's largest message.
+SAMPLED_ADVANCE_BYTES = 1 << 16
 #: A progress callback is told at most this many times over a file (1/200 of it at a time).
 REPORT_STEPS = 200
 
@@ -70,6 +72,11 @@ class ReadProgress:
         Only while :attr:`polled`; the mark is then the furthest offset sampled at the guard's checks
         (a parser looping over a stretch still stops: new highs within it come ever more rarely)."""
         self._followed = file
+
+    @property
+    def sampled(self) -> bool:
+        """The mark comes from :meth:`poll` (a followed file), not from every read."""
+        return self._followed is not None
 
     def poll(self) -> None:
         """Move the mark to the followed file's offset (the stall guard calls it at each check)."""
@@ -152,7 +159,9 @@ def stall_guard(progress: ReadProgress, stall_cpu_s: float = STALL_CPU_S) -> Ite
             return
         # Between two bytecodes of the reading thread: never inside a call on the followed file.
         progress.poll()
-        if progress.furthest != last["offset"]:
+        # A sampled offset finds new highs by chance in a stretch a parser loops over: there,
+        # progress is a message's length beyond the last mark.
+        if progress.furthest > last["offset"] + (SAMPLED_ADVANCE_BYTES if progress.sampled else 0):
             last["offset"], last["cpu"] = progress.furthest, cpu
         elif cpu - last["cpu"] > stall_cpu_s:
             raise ParserStalled
