@@ -79,12 +79,13 @@ def shared_logs() -> Path:
 # the ALFA flights). The first read of a file's bytes is the product's own; later reads of the same
 # bytes at the same path get a deep copy of that Recording. A read with a progress callback, and a
 # read that raises, are never cached; the reader's own tests import ``read_log`` directly and always
-# parse.
+# parse. A cached read hands out no parts (``on_part``: a reader may never call it); the tests of
+# filtering while reading restore the real reader.
 _READ_LOG = adsmon.sources.read_log
 _RECORDINGS: dict = {}
 
 
-def read_log_cached(path, progress=None):
+def read_log_cached(path, progress=None, on_part=None):
     """``adsmon.sources.read_log``, parsed once per (path, content) in a session."""
     if progress is not None:
         return _READ_LOG(path, progress)

@@ -297,3 +297,44 @@ def test_a_clock_type_without_columns_is_read_frame_by_frame(tmp_path, monkeypat
         lambda self, mtype: None if mtype == "NAMED_VALUE_FLOAT" else columns(self, mtype),
     )
     assert_same(read_tlog(path), slow)
+
+
+def _read_in_parts(path, monkeypatch):
+    """``(whole, in parts, the Recordings handed out)``: a tlog read in one feed and in
+    :data:`~adsmon.sources.mavlink.PARTS` (lowered so that a short log is cut too)."""
+    from adsmon.sources import mavlink
+
+    monkeypatch.setattr(mavlink, "PARTS_MIN_FRAMES", 10)
+    handed: list = []
+    return read_tlog(path), read_tlog(path, on_part=handed.append), handed
+
+
+@pytest.mark.parametrize("name", SAMPLES + TLOGS)
+def test_tlogs_read_in_parts_as_in_one_feed(request, monkeypatch, name):
+    """What an analysis filters while the rest is read comes from the Recordings of the parts read
+    so far; the Recording at the end is the one of a single feed, bit for bit (real logs whole)."""
+    from adsmon.sources.mavlink import PARTS
+
+    folder = ROOT / "logs" if name in SAMPLES else request.getfixturevalue("shared_logs")
+    whole, parts, handed = _read_in_parts(folder / name, monkeypatch)
+    assert_same(parts, whole)
+    assert len(handed) == PARTS - 1
+    imu = [len(rec.of_kind("imu")[0].t) for rec in handed] + [len(whole.of_kind("imu")[0].t)]
+    assert imu == sorted(imu) and imu[0] > 0 and imu[-2] < imu[-1], imu  # growing, never the whole
+
+
+def test_fuzzed_tlogs_read_in_parts_as_in_one_feed(shared_logs, tmp_path, monkeypatch):
+    """Cut, bit-flipped copies: the same frames lost and counted in parts as in one feed."""
+    name = "alfa_2018-07-30-16-39-00_3_nofailure.tlog"
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 1)
+    read = 0
+    for i, data in enumerate(_mutants((shared_logs / name).read_bytes(), rng, 8, 4 * TLOG_SLICE)):
+        path = tmp_path / f"mutant{i}.tlog"
+        path.write_bytes(data)
+        try:
+            whole, parts, _ = _read_in_parts(path, monkeypatch)
+        except SourceError:
+            continue
+        assert_same(parts, whole)
+        read += 1
+    assert read >= 4

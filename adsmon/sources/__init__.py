@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from ..core.recording import Recording
@@ -52,7 +53,11 @@ def detect_format(path: str | Path) -> str:
     raise SourceError(f"{path}: not a log adsmon can read (tlog, dataflash .bin/.log, ULog .ulg)")
 
 
-def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Recording:
+def read_log(
+    path: str | Path,
+    progress: ProgressCallback | None = None,
+    on_part: Callable[[Recording], None] | None = None,
+) -> Recording:
     """Read any supported log file into a :class:`~adsmon.core.recording.Recording`.
 
     Parameters
@@ -61,6 +66,10 @@ def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Reco
         The log (.tlog, dataflash .bin/.log, .ulg: chosen by content).
     progress : callable, optional
         ``progress(bytes_read, total_bytes)`` as reading goes (for a progress bar).
+    on_part : callable, optional
+        Handed the Recording of what has been read so far, at a few points while the rest is still
+        read, by the readers that can (a long .tlog: :func:`~adsmon.sources.mavlink.read_tlog`);
+        the Recording returned is the same either way.
 
     Raises
     ------
@@ -73,7 +82,7 @@ def read_log(path: str | Path, progress: ProgressCallback | None = None) -> Reco
     _warm_up(fmt)
     try:
         with stall_guard(tracker):
-            recording = _read(path, fmt, tracker)
+            recording = _read(path, fmt, tracker, on_part)
     except ParserStalled:
         raise SourceError(
             f"{path}: the {fmt} parser stopped advancing at byte {tracker.furthest} of "
@@ -102,7 +111,9 @@ def _warm_up(fmt: str) -> None:
     warm_up()
 
 
-def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:
+def _read(
+    path: str | Path, fmt: str, tracker: ReadProgress, on_part: Callable[[Recording], None] | None
+) -> Recording:
     if fmt == "ulog":
         from .ulog import read_ulog
 
@@ -113,7 +124,7 @@ def _read(path: str | Path, fmt: str, tracker: ReadProgress) -> Recording:
         return read_dataflash(path, text=fmt == "dataflash-text", tracker=tracker)
     from .mavlink import read_tlog
 
-    return read_tlog(path, tracker)
+    return read_tlog(path, tracker, on_part=on_part)
 
 
 __all__ = ["SourceError", "detect_format", "read_log", "Recording"]

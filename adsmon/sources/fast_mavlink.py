@@ -446,6 +446,7 @@ class FrameTable:
 
     def __init__(self, module, classes, scan) -> None:
         self._module = module
+        self._classes = classes
         self._msgid, self.src, self._start, self._length, self._store, _ = scan
         self._ids = {cls.msgname: (mid, cls) for mid, cls in classes.items()}
         present = np.unique(self._msgid).tolist()
@@ -455,6 +456,11 @@ class FrameTable:
 
     def __len__(self) -> int:
         return len(self._msgid)
+
+    def part(self, first: int, end: int) -> FrameTable:
+        """The frames of rows ``first`` to ``end`` (excluded), as a table of their own (rows from 0)."""
+        scan = (self._msgid[first:end], self.src[first:end], self._start[first:end], self._length[first:end])
+        return FrameTable(self._module, self._classes, (*scan, self._store, None))
 
     def types(self) -> list[str]:
         """The message types present."""

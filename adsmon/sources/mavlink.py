@@ -64,14 +64,22 @@ def check_connection(connection: str, what: str = "CONNECTION") -> str:
     return connection
 
 
-def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool = True) -> Recording:
+def read_tlog(
+    path: str | Path,
+    tracker: ReadProgress | None = None,
+    fast: bool = True,
+    on_part: Callable[[Recording], None] | None = None,
+) -> Recording:
     """Read a MAVLink telemetry log into channels (only the message types the adapter needs).
 
     ``tracker`` is told the file offset as reading goes (progress bar, stall guard). With
     ``fast`` (the default) the file is scanned by :mod:`adsmon.sources.fast_mavlink`, which gives
     the Recording pymavlink gives, tens of times sooner; pymavlink's own reader is used when
     ``fast`` is off or the fast path declines the file (see
-    :func:`~adsmon.sources.fast_mavlink.fast_path_refusal`).
+    :func:`~adsmon.sources.fast_mavlink.fast_path_refusal`). ``on_part``, if given, is handed
+    the Recording of the frames converted so far after each of the first :data:`PARTS` - 1
+    parts of the file, while the rest is still converted (the fast path only, on files of at
+    least :data:`PARTS_MIN_FRAMES` frames; the Recording returned is the same either way).
     """
     path = Path(path)
     if fast:
@@ -80,8 +88,15 @@ def read_tlog(path: str | Path, tracker: ReadProgress | None = None, fast: bool 
         except OSError as exc:
             raise SourceError(f"{path}: cannot open: {exc.strerror or exc}") from None
         if not fast_mavlink.fast_path_refusal(data, MAVLINK_TYPES):
-            return _read_tlog_fast(path, data, tracker)
+            return _read_tlog_fast(path, data, tracker, on_part)
     return _read_tlog_pymavlink(path, tracker)
+
+
+#: Parts a long log's frames are converted in when someone takes the Recording of each part
+#: (:func:`read_tlog`'s ``on_part``), and the fewest frames for it: a short log is read sooner
+#: than anything done with its parts would save.
+PARTS = 4
+PARTS_MIN_FRAMES = 100_000
 
 
 def _recording(
@@ -98,7 +113,12 @@ def _recording(
     return Recording(str(path), "tlog", collector.channels(), counts, notes, system_id=system)
 
 
-def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) -> Recording:
+def _read_tlog_fast(
+    path: Path,
+    data: np.ndarray,
+    tracker: ReadProgress | None,
+    on_part: Callable[[Recording], None] | None = None,
+) -> Recording:
     counts: dict[str, int] = {}
     collector = ChannelCollector()
     adapter = MavlinkAdapter(collector, counts)
@@ -115,8 +135,21 @@ def _read_tlog_fast(path: Path, data: np.ndarray, tracker: ReadProgress | None) 
         # and logs then parse as MAVLink 2, as they would have after pymavlink read this one).
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect(mavutil.current_dialect)
+    table = fast_mavlink.FrameTable(module, classes, scan)
     with collector_paused():
-        adapter.feed_table(fast_mavlink.FrameTable(module, classes, scan))
+        if on_part is None or len(table) < PARTS_MIN_FRAMES:
+            adapter.feed_table(table)
+        else:
+            # The adapter carries the vehicle, the clock and the judgement of the air data from one
+            # part to the next: the channels are those of one feed (a test checks).
+            ends = [len(table) * (i + 1) // PARTS for i in range(PARTS)]
+            for first, end in zip([0, *ends[:-1]], ends, strict=True):
+                adapter.feed_table(table.part(first, end))
+                if end < len(table):
+                    channels = collector.channels()
+                    on_part(
+                        Recording(str(path), "tlog", channels, dict(counts), [], system_id=adapter.system)
+                    )
     if bad:
         counts["bad_data"] = bad
     return _recording(path, collector, counts, received - errors, errors, adapter.system)
