@@ -8,19 +8,23 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
-from collections.abc import Callable, Iterable, Iterator
+import threading
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .core.assemble import Assembly, AssemblyOptions, NotMonitorableError, assemble, assemble_sessions
 from .core.config import EngineConfig
 from .core.engine import Method
 from .core.models import airspeed_only, engine_for, model_name, uses_wind_model
 from .core.recording import SETTING_KINDS, Recording
-from .core.types import StepBatch, StepOutputs
+from .core.types import StepBatch, StepOutputs, joined
 from .sinks import RunInfo, Sink
 from .sinks.report import ReportSink
 from .sources import SourceError, read_log
@@ -160,11 +164,14 @@ def filtered_chunks(
     batch: StepBatch,
     chunk_steps: int,
     injector: Callable[[StepBatch], StepBatch] | None = None,
+    done: Sequence[tuple[StepBatch, StepOutputs]] = (),
 ) -> Iterator[tuple[StepBatch, StepOutputs]]:
     """``(chunk, outputs)`` of ``batch`` in order, ``chunk_steps`` at a time, the engine one chunk
     ahead in a worker thread: its compiled kernels release the GIL, so on a machine with two cores
     the sinks write one chunk while the engine filters the next (the engine's state passes from
-    chunk to chunk as in a plain loop; only one chunk is ever filtering)."""
+    chunk to chunk as in a plain loop; only one chunk is ever filtering). ``done``: the first
+    chunks, already filtered by ``engine`` (:class:`FilterAhead`), given out first while the
+    engine filters up to :data:`AFTER_AHEAD_CHUNKS` more."""
 
     def filtered(start: int) -> tuple[StepBatch, StepOutputs]:
         chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
@@ -172,13 +179,150 @@ def filtered_chunks(
             chunk = injector(chunk)
         return chunk, engine.run(chunk)
 
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine") as pool:
-        ahead = None
-        for start in range(0, len(batch), chunk_steps):
-            current = ahead.result() if ahead is not None else filtered(start)
-            nxt = start + chunk_steps
-            ahead = pool.submit(filtered, nxt) if nxt < len(batch) else None
+    first = sum(len(chunk) for chunk, _ in done)
+    starts = range(first, len(batch), chunk_steps)
+    # While the sinks write what was filtered before (one long write), the engine goes further on.
+    depth = AFTER_AHEAD_CHUNKS if done else 1
+    queued: collections.deque = collections.deque()
+    submitted = 0
+
+    def refill() -> None:
+        nonlocal submitted
+        while len(queued) < depth and submitted < len(starts):
+            queued.append(pool.submit(filtered, starts[submitted]))
+            submitted += 1
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine")
+    try:
+        if done:
+            refill()
+        yield from done
+        while queued or submitted < len(starts):
+            if queued:
+                current = queued.popleft().result()
+            else:
+                current = filtered(starts[submitted])
+                submitted += 1
+            refill()
             yield current
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+#: Chunks the engine may filter ahead while the sinks write what was filtered during the read.
+AFTER_AHEAD_CHUNKS = 4
+#: Most steps filtered while the log is still read (:class:`FilterAhead`): their outputs (about
+#: 0.5 kB a step) wait in memory until the whole log's assembly confirms them.
+AHEAD_MAX_STEPS = 8 * CHUNK_STEPS
+#: Steps at the end of a part's assembly never filtered ahead: what the rest of the log can still
+#: change there (a sample held, or judged, with the ones that follow).
+AHEAD_MARGIN_STEPS = 1000
+
+
+class FilterAhead:
+    """The engine started on a log's first parts while the rest is read, in a worker thread (the
+    compiled kernels release the GIL: on two cores one converts frames while the other filters).
+
+    Each part read so far is assembled, and the engine goes on to the chunks it completes. What it
+    filtered is used only where the whole log gives the same engine the same steps: the first
+    session's probe layout, model and configuration equal, and every chunk filtered equal bit for
+    bit to the whole log's steps there (every array of the :class:`~adsmon.core.types.StepBatch`).
+    Otherwise it is dropped and the log filtered from the start. The engine's state after a run
+    of steps depends on those steps alone, so the report is the same either way; only the time
+    differs.
+
+    Parameters
+    ----------
+    config, options
+        Those the whole log is analysed with.
+    """
+
+    def __init__(self, config: EngineConfig, options: AssemblyOptions | None) -> None:
+        self._config, self._options = config, options
+        self._pool: ThreadPoolExecutor | None = None
+        self._last = None  # the newest filtering task (the pool's one thread runs them in order)
+        self._stop = threading.Event()
+        self._key: tuple | None = None
+        self._engine: Method | None = None
+        # Written by the worker thread only (take reads them once it is done).
+        self._done: list[tuple[StepBatch, StepOutputs]] = []
+        self._filtered = 0
+
+    def offer(self, so_far: Recording) -> None:
+        """Assemble what has been read and filter the chunks it completes, in the worker thread (a
+        reader's ``on_part``: the reader goes on meanwhile)."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine-ahead")
+        self._last = self._pool.submit(self._advance, so_far)
+
+    def _advance(self, so_far: Recording) -> None:
+        if self._stop.is_set():
+            return
+        try:
+            assembly = assemble(so_far, self._config, self._options)
+        except Exception:  # noqa: BLE001 - a part may lack what the whole has: the whole decides
+            return
+        key = _engine_key(assembly, with_log_parameters(self._config, assembly))
+        if self._key is None:
+            self._key, self._engine = key, engine_for(*key)
+        elif key != self._key:
+            self._stop.set()  # the parts disagree: what was filtered ahead would not hold
+            return
+        steps = min(AHEAD_MAX_STEPS, (len(assembly.batch) - AHEAD_MARGIN_STEPS) // CHUNK_STEPS * CHUNK_STEPS)
+        for start in range(self._filtered, steps, CHUNK_STEPS):
+            if self._stop.is_set():
+                return
+            chunk = assembly.batch.slice(start, start + CHUNK_STEPS)
+            self._done.append((chunk, self._engine.run(chunk)))
+            self._filtered = start + CHUNK_STEPS
+
+    def take(
+        self, assembly: Assembly, config: EngineConfig
+    ) -> tuple[Method, list[tuple[StepBatch, StepOutputs]]] | None:
+        """The engine and what it filtered (one chunk), if that holds for the whole log's first
+        session ``assembly`` analysed with ``config`` (None: filter it from the start)."""
+        if self._last is None:
+            return None
+        try:
+            self._last.result()
+        except Exception:  # noqa: BLE001 - filtered again from the start: the error shows there
+            return None
+        finally:
+            self._last = None
+        if self._stop.is_set() or not self._done or _engine_key(assembly, config) != self._key:
+            return None
+        start = 0
+        for chunk, _ in self._done:
+            if not _same_steps(assembly.batch.slice(start, start + len(chunk)), chunk):
+                return None
+            start += len(chunk)
+        # One chunk for the sinks: each of their writes costs a call per series, whatever its length.
+        return self._engine, [(assembly.batch.slice(0, start), joined([out for _, out in self._done]))]
+
+    def close(self) -> None:
+        """Stop filtering (at the next chunk) and wait for the thread."""
+        self._stop.set()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+
+
+def _engine_key(assembly: Assembly, config: EngineConfig) -> tuple:
+    """What :func:`~adsmon.core.models.engine_for` makes the engine from."""
+    return assembly.layout, assembly.batch.velocity is not None, config
+
+
+def _same_steps(whole: StepBatch, part: StepBatch) -> bool:
+    """Two batches of the same steps, every array bit for bit."""
+    if len(whole) != len(part):
+        return False
+    for field in dataclasses.fields(StepBatch):
+        a, b = getattr(whole, field.name), getattr(part, field.name)
+        if a is None or b is None:
+            if a is not b:
+                return False
+        elif a.shape != b.shape or not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            return False
+    return True
 
 
 def analyze_log(
@@ -189,6 +333,7 @@ def analyze_log(
     sinks: Iterable[Sink] = (),
     report_path: str | Path | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    filter_while_reading: bool = True,
 ) -> dict:
     """Analyse one log; returns the report (also written to ``report_path`` if given).
 
@@ -197,9 +342,34 @@ def analyze_log(
     ``filtering`` (engine steps). A log in which the vehicle rebooted is analysed one boot session
     at a time, each with a fresh engine on its own clock (see :class:`~adsmon.sinks.report.ReportSink`
     for the report); the other sinks follow the sessions that have the first one's probe layout.
+    With ``filter_while_reading`` (and no ``injection``) the engine starts on the log's first
+    parts while the rest is read, where the reader offers them (:class:`FilterAhead`: the same
+    report, sooner on two cores; off where every core already has a log of its own, as in a fleet).
     """
     config = config or EngineConfig()
-    rec = read_log(path, None if progress is None else lambda done, total: progress("reading", done, total))
+    ahead = FilterAhead(config, options) if filter_while_reading and injection is None else None
+    try:
+        return _analyze_log(path, config, options, injection, sinks, report_path, progress, ahead)
+    finally:
+        if ahead is not None:
+            ahead.close()
+
+
+def _analyze_log(
+    path: str | Path,
+    config: EngineConfig,
+    options: AssemblyOptions | None,
+    injection: Injection | None,
+    sinks: Iterable[Sink],
+    report_path: str | Path | None,
+    progress: Callable[[str, int, int], None] | None,
+    ahead: FilterAhead | None,
+) -> dict:
+    rec = read_log(
+        path,
+        None if progress is None else lambda done, total: progress("reading", done, total),
+        on_part=None if ahead is None else ahead.offer,
+    )
     found = assemble_sessions(rec, config, options)
     assemblies = [a for a in found if isinstance(a, Assembly)]
     if not assemblies:
@@ -235,7 +405,9 @@ def analyze_log(
             t0, t_last = (float(batch.t[0]), float(batch.t[-1])) if len(batch) else (0.0, 0.0)
             injector, injected = _injector(injection, assembly, t0, duration / 3, t_last)
             layout = injector.layout
-        engine = engine_for(layout, batch.velocity is not None, session_config)
+        # The first session may have been filtered in part while the log was read.
+        taken = ahead.take(assembly, session_config) if ahead is not None and first_layout is None else None
+        engine, done_ahead = taken or (engine_for(layout, batch.velocity is not None, session_config), [])
         info = _run_info(str(path), assembly, layout, session_config, injected)
         if first_layout is None:
             first_layout = layout
@@ -246,7 +418,7 @@ def analyze_log(
         else:
             report.begin_session(info, session_counts, assembly.session + 1)
         followers = [report, *sinks] if layout == first_layout else [report]
-        for chunk, out in filtered_chunks(engine, batch, chunk_steps, injector):
+        for chunk, out in filtered_chunks(engine, batch, chunk_steps, injector, done_ahead):
             for s in followers:
                 s.write(chunk, out)
             done += len(chunk)

@@ -432,3 +432,125 @@ def test_a_sink_that_fails_stops_the_engine_thread_and_says_why():
                 raise OSError("disk full")
     assert written == [300, 300]
     assert not [t for t in threading.enumerate() if t.name.startswith("adsmon-engine")]
+
+
+class CollectingSink:
+    """A sink that keeps every chunk it is given (for comparing two analyses step by step)."""
+
+    def __init__(self) -> None:
+        self.chunks: list = []
+
+    def start(self, info) -> None:
+        self.info = info
+
+    def write(self, batch, out) -> None:
+        self.chunks.append((batch, out))
+
+    def event(self, event) -> None:
+        pass
+
+    def close(self, counts) -> None:
+        self.counts = counts
+
+
+@pytest.fixture
+def small_parts(monkeypatch):
+    """The sample logs cut into the reader's parts and filtered ahead in chunks of 256 steps (the
+    real sizes need logs of tens of minutes)."""
+    import adsmon.service as service
+    from adsmon.sources import mavlink
+
+    from .conftest import _READ_LOG
+
+    monkeypatch.setattr(service, "read_log", _READ_LOG)  # the real reader: it hands out the parts
+    monkeypatch.setattr(mavlink, "PARTS_MIN_FRAMES", 1000)
+    monkeypatch.setattr(service, "CHUNK_STEPS", 256)
+    monkeypatch.setattr(service, "AHEAD_MAX_STEPS", 8 * 256)
+    monkeypatch.setattr(service, "AHEAD_MARGIN_STEPS", 100)
+    taken = []
+    take = service.FilterAhead.take
+
+    def recorded(self, *args):
+        taken.append(take(self, *args))
+        return taken[-1]
+
+    monkeypatch.setattr(service.FilterAhead, "take", recorded)
+    return taken
+
+
+def test_filtering_while_reading_gives_the_same_analysis(small_parts, tmp_path):
+    """The engine filters the parts read so far while the rest is read: the report, the .rrd and
+    every output of every step are those of the analysis that reads first and filters after."""
+    from adsmon.core.types import joined
+    from adsmon.sinks.rerun import RerunSink
+
+    log = LOGS / "b747_perpignan_pitch.tlog"
+    runs = {}
+    for ahead in (True, False):
+        sink = CollectingSink()
+        name = "ahead" if ahead else "plain"
+        analyze_log(
+            log,
+            sinks=[sink, RerunSink(save=tmp_path / f"{name}.rrd")],
+            report_path=tmp_path / f"{name}.json",
+            filter_while_reading=ahead,
+        )
+        runs[name] = sink
+    assert len(small_parts) == 1 and small_parts[0] is not None  # taken: 2048 steps filtered ahead
+    assert len(small_parts[0][1][0][0]) == 2048
+    assert (tmp_path / "ahead.json").read_bytes() == (tmp_path / "plain.json").read_bytes()
+    assert rrd_rows(tmp_path / "ahead.rrd") == rrd_rows(tmp_path / "plain.rrd")
+    ahead, plain = (runs[k].chunks for k in ("ahead", "plain"))
+    assert len(ahead) < len(plain)  # what was filtered ahead comes as one chunk
+    for name in ("batch", "outputs"):
+        i = 0 if name == "batch" else 1
+        a, b = joined([c[i] for c in ahead]), joined([c[i] for c in plain])
+        for field in dataclasses.fields(a):
+            x, y = getattr(a, field.name), getattr(b, field.name)
+            if isinstance(x, np.ndarray):
+                np.testing.assert_array_equal(x, y, err_msg=field.name)
+            elif isinstance(x, list):  # the events (NaN fields: compared as written)
+                assert [e.as_dict() for e in x] == [e.as_dict() for e in y]
+            else:
+                assert x is y is None, field.name
+    assert runs["ahead"].counts == runs["plain"].counts
+
+
+def test_what_was_filtered_ahead_is_dropped_unless_the_whole_log_gives_the_same_steps(small_parts):
+    """Filtered ahead from the parts, then judged against the whole log's assembly: a step that
+    differs, or another configuration, and nothing of it is used (the log is filtered from the
+    start); the same steps, and the engine's outputs are those of a plain run over them."""
+    from adsmon.core.assemble import assemble
+    from adsmon.core.config import EngineConfig
+    from adsmon.core.models import engine_for
+    from adsmon.service import FilterAhead
+    from adsmon.sources.mavlink import read_tlog
+
+    log = LOGS / "b747_perpignan_pitch.tlog"
+    parts: list = []
+    whole = assemble(read_tlog(log, on_part=parts.append))
+    config = EngineConfig()
+
+    def ahead():
+        filter_ahead = FilterAhead(config, None)
+        for part in parts:
+            filter_ahead.offer(part)
+        return filter_ahead
+
+    probes = whole.batch.probes.copy()
+    probes[300, 0] += 1e-9  # one reading, in the steps filtered ahead
+    other = dataclasses.replace(whole, batch=dataclasses.replace(whole.batch, probes=probes))
+    slower_settle = dataclasses.replace(config, settle_s=config.settle_s * 2)
+    cases = [(other, config), (whole, slower_settle), (whole, config)]
+    results = []
+    for assembly, cfg in cases:
+        filter_ahead = ahead()
+        results.append(filter_ahead.take(assembly, cfg))
+        filter_ahead.close()
+    assert results[0] is None and results[1] is None
+    engine, [(batch, out)] = results[2]
+    assert len(batch) == 2048
+    plain = engine_for(whole.layout, whole.batch.velocity is not None, config).run(whole.batch.slice(0, 2048))
+    np.testing.assert_array_equal(out.state, plain.state)
+    np.testing.assert_array_equal(out.mse, plain.mse)
+    assert [e.as_dict() for e in out.events] == [e.as_dict() for e in plain.events]

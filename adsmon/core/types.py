@@ -6,8 +6,10 @@ attached to the step as *fresh* values; a value is used once and never again (no
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from functools import cached_property
+from typing import TypeVar
 
 import numpy as np
 
@@ -229,6 +231,26 @@ class StepOutputs:
 
     def __len__(self) -> int:
         return len(self.t)
+
+
+Chunk = TypeVar("Chunk", StepBatch, StepOutputs)
+
+
+def joined(parts: Sequence[Chunk]) -> Chunk:
+    """Consecutive chunks (:class:`StepBatch` or :class:`StepOutputs`, at least one) as one: every
+    array concatenated along the steps, the events chained (the one part itself if alone)."""
+    if len(parts) == 1:
+        return parts[0]
+    values = {}
+    for field in fields(parts[0]):
+        each = [getattr(part, field.name) for part in parts]
+        if each[0] is None:
+            values[field.name] = None
+        elif isinstance(each[0], list):
+            values[field.name] = [item for part in each for item in part]
+        else:
+            values[field.name] = np.concatenate(each)
+    return type(parts[0])(**values)
 
 
 def empty_outputs(t: np.ndarray, n_probes: int) -> StepOutputs:

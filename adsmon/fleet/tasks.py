@@ -182,7 +182,8 @@ def analyze_job(job: LogJob) -> LogOutcome:
 
     try:
         with local_file(job.source) as path:
-            report = analyze_log(path, job.config, job.options, job.injection)
+            # Every core already has a log of its own: no second thread per log.
+            report = analyze_log(path, job.config, job.options, job.injection, filter_while_reading=False)
             if str(path) != job.source:
                 report["source"] = job.source
         return LogOutcome(job.source, report)
