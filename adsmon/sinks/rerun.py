@@ -45,7 +45,7 @@ import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
 
 from ..core.config import MONITORED  # noqa: E402
-from ..core.types import Event, StepBatch, StepOutputs  # noqa: E402
+from ..core.types import Event, StepBatch, StepOutputs, joined  # noqa: E402
 from . import RunInfo  # noqa: E402
 
 PROBE_COLOURS = [
@@ -207,6 +207,8 @@ class RerunSink:
         self.live, self.live_period, self.bars_period = live, 1.0 / live_hz, 1.0 / bars_hz
         self.on_notice = on_notice or (lambda text: print(f"adsmon: {text}", file=sys.stderr, flush=True))
         self._latest: tuple[StepBatch, StepOutputs] | None = None
+        self._pending: list[tuple[StepBatch, StepOutputs]] = []  # bulk: chunks not yet sent
+        self._pending_steps = 0
         self._last_send = -math.inf
         self._last_slow = -math.inf
         self._last_bar_t = -math.inf
@@ -452,7 +454,10 @@ class RerunSink:
         if not len(batch):
             return
         if not self.live:
-            self._send(batch, out)
+            self._pending.append((batch, out))
+            self._pending_steps += len(batch)
+            if self._pending_steps >= BULK_SEND_STEPS:
+                self._send_pending()
             return
         self._latest = (batch, out)
         now = time.monotonic()
@@ -497,6 +502,12 @@ class RerunSink:
                 self._log(f"bars/{var}", rr.BarChart(np.nan_to_num(np.array(ratios), nan=0.0)))
         if slow_due:
             self._last_slow = time.monotonic()
+
+    def _send_pending(self) -> None:
+        """Bulk: the chunks written since the last send, as one."""
+        if self._pending:
+            pending, self._pending, self._pending_steps = self._pending, [], 0
+            self._send(joined([b for b, _ in pending]), joined([o for _, o in pending]))
 
     def _send(self, batch: StepBatch, out: StepOutputs) -> None:
         lay = self.info.layout
@@ -572,6 +583,7 @@ class RerunSink:
         self._log("events", rr.TextLog(text, level=EVENT_LEVEL.get(event.kind, "INFO")))
 
     def close(self, counts: dict[str, int]) -> None:
+        self._send_pending()
         self._flush()
         # A viewer still starting up (an offline analysis is quicker than a viewer's start): wait
         # for it to connect or to be found gone.
@@ -599,8 +611,11 @@ class RerunSink:
         self._stop_server()
 
     def abort(self) -> None:
-        """The run failed: keep what the .rrd has, stop the web server."""
+        """The run failed: keep what the .rrd has (and the steps filtered before), stop the web
+        server."""
         self._watch_stop.set()
+        with contextlib.suppress(Exception):
+            self._send_pending()
         if self.rec is not None:
             with contextlib.suppress(Exception):
                 self.rec.flush(timeout_sec=VIEWER_FLUSH_S)
@@ -615,6 +630,11 @@ class RerunSink:
                 self._server.wait(5)
         self._server = None
 
+
+#: Steps a bulk .rrd sends at once (chunks written are held until then, and at the end): every
+#: send costs a call per series whatever its length, and Rerun a chunk to encode; 65536-step sends
+#: take a fifth less CPU than 16384-step ones (the engine's chunks offline).
+BULK_SEND_STEPS = 65536
 
 #: Source time between two samples of the slow series (noise estimates, IMU biases) in a bulk
 #: .rrd, s: a tenth of the data at a 100 Hz IMU, nothing a plot of them shows lost.
