@@ -1,8 +1,11 @@
 """Post-flight analysis speed: ``adsmon analyze --save --report`` on a 30-minute simulated log,
 against only reading its samples (read + assemble), in the same run. Prints ``analyze_over_read``.
 
-The two are timed in turn ``--repeats`` times and each one's fastest run is kept: on a shared
-machine one slow run (another process, a page cache still cold) would otherwise decide the figure.
+Also timed in turn: the same analysis without filtering while the log is still read
+(``filter_while_reading=False``, as before session 12; ``plain_over_read``), and each run's
+process CPU time (all threads), which says what the overlap costs. Each is run ``--repeats``
+times and its fastest run kept: on a shared machine one slow run (another process, a page cache
+still cold) would otherwise decide the figure.
 
 Usage: ``python benches/bench_analyze.py [--minutes 30] [--repeats 3]`` (simulates the log into a
 temp folder).
@@ -38,24 +41,33 @@ def main() -> None:
             f"in {time.perf_counter() - start:.0f} s"
         )
         warm_up()
-        read_s, analyze_s = [], []
+        wall: dict[str, list[float]] = {"read": [], "analyze": [], "plain": []}
+        cpu: dict[str, list[float]] = {name: [] for name in wall}
         for _ in range(args.repeats):
-            start = time.perf_counter()
-            steps = len(assemble(read_log(log)).batch)
-            read_s.append(time.perf_counter() - start)
-            start = time.perf_counter()
-            report = analyze_log(
-                log, sinks=[RerunSink(save=Path(tmp) / "long.rrd")], report_path=Path(tmp) / "long.json"
-            )
-            analyze_s.append(time.perf_counter() - start)
+            for name in wall:
+                start, start_cpu = time.perf_counter(), time.process_time()
+                if name == "read":
+                    steps = len(assemble(read_log(log)).batch)
+                else:
+                    report = analyze_log(
+                        log,
+                        sinks=[RerunSink(save=Path(tmp) / "long.rrd")],
+                        report_path=Path(tmp) / "long.json",
+                        filter_while_reading=name == "analyze",
+                    )
+                wall[name].append(time.perf_counter() - start)
+                cpu[name].append(time.process_time() - start_cpu)
         rrd_mb = (Path(tmp) / "long.rrd").stat().st_size / 1e6
-    print(f"read_s, each run: {', '.join(f'{s:.1f}' for s in read_s)}")
-    print(f"analyze_s, each run: {', '.join(f'{s:.1f}' for s in analyze_s)}")
-    read_s, analyze_s = min(read_s), min(analyze_s)
+    for name in wall:
+        print(f"{name}_s, each run: {', '.join(f'{s:.1f}' for s in wall[name])}")
+        print(f"{name}_cpu_s, each run: {', '.join(f'{s:.1f}' for s in cpu[name])}")
+    best = {name: min(times) for name, times in wall.items()}
     print(f"steps: {steps}; isolations: {len(report['isolations'])}; rrd: {rrd_mb:.0f} MB")
-    print(f"read_s: {read_s:.1f}")
-    print(f"analyze_s: {analyze_s:.1f}")
-    print(f"analyze_over_read: {analyze_s / read_s:.2f}")
+    print(f"read_s: {best['read']:.1f}")
+    print(f"analyze_s: {best['analyze']:.1f}")
+    print(f"plain_s: {best['plain']:.1f}")
+    print(f"plain_over_read: {best['plain'] / best['read']:.2f}")
+    print(f"analyze_over_read: {best['analyze'] / best['read']:.2f}")
 
 
 if __name__ == "__main__":
