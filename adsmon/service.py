@@ -213,7 +213,7 @@ def filtered_chunks(
 AFTER_AHEAD_CHUNKS = 4
 #: Most steps filtered while the log is still read (:class:`FilterAhead`): their outputs (about
 #: 0.5 kB a step) wait in memory until the whole log's assembly confirms them.
-AHEAD_MAX_STEPS = 8 * CHUNK_STEPS
+AHEAD_MAX_STEPS = 9 * CHUNK_STEPS
 #: Steps at the end of a part's assembly never filtered ahead: what the rest of the log can still
 #: change there (a sample held, or judged, with the ones that follow).
 AHEAD_MARGIN_STEPS = 1000

@@ -301,7 +301,7 @@ def test_a_clock_type_without_columns_is_read_frame_by_frame(tmp_path, monkeypat
 
 def _read_in_parts(path, monkeypatch):
     """``(whole, in parts, the Recordings handed out)``: a tlog read in one feed and in
-    :data:`~adsmon.sources.mavlink.PARTS` (lowered so that a short log is cut too)."""
+    :data:`~adsmon.sources.mavlink.PART_ENDS` (lowered so that a short log is cut too)."""
     from adsmon.sources import mavlink
 
     monkeypatch.setattr(mavlink, "PARTS_MIN_FRAMES", 10)
@@ -313,12 +313,12 @@ def _read_in_parts(path, monkeypatch):
 def test_tlogs_read_in_parts_as_in_one_feed(request, monkeypatch, name):
     """What an analysis filters while the rest is read comes from the Recordings of the parts read
     so far; the Recording at the end is the one of a single feed, bit for bit (real logs whole)."""
-    from adsmon.sources.mavlink import PARTS
+    from adsmon.sources.mavlink import PART_ENDS
 
     folder = ROOT / "logs" if name in SAMPLES else request.getfixturevalue("shared_logs")
     whole, parts, handed = _read_in_parts(folder / name, monkeypatch)
     assert_same(parts, whole)
-    assert len(handed) == PARTS - 1
+    assert len(handed) == len(PART_ENDS)
     imu = [len(rec.of_kind("imu")[0].t) for rec in handed] + [len(whole.of_kind("imu")[0].t)]
     assert imu == sorted(imu) and imu[0] > 0 and imu[-2] < imu[-1], imu  # growing, never the whole
 

@@ -77,8 +77,8 @@ def read_tlog(
     the Recording pymavlink gives, tens of times sooner; pymavlink's own reader is used when
     ``fast`` is off or the fast path declines the file (see
     :func:`~adsmon.sources.fast_mavlink.fast_path_refusal`). ``on_part``, if given, is handed
-    the Recording of the frames converted so far after each of the first :data:`PARTS` - 1
-    parts of the file, while the rest is still converted (the fast path only, on files of at
+    the Recording of the frames converted so far at each of :data:`PART_ENDS` (fractions of
+    the file's frames), while the rest is still converted (the fast path only, on files of at
     least :data:`PARTS_MIN_FRAMES` frames; the Recording returned is the same either way).
     """
     path = Path(path)
@@ -92,10 +92,11 @@ def read_tlog(
     return _read_tlog_pymavlink(path, tracker)
 
 
-#: Parts a long log's frames are converted in when someone takes the Recording of each part
-#: (:func:`read_tlog`'s ``on_part``), and the fewest frames for it: a short log is read sooner
+#: Where a long log's frames are cut when someone takes the Recording of what was read so far
+#: (:func:`read_tlog`'s ``on_part``), as fractions of its frames: the first part short, so that
+#: what is done with it starts early; and the fewest frames for it: a short log is read sooner
 #: than anything done with its parts would save.
-PARTS = 4
+PART_ENDS = (0.125, 0.375, 0.625, 0.875)
 PARTS_MIN_FRAMES = 100_000
 
 
@@ -142,7 +143,7 @@ def _read_tlog_fast(
         else:
             # The adapter carries the vehicle, the clock and the judgement of the air data from one
             # part to the next: the channels are those of one feed (a test checks).
-            ends = [len(table) * (i + 1) // PARTS for i in range(PARTS)]
+            ends = [int(len(table) * end) for end in PART_ENDS] + [len(table)]
             for first, end in zip([0, *ends[:-1]], ends, strict=True):
                 adapter.feed_table(table.part(first, end))
                 if end < len(table):
