@@ -8,11 +8,11 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
+import queue
 import threading
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -164,14 +164,11 @@ def filtered_chunks(
     batch: StepBatch,
     chunk_steps: int,
     injector: Callable[[StepBatch], StepBatch] | None = None,
-    done: Sequence[tuple[StepBatch, StepOutputs]] = (),
 ) -> Iterator[tuple[StepBatch, StepOutputs]]:
     """``(chunk, outputs)`` of ``batch`` in order, ``chunk_steps`` at a time, the engine one chunk
     ahead in a worker thread: its compiled kernels release the GIL, so on a machine with two cores
     the sinks write one chunk while the engine filters the next (the engine's state passes from
-    chunk to chunk as in a plain loop; only one chunk is ever filtering). ``done``: the first
-    chunks, already filtered by ``engine`` (:class:`FilterAhead`), given out first while the
-    engine filters up to :data:`AFTER_AHEAD_CHUNKS` more."""
+    chunk to chunk as in a plain loop; only one chunk is ever filtering)."""
 
     def filtered(start: int) -> tuple[StepBatch, StepOutputs]:
         chunk = batch.slice(start, min(start + chunk_steps, len(batch)))
@@ -179,44 +176,24 @@ def filtered_chunks(
             chunk = injector(chunk)
         return chunk, engine.run(chunk)
 
-    first = sum(len(chunk) for chunk, _ in done)
-    starts = range(first, len(batch), chunk_steps)
-    # While the sinks write what was filtered before (one long write), the engine goes further on.
-    depth = AFTER_AHEAD_CHUNKS if done else 1
-    queued: collections.deque = collections.deque()
-    submitted = 0
-
-    def refill() -> None:
-        nonlocal submitted
-        while len(queued) < depth and submitted < len(starts):
-            queued.append(pool.submit(filtered, starts[submitted]))
-            submitted += 1
-
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine")
-    try:
-        if done:
-            refill()
-        yield from done
-        while queued or submitted < len(starts):
-            if queued:
-                current = queued.popleft().result()
-            else:
-                current = filtered(starts[submitted])
-                submitted += 1
-            refill()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine") as pool:
+        ahead = None
+        for start in range(0, len(batch), chunk_steps):
+            current = ahead.result() if ahead is not None else filtered(start)
+            nxt = start + chunk_steps
+            ahead = pool.submit(filtered, nxt) if nxt < len(batch) else None
             yield current
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
-#: Chunks the engine may filter ahead while the sinks write what was filtered during the read.
-AFTER_AHEAD_CHUNKS = 4
 #: Most steps filtered while the log is still read (:class:`FilterAhead`): their outputs (about
 #: 0.5 kB a step) wait in memory until the whole log's assembly confirms them.
 AHEAD_MAX_STEPS = 9 * CHUNK_STEPS
 #: Steps at the end of a part's assembly never filtered ahead: what the rest of the log can still
 #: change there (a sample held, or judged, with the ones that follow).
 AHEAD_MARGIN_STEPS = 1000
+#: Chunks the engine may filter beyond what the sinks have taken, once the whole log is read.
+AFTER_AHEAD_CHUNKS = 4
+_END = object()
 
 
 class FilterAhead:
@@ -227,9 +204,10 @@ class FilterAhead:
     filtered is used only where the whole log gives the same engine the same steps: the first
     session's probe layout, model and configuration equal, and every chunk filtered equal bit for
     bit to the whole log's steps there (every array of the :class:`~adsmon.core.types.StepBatch`).
-    Otherwise it is dropped and the log filtered from the start. The engine's state after a run
-    of steps depends on those steps alone, so the report is the same either way; only the time
-    differs.
+    Then the worker goes straight on with the whole log's steps, while the sinks write what it
+    filtered before. Otherwise it is dropped and the log filtered from the start. The engine's
+    state after a run of steps depends on those steps alone, so the report is the same either way;
+    only the time differs.
 
     Parameters
     ----------
@@ -240,13 +218,15 @@ class FilterAhead:
     def __init__(self, config: EngineConfig, options: AssemblyOptions | None) -> None:
         self._config, self._options = config, options
         self._pool: ThreadPoolExecutor | None = None
-        self._last = None  # the newest filtering task (the pool's one thread runs them in order)
+        self._last = None  # the newest task (the pool's one thread runs them in order)
         self._stop = threading.Event()
+        self._whole = threading.Event()  # the whole log is read: no more filtering of parts
         self._key: tuple | None = None
         self._engine: Method | None = None
-        # Written by the worker thread only (take reads them once it is done).
+        # Written by the worker thread only (take reads them once it is idle).
         self._done: list[tuple[StepBatch, StepOutputs]] = []
         self._filtered = 0
+        self._rest: queue.Queue = queue.Queue(maxsize=AFTER_AHEAD_CHUNKS)
 
     def offer(self, so_far: Recording) -> None:
         """Assemble what has been read and filter the chunks it completes, in the worker thread (a
@@ -256,7 +236,7 @@ class FilterAhead:
         self._last = self._pool.submit(self._advance, so_far)
 
     def _advance(self, so_far: Recording) -> None:
-        if self._stop.is_set():
+        if self._stop.is_set() or self._whole.is_set():
             return
         try:
             assembly = assemble(so_far, self._config, self._options)
@@ -270,7 +250,7 @@ class FilterAhead:
             return
         steps = min(AHEAD_MAX_STEPS, (len(assembly.batch) - AHEAD_MARGIN_STEPS) // CHUNK_STEPS * CHUNK_STEPS)
         for start in range(self._filtered, steps, CHUNK_STEPS):
-            if self._stop.is_set():
+            if self._stop.is_set() or self._whole.is_set():
                 return
             chunk = assembly.batch.slice(start, start + CHUNK_STEPS)
             self._done.append((chunk, self._engine.run(chunk)))
@@ -278,11 +258,14 @@ class FilterAhead:
 
     def take(
         self, assembly: Assembly, config: EngineConfig
-    ) -> tuple[Method, list[tuple[StepBatch, StepOutputs]]] | None:
-        """The engine and what it filtered (one chunk), if that holds for the whole log's first
-        session ``assembly`` analysed with ``config`` (None: filter it from the start)."""
+    ) -> tuple[Method, Iterator[tuple[StepBatch, StepOutputs]]] | None:
+        """The engine and the whole session's ``(chunk, outputs)``, if what was filtered holds for
+        the whole log's first session ``assembly`` analysed with ``config``: what was filtered
+        first (one chunk), then the rest as the worker filters it. None: filter it from the start.
+        """
         if self._last is None:
             return None
+        self._whole.set()  # the worker ends the chunk it is on
         try:
             self._last.result()
         except Exception:  # noqa: BLE001 - filtered again from the start: the error shows there
@@ -297,7 +280,40 @@ class FilterAhead:
                 return None
             start += len(chunk)
         # One chunk for the sinks: each of their writes costs a call per series, whatever its length.
-        return self._engine, [(assembly.batch.slice(0, start), joined([out for _, out in self._done]))]
+        first = (assembly.batch.slice(0, start), joined([out for _, out in self._done]))
+        self._done = []
+        self._pool.submit(self._filter_rest, assembly.batch, start)
+        return self._engine, self._chunks(first)
+
+    def _filter_rest(self, batch: StepBatch, start: int) -> None:
+        try:
+            for begin in range(start, len(batch), CHUNK_STEPS):
+                if self._stop.is_set():
+                    return
+                chunk = batch.slice(begin, min(begin + CHUNK_STEPS, len(batch)))
+                self._hand_over((chunk, self._engine.run(chunk)))
+        except Exception as exc:  # noqa: BLE001 - raised again where the chunks are taken
+            self._hand_over(exc)
+            return
+        self._hand_over(_END)
+
+    def _hand_over(self, item) -> None:
+        while not self._stop.is_set():
+            try:
+                self._rest.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def _chunks(self, first: tuple[StepBatch, StepOutputs]) -> Iterator[tuple[StepBatch, StepOutputs]]:
+        yield first
+        while True:
+            item = self._rest.get()
+            if item is _END:
+                return
+            if isinstance(item, Exception):
+                raise item
+            yield item
 
     def close(self) -> None:
         """Stop filtering (at the next chunk) and wait for the thread."""
@@ -407,7 +423,11 @@ def _analyze_log(
             layout = injector.layout
         # The first session may have been filtered in part while the log was read.
         taken = ahead.take(assembly, session_config) if ahead is not None and first_layout is None else None
-        engine, done_ahead = taken or (engine_for(layout, batch.velocity is not None, session_config), [])
+        if taken is not None:
+            engine, chunks = taken
+        else:
+            engine = engine_for(layout, batch.velocity is not None, session_config)
+            chunks = filtered_chunks(engine, batch, chunk_steps, injector)
         info = _run_info(str(path), assembly, layout, session_config, injected)
         if first_layout is None:
             first_layout = layout
@@ -418,7 +438,7 @@ def _analyze_log(
         else:
             report.begin_session(info, session_counts, assembly.session + 1)
         followers = [report, *sinks] if layout == first_layout else [report]
-        for chunk, out in filtered_chunks(engine, batch, chunk_steps, injector, done_ahead):
+        for chunk, out in chunks:
             for s in followers:
                 s.write(chunk, out)
             done += len(chunk)

@@ -453,6 +453,14 @@ class CollectingSink:
         self.counts = counts
 
 
+def caught_up(filter_ahead) -> None:
+    """Wait until the worker has filtered every part it was given: on a busy machine it may lag the
+    reader by any amount, and what it has done when the whole log is read is then less (the outputs
+    are the same, what these tests count is not)."""
+    if filter_ahead._last is not None:
+        filter_ahead._last.result()
+
+
 @pytest.fixture
 def small_parts(monkeypatch):
     """The sample logs cut into the reader's parts and filtered ahead in chunks of 256 steps (the
@@ -471,6 +479,7 @@ def small_parts(monkeypatch):
     take = service.FilterAhead.take
 
     def recorded(self, *args):
+        caught_up(self)
         taken.append(take(self, *args))
         return taken[-1]
 
@@ -496,12 +505,11 @@ def test_filtering_while_reading_gives_the_same_analysis(small_parts, tmp_path):
             filter_while_reading=ahead,
         )
         runs[name] = sink
-    assert len(small_parts) == 1 and small_parts[0] is not None  # taken: 2048 steps filtered ahead
-    assert len(small_parts[0][1][0][0]) == 2048
+    assert len(small_parts) == 1 and small_parts[0] is not None  # taken
     assert (tmp_path / "ahead.json").read_bytes() == (tmp_path / "plain.json").read_bytes()
     assert rrd_rows(tmp_path / "ahead.rrd") == rrd_rows(tmp_path / "plain.rrd")
     ahead, plain = (runs[k].chunks for k in ("ahead", "plain"))
-    assert len(ahead) < len(plain)  # what was filtered ahead comes as one chunk
+    assert len(ahead[0][0]) == 2048 and len(plain[0][0]) == 256  # what was filtered ahead: one chunk
     for name in ("batch", "outputs"):
         i = 0 if name == "batch" else 1
         a, b = joined([c[i] for c in ahead]), joined([c[i] for c in plain])
@@ -523,6 +531,7 @@ def test_what_was_filtered_ahead_is_dropped_unless_the_whole_log_gives_the_same_
     from adsmon.core.assemble import assemble
     from adsmon.core.config import EngineConfig
     from adsmon.core.models import engine_for
+    from adsmon.core.types import joined
     from adsmon.service import FilterAhead
     from adsmon.sources.mavlink import read_tlog
 
@@ -545,12 +554,34 @@ def test_what_was_filtered_ahead_is_dropped_unless_the_whole_log_gives_the_same_
     results = []
     for assembly, cfg in cases:
         filter_ahead = ahead()
-        results.append(filter_ahead.take(assembly, cfg))
+        caught_up(filter_ahead)
+        taken = filter_ahead.take(assembly, cfg)
+        results.append(None if taken is None else (taken[0], list(taken[1])))
         filter_ahead.close()
     assert results[0] is None and results[1] is None
-    engine, [(batch, out)] = results[2]
-    assert len(batch) == 2048
-    plain = engine_for(whole.layout, whole.batch.velocity is not None, config).run(whole.batch.slice(0, 2048))
-    np.testing.assert_array_equal(out.state, plain.state)
-    np.testing.assert_array_equal(out.mse, plain.mse)
+    engine, chunks = results[2]
+    assert [len(c) for c, _ in chunks] == [2048] + [256] * 3 + [len(whole.batch) - 2048 - 768]
+    out = joined([o for _, o in chunks])
+    plain_engine = engine_for(whole.layout, whole.batch.velocity is not None, config)
+    plain = plain_engine.run(whole.batch)
+    for name in ("state", "mse", "threshold", "weight", "isolated", "bias", "noise"):
+        np.testing.assert_array_equal(getattr(out, name), getattr(plain, name), err_msg=name)
     assert [e.as_dict() for e in out.events] == [e.as_dict() for e in plain.events]
+    assert engine.counts == plain_engine.counts
+
+
+def test_a_sink_that_fails_while_filtering_ahead_stops_the_worker(small_parts):
+    """A sink raising while the worker filters the rest of the log (after what it filtered during
+    the read): the sink's error comes out of the analysis, and the worker thread is gone."""
+
+    class FullDisk(CollectingSink):
+        def write(self, batch, out) -> None:
+            super().write(batch, out)
+            if len(self.chunks) == 2:
+                raise OSError("disk full")
+
+    sink = FullDisk()
+    with pytest.raises(OSError, match="disk full"):
+        analyze_log(LOGS / "b747_perpignan_pitch.tlog", sinks=[sink])
+    assert small_parts[0] is not None and len(sink.chunks) == 2
+    assert not [t for t in threading.enumerate() if t.name.startswith("adsmon-engine")]
