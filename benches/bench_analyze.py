@@ -3,17 +3,20 @@ against only reading its samples (read + assemble), in the same run. Prints ``an
 
 Also timed in turn: the same analysis without filtering while the log is still read
 (``filter_while_reading=False``, as before session 12; ``plain_over_read``), and each run's
-process CPU time (all threads), which says what the overlap costs. Each is run ``--repeats``
-times and its fastest run kept: on a shared machine one slow run (another process, a page cache
-still cold) would otherwise decide the figure.
+process CPU time (all threads), which says what the overlap costs. The three are run in turn
+``--repeats`` times. ``analyze_over_read`` is the median over the rounds of each round's analysis
+against that round's read (runs seconds apart see the same machine; this shared VM's speed moves
+by half over tens of seconds); ``fastest_over_fastest`` sets each one's fastest run against the
+other's, as the bench printed before session 12.
 
-Usage: ``python benches/bench_analyze.py [--minutes 30] [--repeats 3]`` (simulates the log into a
+Usage: ``python benches/bench_analyze.py [--minutes 30] [--repeats 5]`` (simulates the log into a
 temp folder).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 import time
@@ -30,7 +33,7 @@ from tests.replay import simulated_tlog  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "long.tlog"
@@ -62,12 +65,18 @@ def main() -> None:
         print(f"{name}_s, each run: {', '.join(f'{s:.1f}' for s in wall[name])}")
         print(f"{name}_cpu_s, each run: {', '.join(f'{s:.1f}' for s in cpu[name])}")
     best = {name: min(times) for name, times in wall.items()}
+    paired = {
+        name: statistics.median(a / r for a, r in zip(wall[name], wall["read"], strict=True))
+        for name in ("analyze", "plain")
+    }
     print(f"steps: {steps}; isolations: {len(report['isolations'])}; rrd: {rrd_mb:.0f} MB")
     print(f"read_s: {best['read']:.1f}")
     print(f"analyze_s: {best['analyze']:.1f}")
     print(f"plain_s: {best['plain']:.1f}")
-    print(f"plain_over_read: {best['plain'] / best['read']:.2f}")
-    print(f"analyze_over_read: {best['analyze'] / best['read']:.2f}")
+    fastest = {name: best[name] / best["read"] for name in ("analyze", "plain")}
+    print(f"fastest_over_fastest: analyze {fastest['analyze']:.2f}, plain {fastest['plain']:.2f}")
+    print(f"plain_over_read: {paired['plain']:.2f}")
+    print(f"analyze_over_read: {paired['analyze']:.2f}")
 
 
 if __name__ == "__main__":
