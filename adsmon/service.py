@@ -13,7 +13,7 @@ import math
 import queue
 import threading
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -191,7 +191,8 @@ AHEAD_MAX_STEPS = 9 * CHUNK_STEPS
 #: Steps at the end of a part's assembly never filtered ahead: what the rest of the log can still
 #: change there (a sample held, or judged, with the ones that follow).
 AHEAD_MARGIN_STEPS = 1000
-#: Chunks the engine may filter beyond what the sinks have taken, once the whole log is read.
+#: Chunks the engine may hold filtered beyond what the sinks have taken, once the whole log is read
+#: (one more waits to be handed over, and one is filtering).
 AFTER_AHEAD_CHUNKS = 4
 _END = object()
 
@@ -200,8 +201,10 @@ class FilterAhead:
     """The engine started on a log's first parts while the rest is read, in a worker thread (the
     compiled kernels release the GIL: on two cores one converts frames while the other filters).
 
-    Each part read so far is assembled, and the engine goes on to the chunks it completes. What it
-    filtered is used only where the whole log gives the same engine the same steps: the first
+    Each part read so far is assembled, and the engine goes on to the chunks it completes (a part
+    the worker has not begun when a newer one comes is skipped; a part whose engine differs from
+    the one before, a probe seen later, starts it again from there). What it filtered is used only
+    where the whole log gives the same engine the same steps: the first
     session's probe layout, model and configuration equal, and every chunk filtered equal bit for
     bit to the whole log's steps there (every array of the :class:`~adsmon.core.types.StepBatch`).
     Then the worker goes straight on with the whole log's steps, while the sinks write what it
@@ -218,43 +221,49 @@ class FilterAhead:
     def __init__(self, config: EngineConfig, options: AssemblyOptions | None) -> None:
         self._config, self._options = config, options
         self._pool: ThreadPoolExecutor | None = None
-        self._last = None  # the newest task (the pool's one thread runs them in order)
-        self._stop = threading.Event()
+        self._last: Future | None = None  # the newest task (the pool's one thread runs them in order)
+        self._offered = 0  # parts offered; a part not yet assembled when a newer one comes is skipped
+        self._stop = threading.Event()  # nothing filtered ahead can be used (or: closing)
         self._whole = threading.Event()  # the whole log is read: no more filtering of parts
+        # The worker's until take (which reads them once the worker's tasks are done).
         self._key: tuple | None = None
         self._engine: Method | None = None
-        # Written by the worker thread only (take reads them once it is idle).
         self._done: list[tuple[StepBatch, StepOutputs]] = []
         self._filtered = 0
-        self._rest: queue.Queue = queue.Queue(maxsize=AFTER_AHEAD_CHUNKS)
+        self._rest: queue.Queue[object] = queue.Queue(maxsize=AFTER_AHEAD_CHUNKS)
 
     def offer(self, so_far: Recording) -> None:
         """Assemble what has been read and filter the chunks it completes, in the worker thread (a
         reader's ``on_part``: the reader goes on meanwhile)."""
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="adsmon-engine-ahead")
-        self._last = self._pool.submit(self._advance, so_far)
+        self._offered += 1
+        self._last = self._pool.submit(self._advance, so_far, self._offered)
 
-    def _advance(self, so_far: Recording) -> None:
-        if self._stop.is_set() or self._whole.is_set():
-            return
+    def _advance(self, so_far: Recording, number: int) -> None:
+        if self._stop.is_set() or self._whole.is_set() or number < self._offered:
+            return  # a newer part is queued: it holds this one's steps and more
         try:
             assembly = assemble(so_far, self._config, self._options)
         except Exception:  # noqa: BLE001 - a part may lack what the whole has: the whole decides
             return
         key = _engine_key(assembly, with_log_parameters(self._config, assembly))
-        if self._key is None:
-            self._key, self._engine = key, engine_for(*key)
-        elif key != self._key:
-            self._stop.set()  # the parts disagree: what was filtered ahead would not hold
-            return
+        if key != self._key:
+            # The first part, or one that changed what the engine is (a probe seen later): start
+            # again from this part, nearer the whole log.
+            self._key, self._engine, self._done, self._filtered = key, engine_for(*key), [], 0
         steps = min(AHEAD_MAX_STEPS, (len(assembly.batch) - AHEAD_MARGIN_STEPS) // CHUNK_STEPS * CHUNK_STEPS)
-        for start in range(self._filtered, steps, CHUNK_STEPS):
-            if self._stop.is_set() or self._whole.is_set():
-                return
-            chunk = assembly.batch.slice(start, start + CHUNK_STEPS)
-            self._done.append((chunk, self._engine.run(chunk)))
-            self._filtered = start + CHUNK_STEPS
+        try:
+            for start in range(self._filtered, steps, CHUNK_STEPS):
+                if self._stop.is_set() or self._whole.is_set():
+                    return
+                # A copy: a view would keep this part's whole assembly alive.
+                chunk = _copied(assembly.batch.slice(start, start + CHUNK_STEPS))
+                self._done.append((chunk, self._engine.run(chunk)))
+                self._filtered = start + CHUNK_STEPS
+        except BaseException:
+            self._stop.set()  # the engine may have moved on: nothing it filtered holds
+            raise
 
     def take(
         self, assembly: Assembly, config: EngineConfig
@@ -269,20 +278,23 @@ class FilterAhead:
         try:
             self._last.result()
         except Exception:  # noqa: BLE001 - filtered again from the start: the error shows there
-            return None
+            self._stop.set()
         finally:
             self._last = None
-        if self._stop.is_set() or not self._done or _engine_key(assembly, config) != self._key:
-            return None
         start = 0
-        for chunk, _ in self._done:
+        holds = not self._stop.is_set() and self._done and _engine_key(assembly, config) == self._key
+        for chunk, _ in self._done if holds else ():
             if not _same_steps(assembly.batch.slice(start, start + len(chunk)), chunk):
-                return None
+                holds = False
+                break
             start += len(chunk)
-        # One chunk for the sinks: each of their writes costs a call per series, whatever its length.
-        first = (assembly.batch.slice(0, start), joined([out for _, out in self._done]))
-        self._done = []
+        done, self._done = self._done, []
+        if not holds:
+            self._engine = None
+            return None
         self._pool.submit(self._filter_rest, assembly.batch, start)
+        # One chunk for the sinks: each of their writes costs a call per series, whatever its length.
+        first = [(assembly.batch.slice(0, start), joined([out for _, out in done]))]
         return self._engine, self._chunks(first)
 
     def _filter_rest(self, batch: StepBatch, start: int) -> None:
@@ -297,7 +309,7 @@ class FilterAhead:
             return
         self._hand_over(_END)
 
-    def _hand_over(self, item) -> None:
+    def _hand_over(self, item: object) -> None:
         while not self._stop.is_set():
             try:
                 self._rest.put(item, timeout=0.1)
@@ -305,8 +317,8 @@ class FilterAhead:
             except queue.Full:
                 continue
 
-    def _chunks(self, first: tuple[StepBatch, StepOutputs]) -> Iterator[tuple[StepBatch, StepOutputs]]:
-        yield first
+    def _chunks(self, first: list[tuple[StepBatch, StepOutputs]]) -> Iterator[tuple[StepBatch, StepOutputs]]:
+        yield first.pop()  # not held here once the sinks are done with it
         while True:
             item = self._rest.get()
             if item is _END:
@@ -327,8 +339,17 @@ def _engine_key(assembly: Assembly, config: EngineConfig) -> tuple:
     return assembly.layout, assembly.batch.velocity is not None, config
 
 
+def _copied(batch: StepBatch) -> StepBatch:
+    """A batch that owns its arrays."""
+    return StepBatch(**{f.name: _copy_or_none(getattr(batch, f.name)) for f in dataclasses.fields(StepBatch)})
+
+
+def _copy_or_none(a: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None else a.copy()
+
+
 def _same_steps(whole: StepBatch, part: StepBatch) -> bool:
-    """Two batches of the same steps, every array bit for bit."""
+    """Two batches of the same steps, every array bit for bit (-0.0 is not 0.0, NaN is NaN)."""
     if len(whole) != len(part):
         return False
     for field in dataclasses.fields(StepBatch):
@@ -336,7 +357,9 @@ def _same_steps(whole: StepBatch, part: StepBatch) -> bool:
         if a is None or b is None:
             if a is not b:
                 return False
-        elif a.shape != b.shape or not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+        elif a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        elif np.ascontiguousarray(a).tobytes() != np.ascontiguousarray(b).tobytes():
             return False
     return True
 

@@ -466,6 +466,7 @@ def small_parts(monkeypatch):
     """The sample logs cut into the reader's parts and filtered ahead in chunks of 256 steps (the
     real sizes need logs of tens of minutes)."""
     import adsmon.service as service
+    from adsmon.sinks import rerun as rerun_sink
     from adsmon.sources import mavlink
 
     from .conftest import _READ_LOG
@@ -475,6 +476,8 @@ def small_parts(monkeypatch):
     monkeypatch.setattr(service, "CHUNK_STEPS", 256)
     monkeypatch.setattr(service, "AHEAD_MAX_STEPS", 8 * 256)
     monkeypatch.setattr(service, "AHEAD_MARGIN_STEPS", 100)
+    # The Rerun sink's sends cut the steps too (at 65,536 a sample log is one send).
+    monkeypatch.setattr(rerun_sink, "BULK_SEND_STEPS", 1000)
     taken = []
     take = service.FilterAhead.take
 
@@ -585,3 +588,56 @@ def test_a_sink_that_fails_while_filtering_ahead_stops_the_worker(small_parts):
         analyze_log(LOGS / "b747_perpignan_pitch.tlog", sinks=[sink])
     assert small_parts[0] is not None and len(sink.chunks) == 2
     assert not [t for t in threading.enumerate() if t.name.startswith("adsmon-engine")]
+
+
+def test_an_engine_error_while_filtering_ahead_drops_what_was_filtered(small_parts, monkeypatch):
+    """The engine raising in the worker after its state moved on (a transient error): nothing it
+    filtered is used, and the analysis is the plain one."""
+    from adsmon.core.engine import FdiEngine
+
+    log = LOGS / "b747_perpignan_pitch.tlog"
+    plain = analyze_log(log, filter_while_reading=False)
+    run = FdiEngine.run
+    calls = []
+
+    def once_failing(self, chunk):
+        out = run(self, chunk)
+        if threading.current_thread().name.startswith("adsmon-engine-ahead") and not calls:
+            calls.append(len(chunk))
+            raise MemoryError("transient")
+        return out
+
+    monkeypatch.setattr(FdiEngine, "run", once_failing)
+    assert analyze_log(log) == plain
+    assert calls and small_parts == [None]
+
+
+def test_a_saved_rrd_follows_boot_sessions_with_and_without_a_landed_state(tmp_path):
+    """Two boot sessions of one probe layout, a landed state only in the first: the .rrd holds both
+    (the sink joins what it draws of chunks written across the sessions)."""
+    from adsmon.sinks.rerun import RerunSink
+    from fault_injector.tlog import TlogWriter
+
+    path = tmp_path / "two_boots.tlog"
+    stamp = 1.767e9
+    rng = np.random.default_rng(3)
+    with TlogWriter(path) as w:
+        m = w.mav
+        for boot, (t0, seconds) in enumerate(((100.0, 40.0), (2.0, 40.0))):
+            w.send(stamp, m.heartbeat_encode(1, 3, 0, 0, 4))
+            for k in range(int(seconds * 50)):
+                t = t0 + k * 0.02
+                stamp += 0.02
+                if k % 50 == 0:
+                    w.send(stamp, m.heartbeat_encode(1, 3, 0, 0, 4))
+                noise = rng.normal(size=6)
+                acc = [int(round(v)) for v in (noise[0], noise[1], -1000 + noise[2])]
+                w.send(stamp, m.raw_imu_encode(int(round(t * 1e6)), *acc, 0, 0, 0, 0, 0, 0, 0, 0))
+                w.send(stamp, m.attitude_encode(int(round(t * 1000)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                if k % 5 == 0:
+                    w.send(stamp, m.vfr_hud_encode(20.0 + 0.1 * noise[3], 18.0, 90, 50, 100.0, 0.0))
+                if boot == 0 and k % 25 == 0:
+                    w.send(stamp, m.extended_sys_state_encode(0, 2))
+    report = analyze_log(path, sinks=[RerunSink(save=tmp_path / "x.rrd")])
+    assert [s["time"]["steps"] for s in report["sessions"]] == [2000, 2000]
+    assert rrd_rows(tmp_path / "x.rrd")["/tas/estimate"] == 4000

@@ -232,19 +232,36 @@ class StepOutputs:
     def __len__(self) -> int:
         return len(self.t)
 
+    def slice(self, start: int, stop: int) -> StepOutputs:
+        """Steps ``start:stop`` as new outputs (views), with the events of those steps' times."""
+        s = np.s_[start:stop]
+        t = self.t[s]
+        events = [e for e in self.events if len(t) and t[0] <= e.t <= t[-1]]
+        values = {f.name: getattr(self, f.name)[s] for f in fields(self) if f.name not in ("t", "events")}
+        return StepOutputs(t=t, events=events, **values)
+
 
 Chunk = TypeVar("Chunk", StepBatch, StepOutputs)
 
 
 def joined(parts: Sequence[Chunk]) -> Chunk:
     """Consecutive chunks (:class:`StepBatch` or :class:`StepOutputs`, at least one) as one: every
-    array concatenated along the steps, the events chained (the one part itself if alone)."""
+    array concatenated along the steps, the events chained (the one part itself if alone).
+
+    Raises
+    ------
+    ValueError
+        An optional array (a batch's ``velocity`` or ``landed``) present in some parts only.
+    """
     if len(parts) == 1:
         return parts[0]
     values = {}
     for field in fields(parts[0]):
         each = [getattr(part, field.name) for part in parts]
-        if each[0] is None:
+        absent = [value is None for value in each]
+        if any(absent) and not all(absent):
+            raise ValueError(f"cannot join chunks of which only some have {field.name}")
+        if absent[0]:
             values[field.name] = None
         elif isinstance(each[0], list):
             values[field.name] = [item for part in each for item in part]

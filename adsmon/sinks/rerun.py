@@ -454,10 +454,15 @@ class RerunSink:
         if not len(batch):
             return
         if not self.live:
-            self._pending.append((batch, out))
+            # Only what _send draws (a later boot session may lack the velocity or landed state).
+            drawn = StepBatch(
+                batch.t, batch.imu, batch.attitude, batch.attitude_fresh, batch.probes,
+                batch.probes_fresh, batch.gravity,
+            )  # fmt: skip
+            self._pending.append((drawn, out))
             self._pending_steps += len(batch)
             if self._pending_steps >= BULK_SEND_STEPS:
-                self._send_pending()
+                self._send_pending(everything=False)
             return
         self._latest = (batch, out)
         now = time.monotonic()
@@ -503,11 +508,22 @@ class RerunSink:
         if slow_due:
             self._last_slow = time.monotonic()
 
-    def _send_pending(self) -> None:
-        """Bulk: the chunks written since the last send, as one."""
-        if self._pending:
-            pending, self._pending, self._pending_steps = self._pending, [], 0
-            self._send(joined([b for b, _ in pending]), joined([o for _, o in pending]))
+    def _send_pending(self, everything: bool = True) -> None:
+        """Bulk: the steps written since the last send, in sends of exactly ``BULK_SEND_STEPS``
+        counted from the first step (so that the sends, and the .rrd, do not depend on how the
+        steps came in chunks); with ``everything``, the rest too."""
+        if not self._pending:
+            return
+        pending, self._pending, self._pending_steps = self._pending, [], 0
+        batch, out = joined([b for b, _ in pending]), joined([o for _, o in pending])
+        start = 0
+        while len(batch) - start >= BULK_SEND_STEPS or (everything and start < len(batch)):
+            stop = min(start + BULK_SEND_STEPS, len(batch))
+            self._send(batch.slice(start, stop), out.slice(start, stop))
+            start = stop
+        if start < len(batch):
+            self._pending = [(batch.slice(start, len(batch)), out.slice(start, len(batch)))]
+            self._pending_steps = len(batch) - start
 
     def _send(self, batch: StepBatch, out: StepOutputs) -> None:
         lay = self.info.layout
@@ -583,8 +599,14 @@ class RerunSink:
         self._log("events", rr.TextLog(text, level=EVENT_LEVEL.get(event.kind, "INFO")))
 
     def close(self, counts: dict[str, int]) -> None:
-        self._send_pending()
-        self._flush()
+        try:
+            self._send_pending()
+            self._flush()
+        finally:
+            self._end()
+
+    def _end(self) -> None:
+        """Close's connections: the viewer reached or given up, the streams flushed, threads joined."""
         # A viewer still starting up (an offline analysis is quicker than a viewer's start): wait
         # for it to connect or to be found gone.
         end = time.monotonic() + VIEWER_START_S
@@ -611,8 +633,8 @@ class RerunSink:
         self._stop_server()
 
     def abort(self) -> None:
-        """The run failed: keep what the .rrd has (and the steps filtered before), stop the web
-        server."""
+        """The run failed: keep what the .rrd has (with the steps written and not yet sent), stop the
+        web server."""
         self._watch_stop.set()
         with contextlib.suppress(Exception):
             self._send_pending()
@@ -631,9 +653,10 @@ class RerunSink:
         self._server = None
 
 
-#: Steps a bulk .rrd sends at once (chunks written are held until then, and at the end): every
-#: send costs a call per series whatever its length, and Rerun a chunk to encode; 65536-step sends
-#: take a fifth less CPU than 16384-step ones (the engine's chunks offline).
+#: Steps a bulk .rrd sends at once, counted from the first step whatever the chunks written (held
+#: until then, and at the end): every send costs a call per series whatever its length, and Rerun
+#: a chunk to encode; 65536-step sends take a fifth less CPU than 16384-step ones (the engine's
+#: chunks offline).
 BULK_SEND_STEPS = 65536
 
 #: Source time between two samples of the slow series (noise estimates, IMU biases) in a bulk
