@@ -204,13 +204,13 @@ class FilterAhead:
     Each part read so far is assembled, and the engine goes on to the chunks it completes (a part
     the worker has not begun when a newer one comes is skipped; a part whose engine differs from
     the one before, a probe seen later, starts it again from there). What it filtered is used only
-    where the whole log gives the same engine the same steps: the first
-    session's probe layout, model and configuration equal, and every chunk filtered equal bit for
-    bit to the whole log's steps there (every array of the :class:`~adsmon.core.types.StepBatch`).
-    Then the worker goes straight on with the whole log's steps, while the sinks write what it
-    filtered before. Otherwise it is dropped and the log filtered from the start. The engine's
-    state after a run of steps depends on those steps alone, so the report is the same either way;
-    only the time differs.
+    where the whole log gives the same engine the same steps: the first session's probe layout,
+    model and configuration equal, and every chunk filtered equal bit for bit to the whole log's
+    steps there (every array of the :class:`~adsmon.core.types.StepBatch`). Then the worker goes
+    straight on with the whole log's steps, while the sinks write what it filtered before.
+    Otherwise it is dropped and the log filtered from the start. The engine's state after a run of
+    steps depends on those steps alone, so the report is the same either way; only the time
+    differs.
 
     Parameters
     ----------

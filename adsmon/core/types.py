@@ -233,10 +233,13 @@ class StepOutputs:
         return len(self.t)
 
     def slice(self, start: int, stop: int) -> StepOutputs:
-        """Steps ``start:stop`` as new outputs (views), with the events of those steps' times."""
+        """Steps ``start:stop`` as new outputs (views), with the events within those steps' times."""
         s = np.s_[start:stop]
         t = self.t[s]
-        events = [e for e in self.events if len(t) and t[0] <= e.t <= t[-1]]
+        events = []
+        if len(t) and np.isfinite(t).any():
+            first, last = np.nanmin(t), np.nanmax(t)
+            events = [e for e in self.events if first <= e.t <= last]
         values = {f.name: getattr(self, f.name)[s] for f in fields(self) if f.name not in ("t", "events")}
         return StepOutputs(t=t, events=events, **values)
 
