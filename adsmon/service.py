@@ -8,6 +8,7 @@ Library functions only (no click): :func:`analyze_log`, :func:`analyze_many`, :f
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import queue
@@ -228,8 +229,7 @@ class FilterAhead:
         # The worker's until take (which reads them once the worker's tasks are done).
         self._key: tuple | None = None
         self._engine: Method | None = None
-        self._done: list[tuple[StepBatch, StepOutputs]] = []
-        self._filtered = 0
+        self._done: list[tuple[StepBatch, StepOutputs]] = []  # whole chunks of CHUNK_STEPS
         self._rest: queue.Queue[object] = queue.Queue(maxsize=AFTER_AHEAD_CHUNKS)
 
     def offer(self, so_far: Recording) -> None:
@@ -251,16 +251,15 @@ class FilterAhead:
         if key != self._key:
             # The first part, or one that changed what the engine is (a probe seen later): start
             # again from this part, nearer the whole log.
-            self._key, self._engine, self._done, self._filtered = key, engine_for(*key), [], 0
+            self._key, self._engine, self._done = key, engine_for(*key), []
         steps = min(AHEAD_MAX_STEPS, (len(assembly.batch) - AHEAD_MARGIN_STEPS) // CHUNK_STEPS * CHUNK_STEPS)
         try:
-            for start in range(self._filtered, steps, CHUNK_STEPS):
+            for start in range(len(self._done) * CHUNK_STEPS, steps, CHUNK_STEPS):
                 if self._stop.is_set() or self._whole.is_set():
                     return
                 # A copy: a view would keep this part's whole assembly alive.
                 chunk = _copied(assembly.batch.slice(start, start + CHUNK_STEPS))
                 self._done.append((chunk, self._engine.run(chunk)))
-                self._filtered = start + CHUNK_STEPS
         except BaseException:
             self._stop.set()  # the engine may have moved on: nothing it filtered holds
             raise
@@ -333,6 +332,12 @@ class FilterAhead:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
 
+    def __enter__(self) -> FilterAhead:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
 
 def _engine_key(assembly: Assembly, config: EngineConfig) -> tuple:
     """What :func:`~adsmon.core.models.engine_for` makes the engine from."""
@@ -341,11 +346,8 @@ def _engine_key(assembly: Assembly, config: EngineConfig) -> tuple:
 
 def _copied(batch: StepBatch) -> StepBatch:
     """A batch that owns its arrays."""
-    return StepBatch(**{f.name: _copy_or_none(getattr(batch, f.name)) for f in dataclasses.fields(StepBatch)})
-
-
-def _copy_or_none(a: np.ndarray | None) -> np.ndarray | None:
-    return None if a is None else a.copy()
+    arrays = {f.name: getattr(batch, f.name) for f in dataclasses.fields(StepBatch)}
+    return StepBatch(**{name: None if a is None else a.copy() for name, a in arrays.items()})
 
 
 def _same_steps(whole: StepBatch, part: StepBatch) -> bool:
@@ -387,98 +389,84 @@ def analyze_log(
     """
     config = config or EngineConfig()
     ahead = FilterAhead(config, options) if filter_while_reading and injection is None else None
-    try:
-        return _analyze_log(path, config, options, injection, sinks, report_path, progress, ahead)
-    finally:
-        if ahead is not None:
-            ahead.close()
-
-
-def _analyze_log(
-    path: str | Path,
-    config: EngineConfig,
-    options: AssemblyOptions | None,
-    injection: Injection | None,
-    sinks: Iterable[Sink],
-    report_path: str | Path | None,
-    progress: Callable[[str, int, int], None] | None,
-    ahead: FilterAhead | None,
-) -> dict:
-    rec = read_log(
-        path,
-        None if progress is None else lambda done, total: progress("reading", done, total),
-        on_part=None if ahead is None else ahead.offer,
-    )
-    found = assemble_sessions(rec, config, options)
-    assemblies = [a for a in found if isinstance(a, Assembly)]
-    if not assemblies:
-        raise found[0]
-    problem = too_little_to_monitor(assemblies[0], config)
-    if problem:
-        raise NotMonitorableError(f"{path}: {problem}")
-    skipped = [
-        f"boot session {i + 1} of {len(found)} is not monitored: {str(e).split(': ', 1)[-1]}"
-        for i, e in enumerate(found)
-        if isinstance(e, NotMonitorableError)
-    ]
-    report = ReportSink(report_path)
-    sinks = list(sinks)
-    total = sum(len(a.batch) for a in assemblies)
-    chunk_steps = CHUNK_STEPS
-    if progress is not None:
-        progress("compiling", 0, 1)
-        warm_up()  # a first run compiles for tens of seconds: said, not silent
-        progress("compiling", 1, 1)
-        chunk_steps = min(CHUNK_STEPS, max(PROGRESS_CHUNK_STEPS, total // 100))
-    done = 0
-    first_layout = None
-    summed_assembly: dict[str, int] = {}
-    summed_engine: dict[str, int] = {}
-    session_counts = None
-    for assembly in assemblies:
-        session_config = with_log_parameters(config, assembly)
-        batch, layout = assembly.batch, assembly.layout
-        injector, injected = None, None
-        if injection is not None:
-            duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
-            t0, t_last = (float(batch.t[0]), float(batch.t[-1])) if len(batch) else (0.0, 0.0)
-            injector, injected = _injector(injection, assembly, t0, duration / 3, t_last)
-            layout = injector.layout
-        # The first session may have been filtered in part while the log was read.
-        taken = ahead.take(assembly, session_config) if ahead is not None and first_layout is None else None
-        if taken is not None:
-            engine, chunks = taken
-        else:
-            engine = engine_for(layout, batch.velocity is not None, session_config)
-            chunks = filtered_chunks(engine, batch, chunk_steps, injector)
-        info = _run_info(str(path), assembly, layout, session_config, injected)
-        if first_layout is None:
-            first_layout = layout
-            info.notes += skipped
-            for s in (report, *sinks):
-                s.start(info)
-            report.number_session(assembly.session + 1)
-        else:
-            report.begin_session(info, session_counts, assembly.session + 1)
-        followers = [report, *sinks] if layout == first_layout else [report]
-        for chunk, out in chunks:
-            for s in followers:
-                s.write(chunk, out)
-            done += len(chunk)
-            if progress is not None:
-                progress("filtering", done, total)
-        session_counts = {
-            k: v for k, v in _counts(assembly.counts, {}, engine.counts).items() if k in HEADLINE
-        }
-        _add_counts(summed_assembly, assembly.counts)
-        _add_counts(summed_engine, engine.counts)
-    counts = _counts(summed_assembly, rec.counts, summed_engine)
-    report.coverage = _coverage(rec, assemblies[0].batch, path, config.gap_s)
-    report.vehicle = vehicle_identity(rec)
-    report.close(counts, session_counts)
-    for s in sinks:
-        s.close(counts)
-    return report.report
+    with ahead if ahead is not None else contextlib.nullcontext():
+        rec = read_log(
+            path,
+            None if progress is None else lambda done, total: progress("reading", done, total),
+            on_part=None if ahead is None else ahead.offer,
+        )
+        found = assemble_sessions(rec, config, options)
+        assemblies = [a for a in found if isinstance(a, Assembly)]
+        if not assemblies:
+            raise found[0]
+        problem = too_little_to_monitor(assemblies[0], config)
+        if problem:
+            raise NotMonitorableError(f"{path}: {problem}")
+        skipped = [
+            f"boot session {i + 1} of {len(found)} is not monitored: {str(e).split(': ', 1)[-1]}"
+            for i, e in enumerate(found)
+            if isinstance(e, NotMonitorableError)
+        ]
+        report = ReportSink(report_path)
+        sinks = list(sinks)
+        total = sum(len(a.batch) for a in assemblies)
+        chunk_steps = CHUNK_STEPS
+        if progress is not None:
+            progress("compiling", 0, 1)
+            warm_up()  # a first run compiles for tens of seconds: said, not silent
+            progress("compiling", 1, 1)
+            chunk_steps = min(CHUNK_STEPS, max(PROGRESS_CHUNK_STEPS, total // 100))
+        done = 0
+        first_layout = None
+        summed_assembly: dict[str, int] = {}
+        summed_engine: dict[str, int] = {}
+        session_counts = None
+        for assembly in assemblies:
+            session_config = with_log_parameters(config, assembly)
+            batch, layout = assembly.batch, assembly.layout
+            injector, injected = None, None
+            if injection is not None:
+                duration = float(batch.t[-1] - batch.t[0]) if len(batch) else 0.0
+                t0, t_last = (float(batch.t[0]), float(batch.t[-1])) if len(batch) else (0.0, 0.0)
+                injector, injected = _injector(injection, assembly, t0, duration / 3, t_last)
+                layout = injector.layout
+            # The first session may have been filtered in part while the log was read.
+            taken = None
+            if ahead is not None and first_layout is None:
+                taken = ahead.take(assembly, session_config)
+            if taken is not None:
+                engine, chunks = taken
+            else:
+                engine = engine_for(layout, batch.velocity is not None, session_config)
+                chunks = filtered_chunks(engine, batch, chunk_steps, injector)
+            info = _run_info(str(path), assembly, layout, session_config, injected)
+            if first_layout is None:
+                first_layout = layout
+                info.notes += skipped
+                for s in (report, *sinks):
+                    s.start(info)
+                report.number_session(assembly.session + 1)
+            else:
+                report.begin_session(info, session_counts, assembly.session + 1)
+            followers = [report, *sinks] if layout == first_layout else [report]
+            for chunk, out in chunks:
+                for s in followers:
+                    s.write(chunk, out)
+                done += len(chunk)
+                if progress is not None:
+                    progress("filtering", done, total)
+            session_counts = {
+                k: v for k, v in _counts(assembly.counts, {}, engine.counts).items() if k in HEADLINE
+            }
+            _add_counts(summed_assembly, assembly.counts)
+            _add_counts(summed_engine, engine.counts)
+        counts = _counts(summed_assembly, rec.counts, summed_engine)
+        report.coverage = _coverage(rec, assemblies[0].batch, path, config.gap_s)
+        report.vehicle = vehicle_identity(rec)
+        report.close(counts, session_counts)
+        for s in sinks:
+            s.close(counts)
+        return report.report
 
 
 #: Parameters that hold the vehicle's MAVLink system id (ArduPilot, PX4).

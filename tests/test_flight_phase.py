@@ -38,6 +38,7 @@ def write_flight(
     params=(),
     params_in_every_boot=True,
     landed=None,
+    landed_boots=None,
     airspeed=20.0,
     groundspeed=18.0,
     aoa_ssa=False,
@@ -46,7 +47,8 @@ def write_flight(
     """A steady level flight as real MAVLink bytes: per boot ``(start boot time s, seconds)``,
     RAW_IMU and ATTITUDE at 50 Hz, VFR_HUD at 10 Hz, a heartbeat a second, the parameters once at
     the start of each boot (or of the first only), EXTENDED_SYS_STATE at 2 Hz from
-    ``landed(t since boot start)`` (a state name), AOA_SSA if asked; ``gap = (from, to)`` in boot
+    ``landed(t since boot start)`` (a state name; in the boots of ``landed_boots`` only, if given),
+    AOA_SSA if asked; ``gap = (from, to)`` in boot
     time leaves the IMU out (a data gap)."""
     stamp = 1.767e9
     rng = np.random.default_rng(3)
@@ -73,7 +75,7 @@ def write_flight(
                     w.send(stamp, m.vfr_hud_encode(eas, gs, 90, 50, 100.0, 0.0))
                     if aoa_ssa:
                         w.send(stamp, m.aoa_ssa_encode(int(round(t * 1e6)), 2.0, 0.0))
-                if landed is not None and k % 25 == 0:
+                if landed is not None and k % 25 == 0 and (landed_boots is None or boot in landed_boots):
                     state = MAV_LANDED_STATE[landed(t - t0)]
                     w.send(stamp, m.extended_sys_state_encode(0, state))
     return path

@@ -616,28 +616,11 @@ def test_a_saved_rrd_follows_boot_sessions_with_and_without_a_landed_state(tmp_p
     """Two boot sessions of one probe layout, a landed state only in the first: the .rrd holds both
     (the sink joins what it draws of chunks written across the sessions)."""
     from adsmon.sinks.rerun import RerunSink
-    from fault_injector.tlog import TlogWriter
 
-    path = tmp_path / "two_boots.tlog"
-    stamp = 1.767e9
-    rng = np.random.default_rng(3)
-    with TlogWriter(path) as w:
-        m = w.mav
-        for boot, (t0, seconds) in enumerate(((100.0, 40.0), (2.0, 40.0))):
-            w.send(stamp, m.heartbeat_encode(1, 3, 0, 0, 4))
-            for k in range(int(seconds * 50)):
-                t = t0 + k * 0.02
-                stamp += 0.02
-                if k % 50 == 0:
-                    w.send(stamp, m.heartbeat_encode(1, 3, 0, 0, 4))
-                noise = rng.normal(size=6)
-                acc = [int(round(v)) for v in (noise[0], noise[1], -1000 + noise[2])]
-                w.send(stamp, m.raw_imu_encode(int(round(t * 1e6)), *acc, 0, 0, 0, 0, 0, 0, 0, 0))
-                w.send(stamp, m.attitude_encode(int(round(t * 1000)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-                if k % 5 == 0:
-                    w.send(stamp, m.vfr_hud_encode(20.0 + 0.1 * noise[3], 18.0, 90, 50, 100.0, 0.0))
-                if boot == 0 and k % 25 == 0:
-                    w.send(stamp, m.extended_sys_state_encode(0, 2))
+    from .test_flight_phase import write_flight
+
+    boots = ((100.0, 40.0), (2.0, 40.0))
+    path = write_flight(tmp_path / "two_boots.tlog", boots=boots, landed=lambda t: "in_air", landed_boots={0})
     report = analyze_log(path, sinks=[RerunSink(save=tmp_path / "x.rrd")])
     assert [s["time"]["steps"] for s in report["sessions"]] == [2000, 2000]
     assert rrd_rows(tmp_path / "x.rrd")["/tas/estimate"] == 4000

@@ -21,6 +21,7 @@ from the logging.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import functools
 import math
@@ -208,7 +209,6 @@ class RerunSink:
         self.on_notice = on_notice or (lambda text: print(f"adsmon: {text}", file=sys.stderr, flush=True))
         self._latest: tuple[StepBatch, StepOutputs] | None = None
         self._pending: list[tuple[StepBatch, StepOutputs]] = []  # bulk: chunks not yet sent
-        self._pending_steps = 0
         self._last_send = -math.inf
         self._last_slow = -math.inf
         self._last_bar_t = -math.inf
@@ -455,13 +455,8 @@ class RerunSink:
             return
         if not self.live:
             # Only what _send draws (a later boot session may lack the velocity or landed state).
-            drawn = StepBatch(
-                batch.t, batch.imu, batch.attitude, batch.attitude_fresh, batch.probes,
-                batch.probes_fresh, batch.gravity,
-            )  # fmt: skip
-            self._pending.append((drawn, out))
-            self._pending_steps += len(batch)
-            if self._pending_steps >= BULK_SEND_STEPS:
+            self._pending.append((dataclasses.replace(batch, velocity=None, landed=None), out))
+            if sum(len(b) for b, _ in self._pending) >= BULK_SEND_STEPS:
                 self._send_pending(everything=False)
             return
         self._latest = (batch, out)
@@ -514,7 +509,7 @@ class RerunSink:
         steps came in chunks); with ``everything``, the rest too."""
         if not self._pending:
             return
-        pending, self._pending, self._pending_steps = self._pending, [], 0
+        pending, self._pending = self._pending, []
         batch, out = joined([b for b, _ in pending]), joined([o for _, o in pending])
         start = 0
         while len(batch) - start >= BULK_SEND_STEPS or (everything and start < len(batch)):
@@ -523,7 +518,6 @@ class RerunSink:
             start = stop
         if start < len(batch):
             self._pending = [(batch.slice(start, len(batch)), out.slice(start, len(batch)))]
-            self._pending_steps = len(batch) - start
 
     def _send(self, batch: StepBatch, out: StepOutputs) -> None:
         lay = self.info.layout

@@ -138,19 +138,15 @@ def _read_tlog_fast(
         mavutil.set_dialect(mavutil.current_dialect)
     table = fast_mavlink.FrameTable(module, classes, scan)
     with collector_paused():
-        if on_part is None or len(table) < PARTS_MIN_FRAMES:
-            adapter.feed_table(table)
-        else:
-            # The adapter carries the vehicle, the clock and the judgement of the air data from one
-            # part to the next: the channels are those of one feed (a test checks).
-            ends = [int(len(table) * end) for end in PART_ENDS] + [len(table)]
-            for first, end in zip([0, *ends[:-1]], ends, strict=True):
-                adapter.feed_table(table.part(first, end))
-                if end < len(table):
-                    channels = collector.channels()
-                    on_part(
-                        Recording(str(path), "tlog", channels, dict(counts), [], system_id=adapter.system)
-                    )
+        # In parts, the adapter carries the vehicle, the clock and the judgement of the air data from
+        # one to the next: the channels are those of one feed (a test checks).
+        in_parts = on_part is not None and len(table) >= PARTS_MIN_FRAMES
+        ends = [int(len(table) * end) for end in PART_ENDS] if in_parts else []
+        for first, end in zip([0, *ends], [*ends, len(table)], strict=True):
+            adapter.feed_table(table if end - first == len(table) else table.part(first, end))
+            if end < len(table):
+                so_far = collector.channels()
+                on_part(Recording(str(path), "tlog", so_far, dict(counts), [], system_id=adapter.system))
     if bad:
         counts["bad_data"] = bad
     return _recording(path, collector, counts, received - errors, errors, adapter.system)
