@@ -63,15 +63,19 @@ def test_series_transition_matches_expm(dt):
     np.testing.assert_allclose(Psi @ G, Gamma_ref, rtol=1e-11, atol=1e-12)
 
 
-def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path):
-    """A real JSBSim c172p flight in light turbulence with an oscillating pair of vanes: the lift and
-    side-force fits become ready, and the kernel and the reference still agree (their lift
-    measurements, restarts and decisions included)."""
+@pytest.mark.parametrize(
+    "scenario, seed", [("world-turb-light-table1-1", 1), ("world-turb-moderate-triple-pitot", 3)]
+)
+def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path, scenario, seed):
+    """Real JSBSim c172p flights in turbulence, an oscillating pair of vanes, and every pitot
+    running away (found by the lift's airspeed witness): the lift and side-force fits become
+    ready, and the kernel and the reference still agree (their lift measurements, the witness,
+    restarts and decisions included)."""
     from adsmon.core import lift
     from adsmon.evaluate import simulated_run, world_campaign
 
     campaign = world_campaign(cache_dir=str(tmp_path))
-    run = simulated_run(campaign, "c172p", "world-turb-light-table1-1", 1)
+    run = simulated_run(campaign, "c172p", scenario, seed)
     engine = FdiEngine(run.layout, campaign.config)
     fast = engine.run(run.batch)
     fits = engine._state[7]
@@ -84,3 +88,5 @@ def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path):
     assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
         (e.t, e.kind, e.variable, e.probe) for e in slow.events
     ]
+    if "triple-pitot" in scenario:
+        assert any(e.detail == "common_mode" for e in fast.events)

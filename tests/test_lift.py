@@ -77,3 +77,71 @@ def test_in_turbulence_an_oscillating_pair_of_vanes_is_isolated_not_the_healthy_
         if e.kind == "isolated" and e.variable == "alpha"
     }
     assert isolated == faulty
+
+
+def speed_fit(rng, v_true_m_s=60.0, n=3000, load_noise=0.15):
+    """A fit learnt in bumpy air at ``v_true_m_s``: alpha follows the true load factor, while the
+    accelerometer's load factor carries unsteady lift the vanes do not see (``load_noise``)."""
+    load = 1.0 + 0.3 * rng.standard_normal(n)
+    alpha = -0.05 + 0.02 * load * (lift.V_REF_M_S / v_true_m_s) ** 2 + rng.normal(0.0, 0.0005, n)
+    measured = load + load_noise * rng.standard_normal(n)
+    return fitted(measured * (lift.V_REF_M_S / v_true_m_s) ** 2, alpha), alpha, measured
+
+
+def test_the_witness_airspeed_is_the_model_error_the_lift_sees():
+    """The model at 54 m/s where the air is flowing at 60 (every pitot reading 10 % low): the
+    vanes' alpha and the load factor say 60, so the witness says -6 m/s; with the model right, 0."""
+    rng = np.random.default_rng(6)
+    state, _, _ = speed_fit(rng)
+    t = state[lift.L_T]
+    alpha_level = -0.05 + 0.02 * (lift.V_REF_M_S / 60.0) ** 2  # level flight, 1 g, at 60 m/s
+
+    def witness(v_model):
+        x = lift.regressor(9.81, 0.0, v_model, 9.81, 5.0)
+        return lift.speed_error(state, t, x, alpha_level, v_model, 5.0)[0]
+
+    assert witness(60.0) == pytest.approx(0.0, abs=0.3)
+    assert witness(54.0) == pytest.approx(-6.0, abs=0.5)
+    assert witness(66.0) == pytest.approx(6.0, abs=0.6)
+    assert all(math.isnan(v) for v in lift.speed_error(lift.new_state()[0], t, 1.0, alpha_level, 60.0, 5.0))
+    # As a measurement: the alpha fit's prediction errors (the load factor's unsteady part, about
+    # 8 mrad) through d v / d alpha (0.7 m/s per mrad at 60 m/s here), times the safety factor.
+    x = lift.regressor(9.81, 0.0, 60.0, 9.81, 5.0)
+    variance = lift.speed_error(state, t, x, alpha_level, 60.0, 5.0)[1]
+    assert 3.0 < math.sqrt(variance) < 10.0
+
+
+def test_the_witness_does_not_stretch_a_true_change_of_speed_by_the_slopes_attenuation():
+    """The aircraft slows from 60 to 50 m/s with the pitots right: alpha rises, and the witness
+    stays near 0. The load factor's unsteady part flattens the fitted slope of alpha on it
+    (attenuation); inverting that slope would have taken the rise of alpha for a larger change of
+    speed than the one the pitots saw, and the witness would have moved by metres a second."""
+    rng = np.random.default_rng(7)
+    state, _, _ = speed_fit(rng, load_noise=0.3)
+    t = state[lift.L_T]
+    assert state[lift.L_SLOPE] < 0.7 * 0.02  # attenuated: the true slope is 0.02 rad per unit
+    v = 50.0
+    alpha_slow = -0.05 + 0.02 * (lift.V_REF_M_S / v) ** 2
+    x = lift.regressor(9.81, 0.0, v, 9.81, 5.0)
+    assert abs(lift.speed_error(state, t, x, alpha_slow, v, 5.0)[0]) < 0.5
+    # What inverting the attenuated slope would have said: metres a second.
+    w = state[lift.L_W]
+    inverted = state[lift.L_X] / w + (alpha_slow - state[lift.L_Y] / w) / state[lift.L_SLOPE]
+    assert v - v * math.sqrt(x / inverted) > 3.0
+
+
+@pytest.mark.parametrize("seed", [3, 7])
+def test_in_moderate_turbulence_a_runaway_of_every_pitot_is_isolated_as_common_mode(cache, seed):
+    """A real JSBSim c172p flight in moderate turbulence (with every world mismatch), every pitot
+    running away together at 1 m/s a second: no vote sees it, the corrections are lost in the
+    gusts (and go to the accelerometer's bias state), but the vanes and the load factor keep
+    saying the true airspeed, so the three pitots are isolated as common mode, within 20 s."""
+    campaign = world_campaign(cache_dir=cache)
+    run = simulated_run(campaign, "c172p", "world-turb-moderate-triple-pitot", seed)
+    onset = min(f["t_start"] for f in run.manifest["faults"])
+    events = _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
+    isolated = [e for e in events if e.kind == "isolated"]
+    assert [(f["variable"], f["probe"]) for f in run.manifest["faults"]] == [("tas", "all")]
+    assert len({e.probe for e in isolated}) == run.layout.counts[0] == 3
+    assert all(e.variable == "tas" and e.detail == "common_mode" for e in isolated)
+    assert max(e.t for e in isolated) - onset < 20.0

@@ -167,21 +167,58 @@ def test_real_wind_estimate_agrees_with_the_autopilots(name):
 
 
 def _first_common_mode_alarm(
-    imu_driven, seed, runaway_from_s, spread=0.5, rate=1.0, runaway_to_s=np.inf, seconds=60.0
+    imu_driven,
+    seed,
+    runaway_from_s,
+    spread=0.5,
+    rate=1.0,
+    runaway_to_s=np.inf,
+    seconds=60.0,
+    witness_share=None,
+    witness_noise=1.0,
+    corrections_see_it=True,
 ):
     """The common-mode test fed ``seconds`` of bumpy corrections at 10 Hz (1-s buckets spread
     ``spread`` m/s; 0.5 is enough that the test waits for the usual rate) and, from
     ``runaway_from_s`` to ``runaway_to_s``, a common runaway of ``rate`` m/s a second; the first
-    time it fires (s), or None."""
+    time it fires (s), or None.
+
+    ``witness_share``: a witness of the model's error is read too (white noise ``witness_noise``
+    m/s per sample), which sees that share of the runaway (None: no witness); the model's value
+    moves with the runaway. ``corrections_see_it=False``: the runaway reaches the value without
+    showing in the corrections (the five-state model's accelerometer bias state took it)."""
     rng = np.random.default_rng(seed)
-    buckets, cm, base = monitor.MonitorState(1, 2).arrays[31:34]
+    arrays = monitor.MonitorState(1, 2).arrays
+    buckets, cm, base, wit = arrays[31], arrays[32], arrays[33], arrays[35]
     for k in range(int(round(10 * seconds))):
         t = 0.1 * k
         running = runaway_from_s <= t < runaway_to_s
-        correction = rng.normal(0.0, spread / np.sqrt(10.0)) + (0.1 * rate if running else 0.0)
-        if monitor._common_mode(0, t, correction, buckets, cm, base, 10.0, imu_driven):
+        error = rate * (min(t, runaway_to_s) - runaway_from_s) if t >= runaway_from_s else 0.0
+        step = 0.1 * rate if running and corrections_see_it else 0.0
+        correction = rng.normal(0.0, spread / np.sqrt(10.0)) + step
+        witness, value = np.nan, 60.0 + error
+        if witness_share is not None:
+            witness = witness_share * error + rng.normal(0.0, witness_noise)
+        if monitor._common_mode(0, t, correction, buckets, cm, base, 10.0, imu_driven, witness, value, wit):
             return t
     return None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_witness_that_sees_the_runaway_finds_it_without_waiting_for_the_usual_rate(seed):
+    """Bumpy air, every pitot running away from 25 s at 1 m/s a second, the corrections not
+    showing it (the five-state model's accelerometer bias state took it): with a witness that
+    sees the model's error (the lift relation's airspeed), it is found once the witness has moved
+    beyond the limit over the window, before the usual rate is known (40 s); a witness that moves
+    against the value, or no runaway, raises nothing."""
+    hidden = dict(corrections_see_it=False, spread=1.0, seconds=45.0)
+    assert _first_common_mode_alarm(True, seed, 25.0, **hidden) is None
+    found = _first_common_mode_alarm(True, seed, 25.0, witness_share=1.0, **hidden)
+    assert found is not None and 35.0 < found < 40.0
+    assert _first_common_mode_alarm(True, seed, 25.0, witness_share=-1.0, **hidden) is None
+    assert (
+        _first_common_mode_alarm(True, seed, np.inf, witness_share=1.0, witness_noise=5.0, **hidden) is None
+    )
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

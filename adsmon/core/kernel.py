@@ -339,7 +339,7 @@ def _is_spd(P, L):
 
 
 _Ws = namedtuple(
-    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd lift"
+    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd lift wit"
 )  # preallocated scratch arrays of one kernel call
 
 
@@ -373,6 +373,7 @@ def _make_workspace(n_probes):
         np.empty(3),
         np.empty(6),
         np.empty((3, 2)),
+        np.empty((2, 3)),
     )
 
 
@@ -647,6 +648,21 @@ def run_steps(
                 x_lift[a] = lift_.regressor(sign * uk[3 - v], sign * xp[8 - v], xp[0], grav[k], v_min)
                 if not mism[v]:
                     z_lift[a], r_lift[a] = lift_.predict(lift_fit[a], tk, x_lift[a])
+        # The lift's witness of the model's airspeed (for the common-mode test), where the vanes
+        # agree well enough to teach the fit.
+        wit = ws.wit
+        for v in range(3):
+            wit[0, v] = np.nan
+            wit[1, v] = xp[v]
+        r_speed = np.nan
+        if (
+            math.isfinite(x_lift[0])
+            and _healthy_read(1, var_of_probe, valid, isolated) >= 2
+            and spread_v[1] < mon_.CALM_DISAGREE
+            and not mism[1]
+            and math.isfinite(res[3, 1])
+        ):
+            wit[0, 0], r_speed = lift_.speed_error(lift_fit[0], tk, x_lift[0], res[3, 1], xp[0], v_min)
         for v in range(3):
             if res[2, v] != 0.0:
                 restart_variable(x, P, v, res[3, v], p0_diag)
@@ -665,8 +681,12 @@ def run_steps(
                 and spread_v[v] < mon_.CALM_DISAGREE
                 and not mism[v]
                 and math.isfinite(res[3, v])
+                and not (a == 0 and adaptive and mon_.witness_suspects(0, mon, prm, var_of_probe))
             ):
                 lift_.learn(lift_fit[a], tk, x_lift[a], res[3, v], lift_.SLOPE_SIGN[a])
+        if math.isfinite(wit[0, 0]) and mon_.held_out(mon, 0):
+            # The pitots are held out on the lift's word: the lift's airspeed is the airspeed.
+            scalar_update(x, P, 0, xp[0] - wit[0, 0] - x[0], r_speed, K, AP)
         if att_ok:
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
             scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], K, AP)
@@ -677,7 +697,7 @@ def run_steps(
             for v in range(3):
                 corr[v] = x[v] - xp[v]
             mon_.common_mode(
-                k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
+                k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
             )
 
         # The full Cholesky test every few steps (counted in the state, so that a run in chunks

@@ -20,6 +20,12 @@ fitted on ``n_y (V_REF / V)^2``, ``n_y = (Ay - b_Ay) / g``, with a negative slop
 weaker relation (the rudder and yaw rate add side force; the fit's errors are larger), and its
 variance says so: it matters where the vanes disagree by far more than that.
 
+The alpha fit also gives an airspeed (:func:`speed_error`): the load factor and the vanes' alpha
+say what ``(V_REF / V)^2`` is, whatever the pitots read. The common-mode test takes it as a
+witness of the model's airspeed (:mod:`adsmon.core.monitor`): a runaway of every pitot moves the
+model and not the lift; while the pitots are held out on its word, it is the airspeed the model
+takes.
+
 The slope is only trusted once the regressor has moved enough for its standard error to be below
 :data:`LIFT_SLOPE_REL_ERROR` of its value (a manoeuvre or bumpy air); in steady calm flight the last
 such slope is kept, and before any the relation is not used. It learns only while two or more
@@ -48,6 +54,8 @@ LIFT_MIN_WEIGHT = 50.0
 #: The fit's prediction errors are not white (slow model errors); the measurement's variance is
 #: this many times their mean square, so that the model does not average them away.
 LIFT_R_FACTOR = 2.0
+#: The airspeed witness (:func:`speed_error`) needs both regressors above this share of the fit's mean.
+WITNESS_MIN_REGRESSOR = 0.3
 
 # State layout, shape (N_LIFT,).
 L_W, L_X, L_Y, L_XX, L_XY, L_YY = 0, 1, 2, 3, 4, 5  # weighted sums: 1, x, y, x^2, x y, y^2
@@ -79,18 +87,60 @@ def regressor(a_m_s2, bias_m_s2, tas_m_s, g_m_s2, v_min_m_s):
 
 
 @njit(cache=True, error_model="numpy")
+def ready(state, t):
+    """Whether a fit (``state``, shape (N_LIFT,)) can be used at time ``t`` (s): it has a trusted
+    slope, enough samples for its error, and has learnt within :data:`LIFT_TAU_S` (after a gap, a
+    new flight phase, a dispute its means are stale)."""
+    if state[L_SLOPE_KNOWN] == 0.0 or state[L_E2_N] < LIFT_MIN_SAMPLES or state[L_W] <= 0.0:
+        return False
+    return t - state[L_T] <= LIFT_TAU_S
+
+
+@njit(cache=True, error_model="numpy")
 def predict(state, t, x):
     """One fit's (``state``, shape (N_LIFT,)) alpha or beta (rad) at time ``t`` (s) and regressor
-    ``x``, and its measurement variance (rad^2); NaN, NaN when the fit is not ready (no trusted slope
-    yet, too few samples for its error) or has learnt nothing for :data:`LIFT_TAU_S` (after a gap, a
-    new flight phase, a dispute: its means are stale)."""
-    if state[L_SLOPE_KNOWN] == 0.0 or state[L_E2_N] < LIFT_MIN_SAMPLES or state[L_W] <= 0.0:
-        return np.nan, np.nan
-    if not t - state[L_T] <= LIFT_TAU_S:
+    ``x``, and its measurement variance (rad^2); NaN, NaN when the fit is not :func:`ready`."""
+    if not ready(state, t):
         return np.nan, np.nan
     w = state[L_W]
     mean_x, mean_y = state[L_X] / w, state[L_Y] / w
     return mean_y + state[L_SLOPE] * (x - mean_x), LIFT_R_FACTOR * state[L_E2]
+
+
+@njit(cache=True, error_model="numpy")
+def speed_error(state, t, x, alpha_rad, tas_m_s, v_min_m_s):
+    """The model's airspeed ``tas_m_s`` less the airspeed the alpha fit (``state``) gives for the
+    vanes' ``alpha_rad`` at the load factor of regressor ``x`` (m/s), and the variance of that
+    airspeed as a measurement (m^2/s^2: the fit's own prediction errors through the relation,
+    times :data:`LIFT_R_FACTOR`); NaN, NaN when the fit is not :func:`ready`, or either regressor
+    is below :data:`WITNESS_MIN_REGRESSOR` of the fit's mean (a load factor near zero says little
+    about the speed).
+
+    The fit's sums say which regressor the vanes' alpha belongs to, ``x_vanes``: the regression
+    of the regressor on alpha (the vanes are the precise side; the load factor carries unsteady
+    lift, and inverting the fit of alpha on it would stretch every change of alpha by the
+    attenuation of that slope). The regressor scales as ``1 / V^2`` at a given load factor, so the
+    lift's airspeed is ``V sqrt(x / x_vanes)``. A gust moves the probes and the lift alike (this
+    stays near zero); a common error of the pitots moves the model's airspeed and not the lift.
+    """
+    if not ready(state, t):
+        return np.nan, np.nan
+    w = state[L_W]
+    mean_x, mean_y = state[L_X] / w, state[L_Y] / w
+    sxy = state[L_XY] - state[L_X] * state[L_Y] / w
+    syy = state[L_YY] - state[L_Y] * state[L_Y] / w
+    if not (syy > 0.0 and sxy * state[L_SLOPE] > 0.0):
+        return np.nan, np.nan
+    x_per_alpha = sxy / syy
+    x_vanes = mean_x + (alpha_rad - mean_y) * x_per_alpha
+    floor = WITNESS_MIN_REGRESSOR * mean_x
+    if not (floor > 0.0 and x > floor and x_vanes > floor):
+        return np.nan, np.nan
+    v = max(tas_m_s, v_min_m_s)
+    v_lift = v * math.sqrt(x / x_vanes)
+    # d v_lift / d alpha = -v_lift x_per_alpha / (2 x_vanes)
+    per_alpha = 0.5 * v_lift * x_per_alpha / x_vanes
+    return v - v_lift, LIFT_R_FACTOR * state[L_E2] * per_alpha * per_alpha
 
 
 @njit(cache=True, error_model="numpy")

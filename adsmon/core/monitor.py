@@ -26,6 +26,9 @@ needs beyond them):
   (every pitot iced, a runaway of all) keeps adding up. Beyond the variable's
   ``common_mode_limit`` (for the angles as the wind across the airflow, m/s), every probe is
   isolated with ``detail: common_mode``; in turbulence the limit grows with the corrections' RMS.
+  A witness of the model's error (the five-state model's lift airspeed) that moved beyond the
+  limit over the window, the way the model's value moved, isolates them too, without waiting for
+  the usual rate; those probes are held out until their readings come back to the witness.
 - **Stuck.** A reading that has not changed for ``stuck_after_s`` while another probe of the
   variable moves is isolated with ``detail: stuck`` (a frozen vane, even in steady flight), and comes
   back once it moves.
@@ -151,6 +154,36 @@ CM_TURBULENCE_SIGMAS = 4.0
 #: seconds sums like a runaway (campaign, 1 s buckets: moderate 1.4-2.7, severe 3.3-6.8, both
 #: aircraft and the pitot-only model).
 CM_SEVERE_SPREAD = 3.0
+#: An independent witness of the model's error (the model's airspeed less the lift relation's:
+#: the airspeed the vanes and the normal acceleration say) kept per bucket beside the
+#: corrections, with the model's value. A witness that moved beyond the limit over the window is
+#: a common error, in bumpy air too and without waiting for the usual rate (a gust moves the lift
+#: as it moves the probes, a runaway of every pitot does not; and the corrections may not show
+#: the runaway at all, when the accelerometer's bias state takes it): its change (its last
+#: CM_WITNESS_ENDS buckets' mean less its first ones') beyond the limit, the way the model's
+#: value moved and by at least CM_WITNESS_SHARE of that, and by CM_WITNESS_SIGMAS of its own
+#: noise (the spread of the window's witness buckets about a line through them).
+CM_WITNESS_ENDS = 3
+CM_WITNESS_SHARE = 0.3
+CM_WITNESS_SIGMAS = 4.0
+#: Buckets of the window the witness must have read to be heard.
+CM_WITNESS_MIN_BUCKETS = 15
+#: Buckets the witness must have read for a suspicion (:func:`witness_suspects`).
+CM_SUSPECT_MIN_BUCKETS = 6
+#: What :func:`_common_mode` returns when the witness confirmed the common error (True: the sum).
+CM_WITNESSED = 2
+#: Probes isolated on the witness's word are held out until their median is within this share of
+#: the limit of the witness's value (the model they would be judged against followed them, and
+#: would take them back at once); the distance is smoothed by this gain per sample.
+CM_HOLD_SHARE = 0.25
+CM_HOLD_GAIN = 0.02
+#: ... or until the witness has not been read for this long (s): the lift fit, which does not
+#: learn while they are held out, is then stale, and nothing could release them.
+CM_HOLD_STALE_S = 30.0
+# The witness's state per variable: the buckets' means of the witness and of the value, then the
+# open bucket's sums and count.
+W_SUM, W_VALUE_SUM, W_COUNT = 2 * CM_BUCKETS, 2 * CM_BUCKETS + 1, 2 * CM_BUCKETS + 2
+W_N = 2 * CM_BUCKETS + 3
 
 
 @njit(cache=True, error_model="numpy")
@@ -500,7 +533,7 @@ def _sample_variance(values, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
+def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
@@ -512,12 +545,20 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
     nothing in that wait from a window already beyond its limit. In severe air (the buckets that
     left the window spread beyond ``CM_SEVERE_SPREAD``) it does not judge, until calmer buckets
     have replaced them (up to ``CM_BASE_BUCKETS`` of them).
+
+    ``witness``: the step's independent measure of the model's error in the variable (SI; NaN:
+    none), kept per bucket with the model's ``value`` at the same steps in ``wit`` (3,
+    ``2 CM_BUCKETS + 3``: the buckets' mean witness, their mean value, then the open bucket's
+    sums and count); a witness that moved beyond ``limit`` over the window the way the value did
+    (:func:`_witnessed`) is a common error whatever the air's spread, unless the air is severe.
     """
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
         cm[v, 0] = tk
         cm[v, 1] = 0.0
         cm[v, 4] = 0.0
+        wit[v, : 2 * CM_BUCKETS] = np.nan
+        wit[v, 2 * CM_BUCKETS :] = 0.0
     while tk - cm[v, 0] >= CM_BUCKET_S:
         n_closed = int(cm[v, 1])
         i = n_closed % CM_BUCKETS
@@ -542,6 +583,10 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
                 cm[v, 2] = median(base[v, CM_BASE_BUCKETS : CM_BASE_BUCKETS + m].copy(), m)
         buckets[v, i] = cm[v, 4]
         cm[v, 4] = 0.0
+        n_wit = wit[v, W_COUNT]
+        wit[v, i] = wit[v, W_SUM] / n_wit if n_wit > 0.0 else np.nan
+        wit[v, CM_BUCKETS + i] = wit[v, W_VALUE_SUM] / n_wit if n_wit > 0.0 else np.nan
+        wit[v, 2 * CM_BUCKETS :] = 0.0
         cm[v, 1] = n_closed + 1
         cm[v, 0] += CM_BUCKET_S
         # The buckets' spread about their mean over the window: turbulence, not a steady runaway.
@@ -552,16 +597,97 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven):
             cm[v, 8] = _sample_variance(base[v], n_base)
             cm[v, 6] = max(cm[v, 6], cm[v, 8])
     cm[v, 4] += correction
+    if witness == witness and value == value:
+        wit[v, W_SUM] += witness
+        wit[v, W_VALUE_SUM] += value
+        wit[v, W_COUNT] += 1.0
     if cm[v, 1] < CM_BUCKETS:
         return False
-    turbulence = _turbulence_limit(v, cm)
-    if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
-        return False  # judge once the usual rate is known
     if cm[v, 8] > CM_SEVERE_SPREAD * CM_SEVERE_SPREAD:
         # Severe air (told by the buckets that left the window: a runaway's onset spreads the
         # window's own): its slow swings sum like a common error.
         return False
-    return _beyond(_window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S), limit, turbulence)
+    total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
+    # The witness judges outside severe air, told here by the window's own buckets too (the
+    # buckets that left it are too few early in a flight): a relation fitted over 30 s does not
+    # follow the speed swings of severe air, and sees a share of them.
+    calm_enough = cm[v, 6] <= CM_SEVERE_SPREAD * CM_SEVERE_SPREAD
+    if calm_enough and _witnessed(v, wit, int(cm[v, 1]), limit, CM_WITNESS_MIN_BUCKETS):
+        return CM_WITNESSED
+    turbulence = _turbulence_limit(v, cm)
+    if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
+        return False  # judge once the usual rate is known
+    return _beyond(total, limit, turbulence)
+
+
+@njit(cache=True, error_model="numpy")
+def _witnessed(v, wit, n_closed, limit, min_buckets):
+    """Whether variable v's witness (``wit``, see :func:`_common_mode`) says the model's value is
+    off by a common error: over the window's closed buckets (``n_closed`` of them so far, the
+    last ``CM_BUCKETS``, at least ``min_buckets`` read by the witness) it moved beyond ``limit``,
+    the way the value moved and by at least ``CM_WITNESS_SHARE`` of it (the value moved and the
+    witness did not see it; a relation off its fit when the true value moves far sees less than
+    that, or the other way), and by ``CM_WITNESS_SIGMAS`` of its own noise (the standard error of
+    the difference of two means of ``CM_WITNESS_ENDS`` buckets, each as noisy as the buckets
+    spread about their line)."""
+    n_window = min(n_closed, CM_BUCKETS)
+    start = n_closed % CM_BUCKETS if n_closed >= CM_BUCKETS else 0
+    n = 0
+    sw = swx = swxx = swy = swxy = 0.0
+    first_sum = last_sum = first_value = last_value = 0.0
+    first_n = last_n = 0
+    for b in range(n_window):
+        y = wit[v, (start + b) % CM_BUCKETS]
+        if y != y:
+            continue
+        n += 1
+        sw += 1.0
+        swx += b
+        swxx += b * b
+        swy += y
+        swxy += b * y
+        value = wit[v, CM_BUCKETS + (start + b) % CM_BUCKETS]
+        if b < CM_WITNESS_ENDS:
+            first_sum += y
+            first_value += value
+            first_n += 1
+        elif b >= n_window - CM_WITNESS_ENDS:
+            last_sum += y
+            last_value += value
+            last_n += 1
+    if n < max(min_buckets, 3) or first_n == 0 or last_n == 0:
+        return False
+    change = last_sum / last_n - first_sum / first_n
+    moved = last_value / last_n - first_value / first_n
+    if not (abs(change) > limit and change * moved > 0.0 and abs(change) >= CM_WITNESS_SHARE * abs(moved)):
+        return False
+    sxx = swxx - swx * swx / sw
+    slope = (swxy - swx * swy / sw) / sxx
+    mean_y, mean_x = swy / sw, swx / sw
+    sq = 0.0
+    for b in range(n_window):
+        y = wit[v, (start + b) % CM_BUCKETS]
+        if y == y:
+            sq += (y - mean_y - slope * (b - mean_x)) ** 2
+    spread = math.sqrt(sq / (n - 2))
+    return abs(change) >= CM_WITNESS_SIGMAS * spread * math.sqrt(1.0 / first_n + 1.0 / last_n)
+
+
+@njit(cache=True, error_model="numpy")
+def witness_suspects(v, mon, prm, var_of_probe):
+    """Whether variable v's witness, over the window's buckets so far, has already moved a quarter
+    of the way to confirming a common error (:func:`_witnessed` at a quarter of the limit, from
+    ``CM_SUSPECT_MIN_BUCKETS`` buckets), or its probes are held out on its word: the relation
+    behind the witness must not learn the error it is about to confirm, or has confirmed (a
+    runaway it learnt would no longer show)."""
+    cm, wit = mon[32], mon[35]
+    if held_out(mon, v):
+        return True  # its probes are held out on the witness's word
+    cols, n_v = columns(v, var_of_probe, mon[29], mon[30])
+    if n_v == 0 or cm[v, 0] != cm[v, 0]:
+        return False
+    limit = prm[8][cols[0]]
+    return limit > 0.0 and _witnessed(v, wit, int(cm[v, 1]), 0.25 * limit, CM_SUSPECT_MIN_BUCKETS)
 
 
 @njit(cache=True, error_model="numpy")
@@ -890,6 +1016,8 @@ def monitor_variables(
                             continue  # off the model, but with the others: not this probe's fault
                         if isolated[j] and stuck[j]:
                             continue  # a stuck probe comes back once its reading moves again
+                        if isolated[j] and held_out(mon, v):
+                            continue  # held out on the witness's word (see _release)
                         if j == keep:
                             continue
                         iso, bs, ev = next_health(
@@ -997,16 +1125,33 @@ def monitor_variables(
 
 @njit(cache=True, error_model="numpy")
 def common_mode(
-    k, tk, correction_v, var_of_probe, n_per_var, prm, mon, z_k, valid, outs, evb, scratch, imu_driven=True
+    k,
+    tk,
+    correction_v,
+    witness_v,
+    var_of_probe,
+    n_per_var,
+    prm,
+    mon,
+    z_k,
+    valid,
+    outs,
+    evb,
+    scratch,
+    imu_driven=True,
 ):
     """The common-mode test of every variable after the model's update at step ``k``, time ``tk``.
 
     ``correction_v`` (3,) is what the step's measurement updates (or a re-initialisation) changed in
     the model's value of each variable beyond its prediction from the IMU: a gust comes and goes, a
-    common error (every pitot iced, a runaway of all) keeps adding up. Beyond the variable's limit
-    (``prm[8]``; for the angles as the wind across the airflow, m/s) every healthy probe is
-    isolated (``detail: common_mode``), the output row becomes their median and the process-noise
-    gain returns to 1 (the model coasts on the IMU). Returns the number of variables isolated.
+    common error (every pitot iced, a runaway of all) keeps adding up. ``witness_v`` (2, 3): an
+    independent measure of the model's error in each variable (SI, NaN: none; the five-state
+    model's lift relation gives one for the airspeed), and the model's value it was taken at.
+    Beyond the variable's limit (``prm[8]``; for the angles as the wind across the airflow, m/s)
+    every healthy probe is isolated (``detail: common_mode``), the output row becomes their median
+    and the process-noise gain returns to 1 (the model coasts on the IMU); probes isolated on the
+    witness's word are held out until their readings come back to it (:func:`_release`).
+    Returns the number of variables isolated.
 
     ``imu_driven``: the model's prediction integrates the IMU (the five-state model), whose biases and
     scale errors leave a steady rate in the corrections that the usual rate must learn even while a
@@ -1015,7 +1160,8 @@ def common_mode(
     :func:`_common_mode`).
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
-    buckets, cm, base = mon[31], mon[32], mon[33]
+    held_off, held = mon[17], mon[18]
+    buckets, cm, base, wit = mon[31], mon[32], mon[33], mon[35]
     all_cols, n_cols, cm_limit = mon[29], mon[30], prm[8]
     o_fused, o_mse, o_thr, o_median = outs[0], outs[2], outs[3], outs[6]
     found = 0
@@ -1024,6 +1170,8 @@ def common_mode(
             continue
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
         limit = cm_limit[cols[0]]
+        if held[v] == held[v]:
+            _release(v, tk, cols, n_v, z_k, valid, witness_v, limit, held_off, held, scratch)
         healthy = 0
         for p in range(n_v):
             if not isolated[cols[p]]:
@@ -1037,10 +1185,18 @@ def common_mode(
             # Angles as the wind across the airflow that would explain them (m/s): one limit,
             # whatever the aircraft flies at.
             correction *= cm[0, 5]
-        if not math.isfinite(correction) or not _common_mode(
-            v, tk, correction, buckets, cm, base, limit, imu_driven
-        ):
+        witness, value = witness_v[0, v], witness_v[1, v]
+        if v > 0:
+            witness *= cm[0, 5]
+            value *= cm[0, 5]
+        if not math.isfinite(correction):
             continue
+        code = _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit)
+        if not code:
+            continue
+        if code == CM_WITNESSED:
+            held[v] = tk
+            held_off[v] = np.nan
         found += 1
         n_read = 0
         for p in range(n_v):
@@ -1059,6 +1215,38 @@ def common_mode(
             o_fused[k, v] = median(scratch, n_read)
             o_median[k, v] = True
     return found
+
+
+@njit(cache=True, error_model="numpy")
+def _release(v, tk, cols, n_v, z_k, valid, witness_v, limit, held_off, held, scratch):
+    """Variable v's probes isolated on the witness's word (``held``: the time the witness was
+    last read, NaN when not held) are let back to the usual re-admission once the median of
+    their readings is within ``CM_HOLD_SHARE`` of the limit of the witness's value (the model's
+    less the witness; the distance smoothed by ``CM_HOLD_GAIN``), or the witness has not been
+    read for ``CM_HOLD_STALE_S``: until then the model they would be judged against is the one
+    that followed them."""
+    if not (witness_v[0, v] == witness_v[0, v] and witness_v[1, v] == witness_v[1, v]):
+        if tk - held[v] > CM_HOLD_STALE_S:
+            held[v] = np.nan
+        return
+    held[v] = tk
+    n_read = 0
+    for p in range(n_v):
+        if valid[cols[p]]:
+            scratch[n_read] = z_k[cols[p]]
+            n_read += 1
+    if n_read == 0:
+        return
+    off = median(scratch, n_read) - (witness_v[1, v] - witness_v[0, v])
+    held_off[v] = off if held_off[v] != held_off[v] else held_off[v] + CM_HOLD_GAIN * (off - held_off[v])
+    if abs(held_off[v]) < CM_HOLD_SHARE * limit:
+        held[v] = np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def held_out(mon, v):
+    """Whether variable v's probes are held out on the witness's word (:func:`_release`)."""
+    return mon[18][v] == mon[18][v]
 
 
 @njit(cache=True, error_model="numpy")
@@ -1116,8 +1304,9 @@ class MonitorState:
     1 position, 2 count, 3 running sum, 4 pushes since the exact re-sum), 5 ``isolated``,
     6 ``below_since``, 7 ``last_z``, 8 ``last_fresh`` (n, 2: last reading's time, mean interval),
     9 noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count,
-    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 and 18 unused
-    (the repeated-mismatch rule's; kept so that the indices hold), 19 spread, 20 innovation ratio,
+    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 the smoothed
+    distance of the readings from the witness's value and 18 whether the probes are held out on
+    the witness's word (see :func:`_release`), 19 spread, 20 innovation ratio,
     21 process-noise gain; 22 the effective R per probe; 23 the latest attitude (2,); 24 each pair's
     windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's unchanged reading and
     since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns (3, n) and their
@@ -1127,7 +1316,8 @@ class MonitorState:
     row 0 the latest consolidated airspeed, the variance of the window's buckets, buckets the rate
     has learnt from, the variance of the buckets that left the window); 33 the buckets that left
     the window, then those the rate learnt from (3, 2 ``CM_BASE_BUCKETS``); 34 each pair's
-    windowed squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``.
+    windowed squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``;
+    35 the common-mode test's witness and value per bucket (3, ``W_N``, see :func:`_common_mode`).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1152,7 +1342,7 @@ class MonitorState:
             np.zeros(3, dtype=np.bool_),
             np.zeros(3, dtype=np.bool_),
             np.full(3, np.nan),
-            np.zeros(3),
+            np.full(3, np.nan),
             np.full(3, np.nan),
             np.ones(3),
             np.ones(3),
@@ -1169,6 +1359,7 @@ class MonitorState:
             np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
             np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
+            np.zeros((3, W_N)),
         )
         self.buffers = event_buffers()
 

@@ -301,6 +301,15 @@ class ReferenceEngine:
                     )
                     if not m[16][v]:
                         z_lift[a], r_lift[a] = lift.predict(self.lift[a], tk, x_lift[a])
+            # The lift's witness of the model's airspeed, where the vanes agree well enough to
+            # teach the fit (the common-mode test's).
+            witness = np.vstack([np.full(3, np.nan), x_prior[:3]])
+            read_alpha = int(np.sum((self.var == 1) & valid & ~isolated))
+            if np.isfinite(x_lift[0]) and read_alpha >= 2 and m[19][1] < monitor.CALM_DISAGREE:
+                if not m[16][1] and np.isfinite(res[3, 1]):
+                    witness[0, 0], r_speed = lift.speed_error(
+                        self.lift[0], tk, x_lift[0], res[3, 1], x_prior[0], self.v_min
+                    )
             for v, innov, var, reinit, cons in results:
                 if reinit:
                     kernel.restart_variable(x, P, v, cons, self.p0)
@@ -315,8 +324,16 @@ class ReferenceEngine:
                     variances.append(r_lift[a])
                 read = int(np.sum((self.var == v) & valid & ~isolated))
                 calm = read >= 2 and m[19][v] < monitor.CALM_DISAGREE and not m[16][v]
+                if a == 0 and calm and not self.plain:
+                    # What the airspeed's witness is about to confirm is not learnt.
+                    calm = not monitor.witness_suspects(0, m, self.prm, self.var)
                 if np.isfinite(x_lift[a]) and calm and np.isfinite(res[3, v]):
                     lift.learn(self.lift[a], tk, x_lift[a], res[3, v], lift.SLOPE_SIGN[a])
+            if np.isfinite(witness[0, 0]) and monitor.held_out(m, 0):
+                # The pitots are held out on the lift's word: the lift's airspeed is the airspeed.
+                H_rows.append(0)
+                innovations.append(x_prior[0] - witness[0, 0] - x[0])
+                variances.append(r_speed)
             if att_ok:
                 H_rows += [3, 4]
                 innovations += [wrap_angle(batch.attitude[k, 0] - x[3]), batch.attitude[k, 1] - x[4]]
@@ -330,6 +347,7 @@ class ReferenceEngine:
                     k,
                     tk,
                     corrections,
+                    witness,
                     self.var,
                     self.n_per_var,
                     self.prm,

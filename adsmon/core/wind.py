@@ -152,8 +152,9 @@ def run_wind_steps(
         np.zeros(3),
         np.zeros(3),
         np.zeros((5, 3)),
+        np.full((2, 3), np.nan),  # no witness of the wind model's airspeed
     )
-    var_of_probe, n_per_var, valid, scratch, H, K, v, pred, pvar, corr, res = borrowed(owned)
+    var_of_probe, n_per_var, valid, scratch, H, K, v, pred, pvar, corr, res, no_witness = borrowed(owned)
     n_per_var[0] = n_probes
     mon_outs = (o_fused, o_innov, o_mse, o_thr, o_weight, o_noise, o_median)
     adaptive = mode == kernel.MODE_ADAPTIVE
@@ -256,7 +257,20 @@ def run_wind_steps(
             # The airspeed the update moved beyond the prediction (a wind change the data forced).
             corr[0] = airspeed(x, v) - h
             common_mode(
-                k, tk, corr, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch, False
+                k,
+                tk,
+                corr,
+                no_witness,
+                var_of_probe,
+                n_per_var,
+                prm,
+                mon,
+                z_k,
+                valid,
+                mon_outs,
+                evb,
+                scratch,
+                False,
             )
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
