@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from adsmon.core import lift
-from adsmon.evaluate import _engine, simulated_run, world_campaign
+from adsmon.evaluate import _engine, given_value, simulated_run, world_campaign
 
 
 def fitted(x, alpha, rate_hz=20.0):
@@ -139,9 +139,26 @@ def test_in_moderate_turbulence_a_runaway_of_every_pitot_is_isolated_as_common_m
     campaign = world_campaign(cache_dir=cache)
     run = simulated_run(campaign, "c172p", "world-turb-moderate-triple-pitot", seed)
     onset = min(f["t_start"] for f in run.manifest["faults"])
-    events = _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
-    isolated = [e for e in events if e.kind == "isolated"]
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    isolated = [e for e in out.events if e.kind == "isolated"]
     assert [(f["variable"], f["probe"]) for f in run.manifest["faults"]] == [("tas", "all")]
     assert len({e.probe for e in isolated}) == run.layout.counts[0] == 3
     assert all(e.variable == "tas" and e.detail == "common_mode" for e in isolated)
     assert max(e.t for e in isolated) - onset < 20.0
+    # They stay out (the model that followed them would take them back at once), and the airspeed
+    # given is the model's, restarted at the lift's airspeed and fed by it: nearer the truth than
+    # the pitots it replaces by far, not their median (but for moments where the vanes disagree
+    # and the witness has not been read for 2 s).
+    assert not [e for e in out.events if e.kind == "readmitted"]
+    after = run.batch.t > max(e.t for e in isolated) + 1.0
+    assert out.median[after, 0].mean() < 0.1
+    given = given_value(out, 0, campaign.config.settle_s)
+    on_airspeed = run.layout.variable_index == 0
+    fresh = after & run.batch.probes_fresh[:, on_airspeed].all(axis=1)
+    median = np.median(run.batch.probes[:, on_airspeed], axis=1)
+    truth = run.truth[:, 0]
+
+    def rms(value):
+        return float(np.sqrt(np.mean((value[fresh] - truth[fresh]) ** 2)))
+
+    assert rms(given) < 0.5 * rms(median)

@@ -210,15 +210,17 @@ def test_a_witness_that_sees_the_runaway_finds_it_without_waiting_for_the_usual_
     showing it (the five-state model's accelerometer bias state took it): with a witness that
     sees the model's error (the lift relation's airspeed), it is found once the witness has moved
     beyond the limit over the window, before the usual rate is known (40 s); a witness that moves
-    against the value, or no runaway, raises nothing."""
+    against the value, one too noisy to tell, or no runaway, raises nothing."""
     hidden = dict(corrections_see_it=False, spread=1.0, seconds=45.0)
     assert _first_common_mode_alarm(True, seed, 25.0, **hidden) is None
     found = _first_common_mode_alarm(True, seed, 25.0, witness_share=1.0, **hidden)
     assert found is not None and 35.0 < found < 40.0
     assert _first_common_mode_alarm(True, seed, 25.0, witness_share=-1.0, **hidden) is None
-    assert (
-        _first_common_mode_alarm(True, seed, np.inf, witness_share=1.0, witness_noise=5.0, **hidden) is None
-    )
+    # A witness too noisy to tell (60 m/s a sample: its bucket means spread 19 m/s) sees the
+    # runaway, but not beyond its own noise: nothing.
+    noisy = dict(witness_share=1.0, witness_noise=60.0)
+    assert _first_common_mode_alarm(True, seed, 25.0, **noisy, **hidden) is None
+    assert _first_common_mode_alarm(True, seed, np.inf, witness_share=1.0, **hidden) is None
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -231,6 +233,34 @@ def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
     assert _first_common_mode_alarm(True, seed, 5.0) is None
     assert _first_common_mode_alarm(False, seed, np.inf) is None
     assert _first_common_mode_alarm(True, seed, np.inf) is None
+
+
+def test_probes_held_out_on_the_witnesss_word_are_released_when_they_read_its_value_or_it_goes_stale():
+    """Held out (isolated as common mode on the witness's word): the probes stay out while their
+    median is off the witness's value (the model less the witness), come back to the usual
+    re-admission once it is within a quarter of the limit (smoothed), and also once the witness
+    has not been read for CM_HOLD_STALE_S (its fit, which does not learn meanwhile, is stale)."""
+    state = monitor.MonitorState(3, 5)
+    held_off, held = state.arrays[17], state.arrays[18]
+    cols, z, valid, scratch = np.arange(3), np.array([40.0, 41.0, 40.5]), np.ones(3, bool), np.zeros(9)
+    witness = np.full((2, 3), np.nan)
+
+    def step(t, model_m_s, error_m_s):
+        witness[0, 0], witness[1, 0] = error_m_s, model_m_s
+        monitor._release(0, t, cols, 3, z, valid, witness, 10.0, held_off, held, scratch)
+        return monitor.held_out(state.arrays, 0)
+
+    held[0] = 0.0
+    # The model at 40 m/s, the lift at 55: the probes (40.5) are 14.5 m/s off it: held.
+    assert all(step(0.1 * k, 40.0, -15.0) for k in range(200))
+    # The probes read what the lift says (within 0.5 m/s): released once the smoothing follows.
+    released = [k for k in range(200) if not step(20.0 + 0.1 * k, 40.0, 0.0)]
+    assert released and 5 < released[0] < 150
+    # Held again, and the witness no longer read: released CM_HOLD_STALE_S after its last reading.
+    held[0], held_off[0] = 50.0, np.nan
+    step(50.0, 40.0, -15.0)
+    assert step(50.0 + 0.5 * monitor.CM_HOLD_STALE_S, np.nan, np.nan)
+    assert not step(50.0 + 1.01 * monitor.CM_HOLD_STALE_S, np.nan, np.nan)
 
 
 @pytest.mark.parametrize("seed", [2, 3, 4])

@@ -378,6 +378,16 @@ def _make_workspace(n_probes):
 
 
 @njit(cache=True, error_model="numpy")
+def _healthy(v, var_of_probe, isolated):
+    """How many probes of variable v are healthy."""
+    n = 0
+    for j in range(var_of_probe.shape[0]):
+        if var_of_probe[j] == v and not isolated[j]:
+            n += 1
+    return n
+
+
+@njit(cache=True, error_model="numpy")
 def _healthy_read(v, var_of_probe, valid, isolated):
     """How many healthy probes of variable v were read this step."""
     n = 0
@@ -681,11 +691,12 @@ def run_steps(
                 and spread_v[v] < mon_.CALM_DISAGREE
                 and not mism[v]
                 and math.isfinite(res[3, v])
+                and not mon[15][0]  # the regressors take the airspeed: a measured one
                 and not (a == 0 and adaptive and mon_.witness_suspects(0, mon, prm, var_of_probe))
             ):
                 lift_.learn(lift_fit[a], tk, x_lift[a], res[3, v], lift_.SLOPE_SIGN[a])
-        if math.isfinite(wit[0, 0]) and mon_.held_out(mon, 0):
-            # The pitots are held out on the lift's word: the lift's airspeed is the airspeed.
+        if math.isfinite(wit[0, 0]) and (mon[15][0] or mon_.held_out(mon, 0)):
+            # No pitot healthy (or held out on the lift's word): the lift's airspeed is the airspeed.
             scalar_update(x, P, 0, xp[0] - wit[0, 0] - x[0], r_speed, K, AP)
         if att_ok:
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
@@ -696,9 +707,15 @@ def run_steps(
             corr = ws.corr
             for v in range(3):
                 corr[v] = x[v] - xp[v]
+            had_healthy = _healthy(0, var_of_probe, isolated) > 0
             mon_.common_mode(
                 k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
             )
+            if had_healthy and n_per_var[0] > 0 and _healthy(0, var_of_probe, isolated) == 0:
+                # The pitots isolated as common mode: the airspeed restarts at the lift's.
+                error = mon_.witness_last(mon, 0)
+                if math.isfinite(error):
+                    restart_variable(x, P, 0, x[0] - error, p0_diag)
 
         # The full Cholesky test every few steps (counted in the state, so that a run in chunks
         # tests the same steps): the Joseph form keeps P positive definite, and a divergence shows

@@ -180,10 +180,18 @@ CM_HOLD_GAIN = 0.02
 #: ... or until the witness has not been read for this long (s): the lift fit, which does not
 #: learn while they are held out, is then stale, and nothing could release them.
 CM_HOLD_STALE_S = 30.0
+#: While no probe of a variable is healthy and its witness was read within this long (s), the
+#: value given is the model's (fed by the witness), not the isolated probes' median.
+CM_SYNTHETIC_FRESH_S = 2.0
 # The witness's state per variable: the buckets' means of the witness and of the value, then the
-# open bucket's sums and count.
-W_SUM, W_VALUE_SUM, W_COUNT = 2 * CM_BUCKETS, 2 * CM_BUCKETS + 1, 2 * CM_BUCKETS + 2
-W_N = 2 * CM_BUCKETS + 3
+# open bucket's sums and count, and the time it was last read.
+W_SUM, W_VALUE_SUM, W_COUNT, W_LAST = (
+    2 * CM_BUCKETS,
+    2 * CM_BUCKETS + 1,
+    2 * CM_BUCKETS + 2,
+    2 * CM_BUCKETS + 3,
+)
+W_N = 2 * CM_BUCKETS + 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -307,6 +315,9 @@ def restart_calibration(mon):
     cm[:, 6] = 0.0
     cm[:, 7] = 0.0
     cm[:, 8] = 0.0
+    mon[17][:] = np.nan  # no probes held out on a witness's word of the phase before
+    mon[18][:] = np.nan
+    mon[35][:, W_LAST] = np.nan
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -547,10 +558,11 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     have replaced them (up to ``CM_BASE_BUCKETS`` of them).
 
     ``witness``: the step's independent measure of the model's error in the variable (SI; NaN:
-    none), kept per bucket with the model's ``value`` at the same steps in ``wit`` (3,
-    ``2 CM_BUCKETS + 3``: the buckets' mean witness, their mean value, then the open bucket's
-    sums and count); a witness that moved beyond ``limit`` over the window the way the value did
-    (:func:`_witnessed`) is a common error whatever the air's spread, unless the air is severe.
+    none), kept per bucket with the model's ``value`` at the same steps in ``wit`` (3, ``W_N``:
+    the buckets' mean witness, their mean value, then the open bucket's sums and count, and the
+    time it was last read, which :func:`common_mode` keeps); a witness that moved beyond ``limit``
+    over the window the way the value did (:func:`_witnessed`) is a common error whatever the
+    air's spread, unless the air is severe.
     """
     if cm[v, 0] != cm[v, 0] or tk - cm[v, 0] > 2.0 * CM_BUCKETS * CM_BUCKET_S or tk < cm[v, 0]:
         buckets[v, :] = 0.0
@@ -558,7 +570,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         cm[v, 1] = 0.0
         cm[v, 4] = 0.0
         wit[v, : 2 * CM_BUCKETS] = np.nan
-        wit[v, 2 * CM_BUCKETS :] = 0.0
+        wit[v, W_SUM : W_COUNT + 1] = 0.0
     while tk - cm[v, 0] >= CM_BUCKET_S:
         n_closed = int(cm[v, 1])
         i = n_closed % CM_BUCKETS
@@ -586,7 +598,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         n_wit = wit[v, W_COUNT]
         wit[v, i] = wit[v, W_SUM] / n_wit if n_wit > 0.0 else np.nan
         wit[v, CM_BUCKETS + i] = wit[v, W_VALUE_SUM] / n_wit if n_wit > 0.0 else np.nan
-        wit[v, 2 * CM_BUCKETS :] = 0.0
+        wit[v, W_SUM : W_COUNT + 1] = 0.0
         cm[v, 1] = n_closed + 1
         cm[v, 0] += CM_BUCKET_S
         # The buckets' spread about their mean over the window: turbulence, not a steady runaway.
@@ -1112,6 +1124,11 @@ def monitor_variables(
                 if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
                     g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
                     q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
+        elif n_read > 0 and tk - mon[35][v, W_LAST] <= CM_SYNTHETIC_FRESH_S:
+            # No probe healthy, but the witness read lately: the model, which takes the witness's
+            # value (the lift's airspeed) while no probe is healthy, is the value given (a
+            # synthetic airspeed).
+            o_fused[k, v] = pred
         elif n_read > 0:
             o_fused[k, v] = median(scratch, n_read)
             o_median[k, v] = True
@@ -1170,6 +1187,8 @@ def common_mode(
             continue
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
         limit = cm_limit[cols[0]]
+        if witness_v[0, v] == witness_v[0, v]:
+            wit[v, W_LAST] = tk
         if held[v] == held[v]:
             _release(v, tk, cols, n_v, z_k, valid, witness_v, limit, held_off, held, scratch)
         healthy = 0
@@ -1244,6 +1263,16 @@ def _release(v, tk, cols, n_v, z_k, valid, witness_v, limit, held_off, held, scr
 
 
 @njit(cache=True, error_model="numpy")
+def witness_last(mon, v):
+    """Variable v's witness over the last closed bucket of its window (NaN: none read): at an
+    isolation on its word, the model's error then."""
+    n_closed = int(mon[32][v, 1])
+    if n_closed < 1:
+        return np.nan
+    return mon[35][v, (n_closed - 1) % CM_BUCKETS]
+
+
+@njit(cache=True, error_model="numpy")
 def held_out(mon, v):
     """Whether variable v's probes are held out on the witness's word (:func:`_release`)."""
     return mon[18][v] == mon[18][v]
@@ -1301,23 +1330,24 @@ class MonitorState:
     """What the monitor keeps between calls, for any model's kernel.
 
     ``arrays`` is the tuple the compiled code takes, in this order: the MSE rings (0 values (n, w),
-    1 position, 2 count, 3 running sum, 4 pushes since the exact re-sum), 5 ``isolated``,
-    6 ``below_since``, 7 ``last_z``, 8 ``last_fresh`` (n, 2: last reading's time, mean interval),
-    9 noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count,
-    mean and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 the smoothed
-    distance of the readings from the witness's value and 18 whether the probes are held out on
-    the witness's word (see :func:`_release`), 19 spread, 20 innovation ratio,
-    21 process-noise gain; 22 the effective R per probe; 23 the latest attitude (2,); 24 each pair's
-    windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's unchanged reading and
-    since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns (3, n) and their
-    number (3,; -1 until found); 31 the common-mode test's buckets of corrections (3,
-    ``CM_BUCKETS``) and 32 its scalars (3, 9: current bucket's start, buckets closed, the
+    1 position, 2 count, 3 running sum, 4 pushes since the exact re-sum), 5 ``isolated``, 6
+    ``below_since``, 7 ``last_z``, 8 ``last_fresh`` (n, 2: last reading's time, mean interval), 9
+    noise variance estimate, 10/11 single-probe innovation average and count, 12-14 pair count, mean
+    and variance (n, n), then per variable (3,): 15 ``lost``, 16 in mismatch, 17 the smoothed
+    distance of the readings from the witness's value and 18 the time the witness was last read
+    while the probes are held out on its word (NaN: not held; see :func:`_release`), 19 spread, 20
+    innovation ratio, 21 process-noise gain; 22 the effective R per probe; 23 the latest attitude
+    (2,); 24 each pair's windowed disagreement (n, n); 25 scratch flags (n,); 26/27 each probe's
+    unchanged reading and since when, 28 isolated as stuck (n,); 29/30 each variable's probe columns
+    (3, n) and their number (3,; -1 until found); 31 the common-mode test's buckets of corrections
+    (3, ``CM_BUCKETS``) and 32 its scalars (3, 9: current bucket's start, buckets closed, the
     corrections' usual rate per bucket, buckets that left the window, the current bucket's sum, in
     row 0 the latest consolidated airspeed, the variance of the window's buckets, buckets the rate
-    has learnt from, the variance of the buckets that left the window); 33 the buckets that left
-    the window, then those the rate learnt from (3, 2 ``CM_BASE_BUCKETS``); 34 each pair's
-    windowed squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``;
-    35 the common-mode test's witness and value per bucket (3, ``W_N``, see :func:`_common_mode`).
+    has learnt from, the variance of the buckets that left the window); 33 the buckets that left the
+    window, then those the rate learnt from (3, 2 ``CM_BASE_BUCKETS``); 34 each pair's windowed
+    squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
+    common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
+    :func:`_common_mode`).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1359,7 +1389,7 @@ class MonitorState:
             np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
             np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
-            np.zeros((3, W_N)),
+            np.full((3, W_N), np.nan),
         )
         self.buffers = event_buffers()
 

@@ -324,13 +324,15 @@ class ReferenceEngine:
                     variances.append(r_lift[a])
                 read = int(np.sum((self.var == v) & valid & ~isolated))
                 calm = read >= 2 and m[19][v] < monitor.CALM_DISAGREE and not m[16][v]
+                calm = calm and not m[15][0]  # the regressors take the airspeed: a measured one
                 if a == 0 and calm and not self.plain:
                     # What the airspeed's witness is about to confirm is not learnt.
                     calm = not monitor.witness_suspects(0, m, self.prm, self.var)
                 if np.isfinite(x_lift[a]) and calm and np.isfinite(res[3, v]):
                     lift.learn(self.lift[a], tk, x_lift[a], res[3, v], lift.SLOPE_SIGN[a])
-            if np.isfinite(witness[0, 0]) and monitor.held_out(m, 0):
-                # The pitots are held out on the lift's word: the lift's airspeed is the airspeed.
+            if np.isfinite(witness[0, 0]) and (m[15][0] or monitor.held_out(m, 0)):
+                # No pitot healthy (or held out on the lift's word): the lift's airspeed is the
+                # airspeed.
                 H_rows.append(0)
                 innovations.append(x_prior[0] - witness[0, 0] - x[0])
                 variances.append(r_speed)
@@ -343,6 +345,7 @@ class ReferenceEngine:
             x[3] = wrap_angle(x[3])
             if not self.plain and decide:
                 corrections = x[:3] - x_prior[:3]
+                had_healthy = bool(np.any((self.var == 0) & ~isolated))
                 monitor.common_mode(
                     k,
                     tk,
@@ -358,6 +361,11 @@ class ReferenceEngine:
                     evb,
                     self.scratch,
                 )
+                if had_healthy and not np.any((self.var == 0) & ~isolated):
+                    # The pitots isolated as common mode: the airspeed restarts at the lift's.
+                    error = monitor.witness_last(m, 0)
+                    if np.isfinite(error):
+                        kernel.restart_variable(x, P, 0, x[0] - error, self.p0)
             if not (np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(P) > 0)):
                 counts[monitor.C_RESETS] += 1
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
