@@ -37,7 +37,8 @@ needs beyond them):
   covariance matching), only while the probes agree with each other (a fault is differential and
   must not teach the filter to follow it).
 - **Never a drifting output.** While no probe of a variable is healthy, the output is the median of
-  its readings (flagged in ``StepOutputs.median``), not the model coasting.
+  its readings (flagged in ``StepOutputs.median``), not the model coasting; unless its witness was
+  read within ``CM_SYNTHETIC_FRESH_S``: the model the witness feeds is then the value.
 
 Everything works on preallocated arrays (the compiled kernels' convention); the state lives in
 :class:`MonitorState`.
