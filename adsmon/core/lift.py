@@ -23,8 +23,8 @@ variance says so: it matters where the vanes disagree by far more than that.
 The alpha fit also gives an airspeed (:func:`speed_error`): the load factor and the vanes' alpha
 say what ``(V_REF / V)^2`` is, whatever the pitots read. The common-mode test takes it as a
 witness of the model's airspeed (:mod:`adsmon.core.monitor`): a runaway of every pitot moves the
-model and not the lift; while the pitots are held out on its word, it is the airspeed the model
-takes.
+model and not the lift; while no pitot is healthy, it is the airspeed the model takes (and the
+fits do not learn: their regressors take a measured airspeed).
 
 The slope is only trusted once the regressor has moved enough for its standard error to be below
 :data:`LIFT_SLOPE_REL_ERROR` of its value (a manoeuvre or bumpy air); in steady calm flight the last
