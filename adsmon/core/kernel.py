@@ -692,7 +692,7 @@ def run_steps(
                 and not mism[v]
                 and math.isfinite(res[3, v])
                 and not mon[15][0]  # the regressors take the airspeed: a measured one
-                and not (a == 0 and adaptive and mon_.witness_suspects(0, mon, prm, var_of_probe))
+                and not (a == 0 and adaptive and mon_.witness_suspects(mon, 0))
             ):
                 lift_.learn(lift_fit[a], tk, x_lift[a], res[3, v], lift_.SLOPE_SIGN[a])
         if math.isfinite(wit[0, 0]) and (mon[15][0] or mon_.held_out(mon, 0)):

@@ -185,14 +185,16 @@ CM_HOLD_STALE_S = 30.0
 #: value given is the model's (fed by the witness), not the isolated probes' median.
 CM_SYNTHETIC_FRESH_S = 2.0
 # The witness's state per variable: the buckets' means of the witness and of the value, then the
-# open bucket's sums and count, and the time it was last read.
-W_SUM, W_VALUE_SUM, W_COUNT, W_LAST = (
+# open bucket's sums and count, the time it was last read, and whether it suspects a common error
+# (judged when a bucket closes: :func:`witness_suspects`).
+W_SUM, W_VALUE_SUM, W_COUNT, W_LAST, W_SUSPECT = (
     2 * CM_BUCKETS,
     2 * CM_BUCKETS + 1,
     2 * CM_BUCKETS + 2,
     2 * CM_BUCKETS + 3,
+    2 * CM_BUCKETS + 4,
 )
-W_N = 2 * CM_BUCKETS + 4
+W_N = 2 * CM_BUCKETS + 5
 
 
 @njit(cache=True, error_model="numpy")
@@ -319,6 +321,7 @@ def restart_calibration(mon):
     mon[17][:] = np.nan  # no probes held out on a witness's word of the phase before
     mon[18][:] = np.nan
     mon[35][:, W_LAST] = np.nan
+    mon[35][:, W_SUSPECT] = 0.0
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -572,7 +575,10 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         cm[v, 4] = 0.0
         wit[v, : 2 * CM_BUCKETS] = np.nan
         wit[v, W_SUM : W_COUNT + 1] = 0.0
+        wit[v, W_SUSPECT] = 0.0
+    closed_any = False
     while tk - cm[v, 0] >= CM_BUCKET_S:
+        closed_any = True
         n_closed = int(cm[v, 1])
         i = n_closed % CM_BUCKETS
         if n_closed >= CM_BUCKETS:
@@ -609,6 +615,10 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             # 20 buckets are a noisy measure of the air's spread: the longer history steadies it.
             cm[v, 8] = _sample_variance(base[v], n_base)
             cm[v, 6] = max(cm[v, 6], cm[v, 8])
+    if closed_any:
+        # What the witness suspects changes only with its closed buckets.
+        suspects = _witnessed(v, wit, int(cm[v, 1]), 0.25 * limit, CM_SUSPECT_MIN_BUCKETS)
+        wit[v, W_SUSPECT] = 1.0 if suspects else 0.0
     cm[v, 4] += correction
     if witness == witness and value == value:
         wit[v, W_SUM] += witness
@@ -620,7 +630,6 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         # Severe air (told by the buckets that left the window: a runaway's onset spreads the
         # window's own): its slow swings sum like a common error.
         return False
-    total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     # The witness judges outside severe air, told here by the window's own buckets too (the
     # buckets that left it are too few early in a flight): a relation fitted over 30 s does not
     # follow the speed swings of severe air, and sees a share of them.
@@ -630,6 +639,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     turbulence = _turbulence_limit(v, cm)
     if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
         return False  # judge once the usual rate is known
+    total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     return _beyond(total, limit, turbulence)
 
 
@@ -646,7 +656,7 @@ def _witnessed(v, wit, n_closed, limit, min_buckets):
     n_window = min(n_closed, CM_BUCKETS)
     start = n_closed % CM_BUCKETS if n_closed >= CM_BUCKETS else 0
     n = 0
-    sw = swx = swxx = swy = swxy = 0.0
+    swx = swxx = swy = swxy = 0.0
     first_sum = last_sum = first_value = last_value = 0.0
     first_n = last_n = 0
     for b in range(n_window):
@@ -654,7 +664,6 @@ def _witnessed(v, wit, n_closed, limit, min_buckets):
         if y != y:
             continue
         n += 1
-        sw += 1.0
         swx += b
         swxx += b * b
         swy += y
@@ -674,9 +683,9 @@ def _witnessed(v, wit, n_closed, limit, min_buckets):
     moved = last_value / last_n - first_value / first_n
     if not (abs(change) > limit and change * moved > 0.0 and abs(change) >= CM_WITNESS_SHARE * abs(moved)):
         return False
-    sxx = swxx - swx * swx / sw
-    slope = (swxy - swx * swy / sw) / sxx
-    mean_y, mean_x = swy / sw, swx / sw
+    sxx = swxx - swx * swx / n
+    slope = (swxy - swx * swy / n) / sxx
+    mean_y, mean_x = swy / n, swx / n
     sq = 0.0
     for b in range(n_window):
         y = wit[v, (start + b) % CM_BUCKETS]
@@ -687,20 +696,13 @@ def _witnessed(v, wit, n_closed, limit, min_buckets):
 
 
 @njit(cache=True, error_model="numpy")
-def witness_suspects(v, mon, prm, var_of_probe):
+def witness_suspects(mon, v):
     """Whether variable v's witness, over the window's buckets so far, has already moved a quarter
     of the way to confirming a common error (:func:`_witnessed` at a quarter of the limit, from
-    ``CM_SUSPECT_MIN_BUCKETS`` buckets), or its probes are held out on its word: the relation
-    behind the witness must not learn the error it is about to confirm, or has confirmed (a
-    runaway it learnt would no longer show)."""
-    cm, wit = mon[32], mon[35]
-    if held_out(mon, v):
-        return True  # its probes are held out on the witness's word
-    cols, n_v = columns(v, var_of_probe, mon[29], mon[30])
-    if n_v == 0 or cm[v, 0] != cm[v, 0]:
-        return False
-    limit = prm[8][cols[0]]
-    return limit > 0.0 and _witnessed(v, wit, int(cm[v, 1]), 0.25 * limit, CM_SUSPECT_MIN_BUCKETS)
+    ``CM_SUSPECT_MIN_BUCKETS`` buckets, judged by :func:`_common_mode` as each bucket closes), or
+    its probes are held out on its word: the relation behind the witness must not learn the error
+    it is about to confirm, or has confirmed (a runaway it learnt would no longer show)."""
+    return held_out(mon, v) or mon[35][v, W_SUSPECT] == 1.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -1218,23 +1220,33 @@ def common_mode(
             held[v] = tk
             held_off[v] = np.nan
         found += 1
-        n_read = 0
         for p in range(n_v):
             j = cols[p]
-            if valid[j]:
-                scratch[n_read] = z_k[j]
-                n_read += 1
             if not isolated[j]:
                 isolated[j] = True
                 below_since[j] = np.nan
                 event(evb, tk, EV_ISOLATED, v, j, o_mse[k, j], o_thr[k, j], D_COMMON_MODE)
         cm[v, 0] = np.nan  # the window starts again
+        wit[v, W_SUSPECT] = 0.0
         mism[v] = False  # no longer a model mismatch: a fault
         q_gain[v] = 1.0
-        if n_read > 0:
-            o_fused[k, v] = median(scratch, n_read)
+        read = _readings_median(cols, n_v, z_k, valid, scratch)
+        if read == read:
+            o_fused[k, v] = read
             o_median[k, v] = True
     return found
+
+
+@njit(cache=True, error_model="numpy")
+def _readings_median(cols, n_v, z_k, valid, scratch):
+    """The median of the readings of a variable's probes (``cols[:n_v]``) at this step (NaN:
+    none read)."""
+    n_read = 0
+    for p in range(n_v):
+        if valid[cols[p]]:
+            scratch[n_read] = z_k[cols[p]]
+            n_read += 1
+    return median(scratch, n_read) if n_read > 0 else np.nan
 
 
 @njit(cache=True, error_model="numpy")
@@ -1250,14 +1262,10 @@ def _release(v, tk, cols, n_v, z_k, valid, witness_v, limit, held_off, held, scr
             held[v] = np.nan
         return
     held[v] = tk
-    n_read = 0
-    for p in range(n_v):
-        if valid[cols[p]]:
-            scratch[n_read] = z_k[cols[p]]
-            n_read += 1
-    if n_read == 0:
+    read = _readings_median(cols, n_v, z_k, valid, scratch)
+    if read != read:
         return
-    off = median(scratch, n_read) - (witness_v[1, v] - witness_v[0, v])
+    off = read - (witness_v[1, v] - witness_v[0, v])
     held_off[v] = off if held_off[v] != held_off[v] else held_off[v] + CM_HOLD_GAIN * (off - held_off[v])
     if abs(held_off[v]) < CM_HOLD_SHARE * limit:
         held[v] = np.nan
@@ -1327,6 +1335,13 @@ def imu_noise(u, u_prev, est, count):
         est[i] += a * (0.5 * d * d - est[i])
 
 
+def _witness_state() -> np.ndarray:
+    """The common-mode test's witness state (3, ``W_N``): nothing read, nothing suspected."""
+    wit = np.full((3, W_N), np.nan)
+    wit[:, W_SUSPECT] = 0.0
+    return wit
+
+
 class MonitorState:
     """What the monitor keeps between calls, for any model's kernel.
 
@@ -1390,7 +1405,7 @@ class MonitorState:
             np.array([[np.nan, 0.0, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
             np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
-            np.full((3, W_N), np.nan),
+            _witness_state(),
         )
         self.buffers = event_buffers()
 

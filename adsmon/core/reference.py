@@ -327,7 +327,7 @@ class ReferenceEngine:
                 calm = calm and not m[15][0]  # the regressors take the airspeed: a measured one
                 if a == 0 and calm and not self.plain:
                     # What the airspeed's witness is about to confirm is not learnt.
-                    calm = not monitor.witness_suspects(0, m, self.prm, self.var)
+                    calm = not monitor.witness_suspects(m, 0)
                 if np.isfinite(x_lift[a]) and calm and np.isfinite(res[3, v]):
                     lift.learn(self.lift[a], tk, x_lift[a], res[3, v], lift.SLOPE_SIGN[a])
             if np.isfinite(witness[0, 0]) and (m[15][0] or monitor.held_out(m, 0)):
