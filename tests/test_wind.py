@@ -10,6 +10,7 @@ from adsmon.core.engine import FdiEngine
 from adsmon.core.models import engine_for, model_name
 from adsmon.core.types import ProbeLayout, StepBatch
 from adsmon.core.wind import MODEL_NAME, PlainWindEkf, WindEkf, airspeed, airspeed_jacobian
+from adsmon.evaluate import _engine, simulated_run, world_campaign
 from adsmon.service import Injection, analyze_log
 from fault_injector.simulate import FlightSpec, simulate
 
@@ -225,14 +226,42 @@ def test_a_witness_that_sees_the_runaway_finds_it_without_waiting_for_the_usual_
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
-    """A runaway of every pitot that starts before the usual rate is known: the wind model's rate
-    learns nothing while the window is beyond its limit, so the runaway is found once the rate
-    counts (40 s); a model that integrates the IMU lets it learn (its biases leave such rates),
-    and there the runaway hides in the rate. Bumpy air with no runaway: no alarm either way."""
-    assert _first_common_mode_alarm(False, seed, 5.0) == pytest.approx(40.0, abs=1.0)
+    """A runaway of every pitot that starts before the usual rate is known: in bumpy air the wind
+    model learns no usual rate, so the runaway is found once the test judges (once the window is full, or, in
+    air it finds bumpy, at 40 s, when the spread of the buckets that left the window is known); a
+    model that integrates the IMU learns it (its biases
+    leave such rates), and there the runaway hides in the rate. Bumpy air with no runaway: no
+    alarm either way."""
+    assert 20.0 <= _first_common_mode_alarm(False, seed, 5.0) <= 41.0
     assert _first_common_mode_alarm(True, seed, 5.0) is None
     assert _first_common_mode_alarm(False, seed, np.inf) is None
     assert _first_common_mode_alarm(True, seed, np.inf) is None
+
+
+def test_in_bumpy_air_the_wind_model_takes_no_usual_rate_from_its_wind_settling():
+    """Bumpy air (1-s buckets alternating by +-0.6 m/s), the wind estimate settling for 40 s (0.4 m/s
+    a second, 8 m/s a window: inside the 10 m/s limit), then a wind easing by 0.3 m/s a second: a
+    model that integrates the IMU takes the settling for its usual rate and, once it counts, the
+    easing for a common error of 14 m/s; the wind model learns no rate in bumpy air and sees 6 m/s,
+    a wind (c172p:pitot light turbulence seed 40 had so isolated its three pitots). In calm air it
+    learns the rate too."""
+
+    def first_alarm(imu_driven, bump_m_s=0.6):
+        arrays = monitor.MonitorState(1, 2).arrays
+        buckets, cm, base, wit = arrays[31], arrays[32], arrays[33], arrays[35]
+        for k in range(600):
+            t = 0.1 * k
+            bump = bump_m_s if (k // 10) % 2 == 0 else -bump_m_s
+            correction = (0.4 if t < 40.0 else -0.3) / 10.0 + bump / 10.0
+            if monitor._common_mode(
+                0, t, correction, buckets, cm, base, 10.0, imu_driven, np.nan, np.nan, wit
+            ):
+                return t
+        return None
+
+    assert first_alarm(True) is not None and first_alarm(True) > 40.0
+    assert first_alarm(False) is None
+    assert first_alarm(False, bump_m_s=0.0) is not None
 
 
 def test_probes_held_out_on_the_witnesss_word_are_released_when_they_read_its_value_or_it_goes_stale():
@@ -281,3 +310,35 @@ def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():
     cm[:, 8] = 30.0
     monitor.restart_calibration(state.arrays)
     assert (cm[:, 8] == 0.0).all()
+
+
+@pytest.fixture(scope="module")
+def world_cache(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("flights"))
+
+
+@pytest.mark.parametrize("seed", [2, 17])
+def test_in_light_turbulence_a_runaway_of_every_pitot_is_found_by_the_wind_model(world_cache, seed):
+    """A real JSBSim c172p flight with pitots and GPS only, in light turbulence with every world
+    mismatch, every pitot running away together at 1 m/s a second from 23 s: the three pitots are
+    isolated as common mode. Seed 2 was missed while the wind model learnt a usual rate in bumpy
+    air; seed 17, while its window sums, which a gust takes back, were judged against the spread
+    of 20 independent buckets."""
+    campaign = world_campaign(cache_dir=world_cache)
+    run = simulated_run(campaign, "c172p:pitot", "world-turb-light-triple-pitot", seed)
+    onset = min(f["t_start"] for f in run.manifest["faults"])
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    isolated = [e for e in out.events if e.kind == "isolated"]
+    assert len({e.probe for e in isolated}) == 3
+    assert all(e.detail == "common_mode" and e.t > onset for e in isolated)
+
+
+def test_in_moderate_turbulence_a_wind_estimate_settling_in_a_turn_is_no_common_error(world_cache):
+    """A fault-free c172p:pitot flight in moderate turbulence whose wind estimate, which only the
+    speed observes, slid 20 m/s off and settled as the aircraft turned 35 deg in 20 s: its window
+    summed 23 m/s. Counted as 10 or 12 independent buckets, the air's spread called that a common
+    error; as 16, it is not."""
+    campaign = world_campaign(cache_dir=world_cache)
+    run = simulated_run(campaign, "c172p:pitot", "world-turb-moderate-none", 141)
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    assert not [e for e in out.events if e.kind == "isolated"]

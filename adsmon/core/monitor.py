@@ -150,6 +150,12 @@ CM_BASE_BUCKETS = 120
 #: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits.
 CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
+#: The wind model's corrections are its wind estimate's changes, which a gust takes back a few
+#: seconds later: its window sums spread as this many independent buckets would, not 20 (fault-free
+#: flights: 2.3-11 on 16 simulated turbulent c172p:pitot flights and 3 real ALFA ones; 16 is the
+#: least with no false alarm on 150 seeds of each fault-free turbulence row, 10 and 12 raised one,
+#: where the wind estimate, which only its speed observes, had slid 20 m/s off and settled in a turn).
+CM_WIND_SUM_BUCKETS = 16
 #: Buckets that left the window spread beyond this (m/s; for the angles the wind across the
 #: airflow) are severe air, where the test does not judge: a wind swinging one way for tens of
 #: seconds sums like a runaway (campaign, 1 s buckets: moderate 1.4-2.7, severe 3.3-6.8, both
@@ -556,10 +562,11 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     last ``CM_BASE_BUCKETS`` buckets that left the window, so a new common error cannot teach it
     before it is judged. In turbulence (buckets spread about their mean; a runaway's are steady)
     the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
-    would sum to), and the test waits for the usual rate; unless ``imu_driven``, the rate learns
-    nothing in that wait from a window already beyond its limit. In severe air (the buckets that
-    left the window spread beyond ``CM_SEVERE_SPREAD``) it does not judge, until calmer buckets
-    have replaced them (up to ``CM_BASE_BUCKETS`` of them).
+    would sum to), and the test waits for the usual rate. Unless ``imu_driven`` (the wind model)
+    the rate learns in calm air only, and the window's buckets count as ``CM_WIND_SUM_BUCKETS``
+    independent ones (the corrections are the wind's changes, which a gust takes back). In severe
+    air (the buckets that left the window spread beyond ``CM_SEVERE_SPREAD``) it does not judge,
+    until calmer buckets have replaced them (up to ``CM_BASE_BUCKETS`` of them).
 
     ``witness``: the step's independent measure of the model's error in the variable (SI; NaN:
     none), kept per bucket with the model's ``value`` at the same steps in ``wit`` (3, ``W_N``:
@@ -586,15 +593,15 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             base[v, n_base % CM_BASE_BUCKETS] = buckets[v, i]
             cm[v, 3] = n_base + 1
             # The usual rate: the median of the buckets that left the window (a gust front's bucket
-            # is an outlier there, not a rate). Not in bumpy air while the window is beyond its
-            # limit, unless the model integrates the IMU: there the test waits for the rate, and a
-            # runaway under way would teach it (a wind does not run away at a metre a second each
-            # second; an IMU's bias and scale errors leave such steady rates).
-            turbulence = _turbulence_limit(v, cm)
-            if imu_driven or not (
-                _bumpy(turbulence, limit)
-                and _beyond(_window_total(v, buckets, cm, 0.0, 0.0), limit, turbulence)
-            ):
+            # is an outlier there, not a rate). Always where the model integrates the IMU, whose
+            # bias and scale errors leave steady rates; the wind model learns it in calm air only
+            # (a pitot's scale error as the speed changes, a wind changing with height: ALFA's
+            # runaways were found sooner with it). In bumpy air its buckets stay one way for a
+            # while as its wind settles, or as a runaway gets under way, and a rate learnt from
+            # that was later taken off as if usual (c172p:pitot light turbulence seed 40 isolated
+            # its three pitots so).
+            turbulence = _turbulence_limit(v, cm, imu_driven)
+            if imu_driven or not _bumpy(turbulence, limit):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
                 cm[v, 7] = n_rate + 1
@@ -636,9 +643,9 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     calm_enough = cm[v, 6] <= CM_SEVERE_SPREAD * CM_SEVERE_SPREAD
     if calm_enough and _witnessed(v, wit, int(cm[v, 1]), limit, CM_WITNESS_MIN_BUCKETS):
         return CM_WITNESSED
-    turbulence = _turbulence_limit(v, cm)
+    turbulence = _turbulence_limit(v, cm, imu_driven)
     if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
-        return False  # judge once the usual rate is known
+        return False  # judge once the usual rate and the air's spread are known
     total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     return _beyond(total, limit, turbulence)
 
@@ -719,10 +726,12 @@ def _beyond(total, limit, turbulence):
 
 
 @njit(cache=True, error_model="numpy")
-def _turbulence_limit(v, cm):
+def _turbulence_limit(v, cm, imu_driven):
     """What variable v's window would sum to in the air's spread: ``CM_TURBULENCE_SIGMAS`` times
-    that of ``CM_BUCKETS`` independent buckets."""
-    return CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * CM_BUCKETS)
+    that of ``CM_BUCKETS`` independent buckets (``CM_WIND_SUM_BUCKETS`` for the wind model, not
+    ``imu_driven``, whose corrections a gust takes back)."""
+    n_sum = CM_BUCKETS if imu_driven else CM_WIND_SUM_BUCKETS
+    return CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * n_sum)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1174,9 +1183,9 @@ def common_mode(
     Returns the number of variables isolated.
 
     ``imu_driven``: the model's prediction integrates the IMU (the five-state model), whose biases and
-    scale errors leave a steady rate in the corrections that the usual rate must learn even while a
-    window is beyond its limit; False for the wind model (a prediction from the ground velocity), where
-    in bumpy air the rate does not learn while the window is beyond its limit (see
+    scale errors leave a steady rate in the corrections that the usual rate must learn, even while a
+    window is beyond its limit; False for the wind model (a prediction from the ground velocity),
+    which learns its usual rate in calm air only and whose window sums spread less (see
     :func:`_common_mode`).
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
