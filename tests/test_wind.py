@@ -227,11 +227,10 @@ def test_a_witness_that_sees_the_runaway_finds_it_without_waiting_for_the_usual_
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
     """A runaway of every pitot that starts before the usual rate is known: in bumpy air the wind
-    model learns no usual rate, so the runaway is found once the test judges (once the window is full, or, in
-    air it finds bumpy, at 40 s, when the spread of the buckets that left the window is known); a
-    model that integrates the IMU learns it (its biases
-    leave such rates), and there the runaway hides in the rate. Bumpy air with no runaway: no
-    alarm either way."""
+    model learns no usual rate, so the runaway is found once the test judges (once the window is
+    full, or, in air it finds bumpy, at 40 s, once the spread of the buckets that left the window
+    is known); a model that integrates the IMU learns the rate (its biases leave such rates), and
+    there the runaway hides in it. Bumpy air with no runaway: no alarm either way."""
     assert 20.0 <= _first_common_mode_alarm(False, seed, 5.0) <= 41.0
     assert _first_common_mode_alarm(True, seed, 5.0) is None
     assert _first_common_mode_alarm(False, seed, np.inf) is None
@@ -240,7 +239,7 @@ def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
 
 def test_in_bumpy_air_the_wind_model_takes_no_usual_rate_from_its_wind_settling():
     """Bumpy air (1-s buckets alternating by +-0.6 m/s), the wind estimate settling for 40 s (0.4 m/s
-    a second, 8 m/s a window: inside the 10 m/s limit), then a wind easing by 0.3 m/s a second: a
+    a second, 8 m/s a window: inside the 10-11 m/s limit), then a wind easing by 0.3 m/s a second: a
     model that integrates the IMU takes the settling for its usual rate and, once it counts, the
     easing for a common error of 14 m/s; the wind model learns no rate in bumpy air and sees 6 m/s,
     a wind (c172p:pitot light turbulence seed 40 had so isolated its three pitots). In calm air it
@@ -259,7 +258,8 @@ def test_in_bumpy_air_the_wind_model_takes_no_usual_rate_from_its_wind_settling(
                 return t
         return None
 
-    assert first_alarm(True) is not None and first_alarm(True) > 40.0
+    five_state = first_alarm(True)
+    assert five_state is not None and five_state > 40.0
     assert first_alarm(False) is None
     assert first_alarm(False, bump_m_s=0.0) is not None
 
@@ -322,8 +322,8 @@ def test_in_light_turbulence_a_runaway_of_every_pitot_is_found_by_the_wind_model
     """A real JSBSim c172p flight with pitots and GPS only, in light turbulence with every world
     mismatch, every pitot running away together at 1 m/s a second from 23 s: the three pitots are
     isolated as common mode. Seed 2 was missed while the wind model learnt a usual rate in bumpy
-    air; seed 17, while its window sums, which a gust takes back, were judged against the spread
-    of 20 independent buckets."""
+    air; seed 17 is missed, with the rate learnt in calm air only, when its window sums, which a
+    gust takes back, are judged against the spread of 20 independent buckets."""
     campaign = world_campaign(cache_dir=world_cache)
     run = simulated_run(campaign, "c172p:pitot", "world-turb-light-triple-pitot", seed)
     onset = min(f["t_start"] for f in run.manifest["faults"])
@@ -333,12 +333,16 @@ def test_in_light_turbulence_a_runaway_of_every_pitot_is_found_by_the_wind_model
     assert all(e.detail == "common_mode" and e.t > onset for e in isolated)
 
 
-def test_in_moderate_turbulence_a_wind_estimate_settling_in_a_turn_is_no_common_error(world_cache):
-    """A fault-free c172p:pitot flight in moderate turbulence whose wind estimate, which only the
-    speed observes, slid 20 m/s off and settled as the aircraft turned 35 deg in 20 s: its window
-    summed 23 m/s. Counted as 10 or 12 independent buckets, the air's spread called that a common
-    error; as 16, it is not."""
+@pytest.mark.parametrize(
+    ("scenario", "seed"), [("world-turb-moderate-none", 141), ("world-turb-light-none", 40)]
+)
+def test_in_turbulence_a_wind_estimate_settling_is_no_common_error(world_cache, scenario, seed):
+    """Fault-free c172p:pitot flights in turbulence. Moderate, seed 141: the wind estimate, which
+    only the speed observes, slid 20 m/s off and settled as the aircraft turned 35 deg in 20 s, and
+    its window summed 23 m/s: counted as 10 or 12 independent buckets, the air's spread called that
+    a common error; as 16, it is not. Light, seed 40: a usual rate learnt from the wind's first
+    settling had turned a later 5 m/s into 16."""
     campaign = world_campaign(cache_dir=world_cache)
-    run = simulated_run(campaign, "c172p:pitot", "world-turb-moderate-none", 141)
+    run = simulated_run(campaign, "c172p:pitot", scenario, seed)
     out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
     assert not [e for e in out.events if e.kind == "isolated"]

@@ -152,9 +152,11 @@ CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
 #: The wind model's corrections are its wind estimate's changes, which a gust takes back a few
 #: seconds later: its window sums spread as this many independent buckets would, not 20 (fault-free
-#: flights: 2.3-11 on 16 simulated turbulent c172p:pitot flights and 3 real ALFA ones; 16 is the
-#: least with no false alarm on 150 seeds of each fault-free turbulence row, 10 and 12 raised one,
-#: where the wind estimate, which only its speed observes, had slid 20 m/s off and settled in a turn).
+#: flights: 2.3-11 on 16 simulated turbulent c172p:pitot flights and 3 real ALFA ones; of 10, 12
+#: and 16 tried, 16 is the least with no false alarm on 150 seeds of each fault-free turbulence row:
+#: 10 and 12 raised one, where the wind estimate, which only its speed observes, had slid 20 m/s off
+#: and settled in a turn). The air is bumpy for the wind model (:func:`_bumpy`) at 12 % more
+#: spread than for the five-state model.
 CM_WIND_SUM_BUCKETS = 16
 #: Buckets that left the window spread beyond this (m/s; for the angles the wind across the
 #: airflow) are severe air, where the test does not judge: a wind swinging one way for tens of
@@ -599,7 +601,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             # runaways were found sooner with it). In bumpy air its buckets stay one way for a
             # while as its wind settles, or as a runaway gets under way, and a rate learnt from
             # that was later taken off as if usual (c172p:pitot light turbulence seed 40 isolated
-            # its three pitots so).
+            # its three healthy pitots so).
             turbulence = _turbulence_limit(v, cm, imu_driven)
             if imu_driven or not _bumpy(turbulence, limit):
                 n_rate = int(cm[v, 7])
@@ -645,7 +647,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         return CM_WITNESSED
     turbulence = _turbulence_limit(v, cm, imu_driven)
     if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
-        return False  # judge once the usual rate and the air's spread are known
+        return False  # judge once CM_BASE_MIN buckets have left the window (the air's spread)
     total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     return _beyond(total, limit, turbulence)
 
@@ -737,8 +739,10 @@ def _turbulence_limit(v, cm, imu_driven):
 @njit(cache=True, error_model="numpy")
 def _window_total(v, buckets, cm, open_sum, open_buckets):
     """Variable v's closed buckets plus ``open_sum`` (the open bucket's, ``open_buckets`` of a
-    bucket long), less the usual rate over them (none while a few buckets are not a usual rate)."""
-    rate = cm[v, 2] if cm[v, 3] >= CM_BASE_MIN else 0.0
+    bucket long), less the usual rate over them (none until it has learnt from ``CM_BASE_MIN``
+    buckets: for the wind model, which learns it in calm air only, that can be long after
+    ``CM_BASE_MIN`` buckets have left the window)."""
+    rate = cm[v, 2] if cm[v, 7] >= CM_BASE_MIN else 0.0
     total = open_sum - rate * (CM_BUCKETS + open_buckets)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
