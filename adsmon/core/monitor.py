@@ -147,7 +147,8 @@ MISMATCH_Q_BOOST = 10.0
 CM_BUCKET_S = 1.0
 CM_BUCKETS = 20
 CM_BASE_BUCKETS = 120
-#: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits.
+#: The usual rate counts once it has learnt from this many buckets; in bumpy air the test waits
+#: until this many have left the window (the air's spread over them).
 CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
 #: The wind model's corrections are its wind estimate's changes, which a gust takes back a few
@@ -602,8 +603,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             # while as its wind settles, or as a runaway gets under way, and a rate learnt from
             # that was later taken off as if usual (c172p:pitot light turbulence seed 40 isolated
             # its three healthy pitots so).
-            turbulence = _turbulence_limit(v, cm, imu_driven)
-            if imu_driven or not _bumpy(turbulence, limit):
+            if imu_driven or not _bumpy(_turbulence_limit(v, cm, imu_driven), limit):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
                 cm[v, 7] = n_rate + 1
