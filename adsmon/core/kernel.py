@@ -378,16 +378,6 @@ def _make_workspace(n_probes):
 
 
 @njit(cache=True, error_model="numpy")
-def _healthy(v, var_of_probe, isolated):
-    """How many probes of variable v are healthy."""
-    n = 0
-    for j in range(var_of_probe.shape[0]):
-        if var_of_probe[j] == v and not isolated[j]:
-            n += 1
-    return n
-
-
-@njit(cache=True, error_model="numpy")
 def _healthy_read(v, var_of_probe, valid, isolated):
     """How many healthy probes of variable v were read this step."""
     n = 0
@@ -707,11 +697,10 @@ def run_steps(
             corr = ws.corr
             for v in range(3):
                 corr[v] = x[v] - xp[v]
-            had_healthy = _healthy(0, var_of_probe, isolated) > 0
-            mon_.common_mode(
+            isolated_now = mon_.common_mode(
                 k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
             )
-            if had_healthy and n_per_var[0] > 0 and _healthy(0, var_of_probe, isolated) == 0:
+            if isolated_now & 1:
                 # The pitots isolated as common mode: the airspeed restarts at the lift's.
                 error = mon_.witness_last(mon, 0)
                 if math.isfinite(error):

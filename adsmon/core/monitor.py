@@ -1184,7 +1184,7 @@ def common_mode(
     every healthy probe is isolated (``detail: common_mode``), the output row becomes their median
     and the process-noise gain returns to 1 (the model coasts on the IMU); probes isolated on the
     witness's word are held out until their readings come back to it (:func:`_release`).
-    Returns the number of variables isolated.
+    Returns a bit per variable isolated (``1 << v``).
 
     ``imu_driven``: the model's prediction integrates the IMU (the five-state model), whose biases and
     scale errors leave a steady rate in the corrections that the usual rate must learn, even while a
@@ -1232,7 +1232,7 @@ def common_mode(
         if code == CM_WITNESSED:
             held[v] = tk
             held_off[v] = np.nan
-        found += 1
+        found |= 1 << v
         for p in range(n_v):
             j = cols[p]
             if not isolated[j]:

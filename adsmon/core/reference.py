@@ -345,8 +345,7 @@ class ReferenceEngine:
             x[3] = wrap_angle(x[3])
             if not self.plain and decide:
                 corrections = x[:3] - x_prior[:3]
-                had_healthy = bool(np.any((self.var == 0) & ~isolated))
-                monitor.common_mode(
+                isolated_now = monitor.common_mode(
                     k,
                     tk,
                     corrections,
@@ -361,7 +360,7 @@ class ReferenceEngine:
                     evb,
                     self.scratch,
                 )
-                if had_healthy and not np.any((self.var == 0) & ~isolated):
+                if isolated_now & 1:
                     # The pitots isolated as common mode: the airspeed restarts at the lift's.
                     error = monitor.witness_last(m, 0)
                     if np.isfinite(error):
