@@ -705,6 +705,13 @@ def run_steps(
                 error = mon_.witness_last(mon, 0)
                 if math.isfinite(error):
                     restart_variable(x, P, 0, x[0] - error, p0_diag)
+        if adaptive:
+            # All the probes changed beyond the IMU's prediction, restarts included: the IMU's own
+            # prediction, which settles a dispute of every probe (see the monitor's HELD_BUCKETS).
+            corr = ws.corr
+            for v in range(3):
+                corr[v] = x[v] - xp[v]
+            mon_.note_corrections(mon, corr)
 
         # The full Cholesky test every few steps (counted in the state, so that a run in chunks
         # tests the same steps): the Joseph form keeps P positive definite, and a divergence shows

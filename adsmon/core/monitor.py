@@ -29,6 +29,11 @@ needs beyond them):
   A witness of the model's error (the five-state model's lift airspeed) that moved beyond the
   limit over the window, the way the model's value moved, isolates them too, without waiting for
   the usual rate; those probes are held out until their readings come back to the witness.
+- **A dispute of every probe settled by the IMU.** Where every healthy probe of the airspeed is in a
+  dispute (two drifting together against the third), the model has followed the majority; each
+  probe's reading less the IMU's own prediction (the model's less the corrections the probes made)
+  says which probes held their course, and in calm air those alone are fused and kept
+  (``HELD_BUCKETS``).
 - **Stuck.** A reading that has not changed for ``stuck_after_s`` while another probe of the
   variable moves is isolated with ``detail: stuck`` (a frozen vane, even in steady flight), and comes
   back once it moves.
@@ -204,6 +209,36 @@ W_SUM, W_VALUE_SUM, W_COUNT, W_LAST, W_SUSPECT = (
     2 * CM_BUCKETS + 4,
 )
 W_N = 2 * CM_BUCKETS + 5
+#: A dispute of every probe is settled by the IMU (issue 11: two pitots drifting together, which
+#: the model followed, got the healthy third isolated). Each probe's held reading is its reading
+#: less the IMU's own prediction (the model's, less every correction the probes made since the
+#: windows started: :func:`note_corrections`), smoothed over HELD_TAU_S (s); its movement, that
+#: reading less its mean over the bucket (CM_BUCKET_S) that closed HELD_BUCKETS before the dispute
+#: began. A probe that moved at most HELD_STAY_SHARE of the most any probe moved held its course
+#: with the aircraft's motion; those that moved beyond HELD_MOVE_SIGMAS standard deviations of
+#: their noise in a movement went off it. In calm air only (the process-noise gain at most
+#: HELD_CALM_Q_GAIN; 10^3 and more in turbulence and gust fronts, where the air moves every probe
+#: off the IMU's prediction and a fault can cancel a gust).
+HELD_BUCKETS = 6
+HELD_TAU_S = 0.5
+HELD_STAY_SHARE = 0.5
+HELD_MOVE_SIGMAS = 3.0
+HELD_CALM_Q_GAIN = 100.0
+#: The variables so settled (bits): the airspeed, whose prediction integrates the longitudinal
+#: acceleration. The angles' prediction drifts (1 deg in 6 s in a c172p's climb-out, through the
+#: gravity and attitude terms), so that a vane's 3 % bias cancelled the drift and looked the one
+#: that held its course (3 of 50 take-offs); the lift relation is their witness instead.
+HELD_VARIABLES = 0b001
+# Per probe (mon[36]): the closed buckets' mean held readings, then the open bucket's sum and
+# count, the smoothed held reading, and the reference of the dispute under way (the bucket that
+# closed HELD_BUCKETS before it began: what the probes read before it, where a slow drift had
+# barely started).
+H_SUM, H_COUNT, H_NOW, H_REF = HELD_BUCKETS, HELD_BUCKETS + 1, HELD_BUCKETS + 2, HELD_BUCKETS + 3
+H_N = HELD_BUCKETS + 4
+# Per variable (mon[37]): the corrections summed since the windows started, the open bucket's
+# start, buckets closed, 1.0 once the model notes its corrections (the five-state model), and
+# 1.0 while every probe is in a dispute.
+HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -303,8 +338,17 @@ def restart_windows(mon, prm, t):
     longer than ``window_s`` (never fewer than ``MIN_WINDOW_SAMPLES``)."""
     last_fresh = mon[8]
     window, window_cfg, window_s = prm[1], prm[9], prm[10]
+    held_p, held_v = mon[36], mon[37]
+    for v in range(3):
+        held_v[v, HV_CHAIN] = 0.0
+        held_v[v, HV_START] = np.nan
+        held_v[v, HV_CLOSED] = 0.0
+        held_v[v, HV_DISPUTE] = 0.0
     for j in range(mon[2].shape[0]):
         reset_window(mon, j)
+        held_p[j, :] = np.nan
+        held_p[j, H_SUM] = 0.0
+        held_p[j, H_COUNT] = 0.0
         if math.isfinite(last_fresh[j, 0]):
             last_fresh[j, 0] = t
         w = window_cfg[j]
@@ -750,6 +794,125 @@ def _window_total(v, buckets, cm, open_sum, open_buckets):
 
 
 @njit(cache=True, error_model="numpy")
+def note_corrections(mon, correction_v):
+    """Add the step's corrections (3,: what the measurement updates and any restart changed in each
+    variable beyond the IMU's prediction) to the sums behind the held readings (:func:`_held_track`)
+    of the variables in ``HELD_VARIABLES``; a model that never calls this (the wind model, whose
+    prediction is not the IMU's) gets no dispute settled by them."""
+    held_v = mon[37]
+    for v in range(3):
+        if HELD_VARIABLES & (1 << v):
+            if math.isfinite(correction_v[v]):
+                held_v[v, HV_CHAIN] += correction_v[v]
+            held_v[v, HV_NOTED] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
+    """Keep variable v's held readings: each probe's reading less the IMU's own prediction (``pred``
+    less the corrections summed so far), smoothed over ``HELD_TAU_S`` and in buckets of
+    ``CM_BUCKET_S`` (the last ``HELD_BUCKETS`` kept)."""
+    held_p, held_v, last_fresh = mon[36], mon[37], mon[8]
+    if held_v[v, HV_NOTED] != 1.0:
+        return
+    start = held_v[v, HV_START]
+    if start != start or tk < start or tk - start > 2.0 * HELD_BUCKETS * CM_BUCKET_S:
+        held_v[v, HV_START] = tk
+        held_v[v, HV_CLOSED] = 0.0
+        for p in range(n_v):
+            j = cols[p]
+            held_p[j, :] = np.nan
+            held_p[j, H_SUM] = 0.0
+            held_p[j, H_COUNT] = 0.0
+    while tk - held_v[v, HV_START] >= CM_BUCKET_S:
+        i = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS
+        for p in range(n_v):
+            j = cols[p]
+            n = held_p[j, H_COUNT]
+            held_p[j, i] = held_p[j, H_SUM] / n if n > 0.0 else np.nan
+            held_p[j, H_SUM] = 0.0
+            held_p[j, H_COUNT] = 0.0
+        held_v[v, HV_CLOSED] += 1.0
+        held_v[v, HV_START] += CM_BUCKET_S
+    imu_only = pred - held_v[v, HV_CHAIN]
+    for p in range(n_v):
+        j = cols[p]
+        if not valid[j]:
+            continue
+        h = z_k[j] - imu_only
+        held_p[j, H_SUM] += h
+        held_p[j, H_COUNT] += 1.0
+        interval = last_fresh[j, 1]
+        gain = min(interval / HELD_TAU_S, 1.0) if interval > 0.0 else 1.0
+        now = held_p[j, H_NOW]
+        held_p[j, H_NOW] = h if now != now else now + gain * (h - now)
+
+
+@njit(cache=True, error_model="numpy")
+def _held_dispute(v, cols, n_v, mon):
+    """Every probe of variable v is in a dispute: at its start, each probe's reference becomes its
+    bucket that closed ``HELD_BUCKETS`` before (NaN without that history)."""
+    held_p, held_v = mon[36], mon[37]
+    if held_v[v, HV_DISPUTE] == 1.0:
+        return
+    held_v[v, HV_DISPUTE] = 1.0
+    enough = held_v[v, HV_NOTED] == 1.0 and held_v[v, HV_CLOSED] >= HELD_BUCKETS
+    ref = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS  # the bucket that closed HELD_BUCKETS ago
+    for p in range(n_v):
+        j = cols[p]
+        held_p[j, H_REF] = held_p[j, ref] if enough else np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _held_noise_share(interval):
+    """The variance of a held reading's movement (smoothed now less a bucket's mean) over the
+    probe's noise variance, for readings every ``interval`` s."""
+    if not interval > 0.0:
+        return 2.0
+    gain = min(interval / HELD_TAU_S, 1.0)
+    return gain / (2.0 - gain) + min(interval / CM_BUCKET_S, 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise_var, q_gain, mon):
+    """Which of variable v's healthy probes (bits by position in ``cols``) held their course with
+    the IMU's prediction while the others went off it (see ``HELD_BUCKETS``); 0: no verdict (air
+    not calm, a probe without a history, nobody moved, nobody stayed, or those that stayed
+    disagree with each other)."""
+    held_p, held_v = mon[36], mon[37]
+    if held_v[v, HV_NOTED] != 1.0 or not q_gain[v] <= HELD_CALM_Q_GAIN:
+        return 0
+    most = 0.0
+    for p in range(n_v):
+        j = cols[p]
+        if isolated[j] or not valid[j]:
+            continue
+        moved = held_p[j, H_NOW] - held_p[j, H_REF]
+        if not math.isfinite(moved):
+            return 0
+        most = max(most, abs(moved))
+    stayed, n_moved = 0, 0
+    for p in range(n_v):
+        j = cols[p]
+        if isolated[j] or not valid[j]:
+            continue
+        moved = abs(held_p[j, H_NOW] - held_p[j, H_REF])
+        if moved <= HELD_STAY_SHARE * most:
+            for q in range(n_v):
+                if stayed & (1 << q):
+                    i = cols[q]
+                    lo, hi = (i, j) if i < j else (j, i)
+                    if pair_n[lo, hi] < window[j] or pair_dis[lo, hi] > DISAGREE:
+                        return 0
+            stayed |= 1 << p
+        elif moved > HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1])):
+            n_moved += 1
+        else:
+            return 0
+    return stayed if n_moved > 0 else 0
+
+
+@njit(cache=True, error_model="numpy")
 def isolate_silent(mon, evb, t, v, j, threshold):
     """A silent probe (dropout) is out; re-admission needs a full window of new readings."""
     mon[5][j] = True
@@ -958,7 +1121,10 @@ def monitor_variables(
                     if mse > thr:
                         n_exceed += 1
 
+        if adaptive:
+            _held_track(v, tk, cols, n_v, z_k, valid, pred, mon)
         reinit = False
+        stayed = 0  # the probes the IMU says held their course in a dispute of all (bits by position)
         if adaptive and decide:
             if stuck_s > 0.0 and n_v >= 2:
                 # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
@@ -1006,6 +1172,22 @@ def monitor_variables(
                 flag[j] = partners == 0 or disputed
                 if disputed or (partners == 0 and n_healthy >= 2):
                     all_agree = False
+            # Every healthy probe read in a dispute (one against the others): a majority is no proof,
+            # and the model has followed it. The IMU's own prediction says who held its course.
+            all_disputed, any_read = n_v >= 2 and prm[8][cols[0]] > 0.0, False
+            for p in range(n_v):
+                j = cols[p]
+                if not isolated[j] and valid[j]:
+                    any_read = True
+                    if not flag[j]:
+                        all_disputed = False
+            if all_disputed and any_read:
+                _held_dispute(v, cols, n_v, mon)
+                stayed = _held_verdict(
+                    v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise_var, q_gain, mon
+                )
+            else:
+                mon[37][v, HV_DISPUTE] = 0.0
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
@@ -1048,6 +1230,8 @@ def monitor_variables(
                             continue  # held out on the witness's word (see _release)
                         if j == keep:
                             continue
+                        if stayed & (1 << p):
+                            continue  # held its course while the others went off it
                         iso, bs, ev = next_health(
                             isolated[j],
                             below_since[j],
@@ -1091,6 +1275,15 @@ def monitor_variables(
                 flag[j] = read_healthy and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 if read_healthy and not flag[j]:
                     arbitrate = True
+            if not arbitrate and stayed != 0:
+                # Everyone in a dispute, and the IMU says who held its course: they settle it.
+                for p in range(n_v):
+                    j = cols[p]
+                    if valid[j] and not isolated[j] and stayed & (1 << p):
+                        arbitrate = True
+                if arbitrate:
+                    for p in range(n_v):
+                        flag[cols[p]] = not stayed & (1 << p)
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
@@ -1348,6 +1541,14 @@ def imu_noise(u, u_prev, est, count):
         est[i] += a * (0.5 * d * d - est[i])
 
 
+def _held_state(n: int) -> np.ndarray:
+    """The held readings per probe (n, ``H_N``): no bucket closed, the open one empty."""
+    held = np.full((n, H_N), np.nan)
+    held[:, H_SUM] = 0.0
+    held[:, H_COUNT] = 0.0
+    return held
+
+
 def _witness_state() -> np.ndarray:
     """The common-mode test's witness state (3, ``W_N``): nothing read, nothing suspected."""
     wit = np.full((3, W_N), np.nan)
@@ -1376,7 +1577,8 @@ class MonitorState:
     window, then those the rate learnt from (3, 2 ``CM_BASE_BUCKETS``); 34 each pair's windowed
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
-    :func:`_common_mode`).
+    :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
+    variable (3, 5; see :func:`_held_track`).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1419,6 +1621,8 @@ class MonitorState:
             np.zeros((3, 2 * CM_BASE_BUCKETS)),
             np.zeros((2, n, n)),
             _witness_state(),
+            _held_state(n),
+            np.array([[0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
         )
         self.buffers = event_buffers()
 

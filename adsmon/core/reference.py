@@ -365,6 +365,9 @@ class ReferenceEngine:
                     error = monitor.witness_last(m, 0)
                     if np.isfinite(error):
                         kernel.restart_variable(x, P, 0, x[0] - error, self.p0)
+            if not self.plain:
+                # The IMU's own prediction, which settles a dispute of every probe.
+                monitor.note_corrections(m, x[:3] - x_prior[:3])
             if not (np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(P) > 0)):
                 counts[monitor.C_RESETS] += 1
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
