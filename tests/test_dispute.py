@@ -33,9 +33,10 @@ def test_two_pitots_drifting_slowly_together_are_isolated_not_the_healthy_third(
     assert isolated == faulty
 
 
-def held_state(moved, noise_sigma=0.1, q_gain=1.0, interval_s=0.04):
-    """A monitor of three pitots in a dispute of all, each probe's held reading ``moved`` (m/s)
-    from its reference; returns the arguments of ``_held_verdict``."""
+def held_state(moved, noise_sigma=0.1, q_gain=1.0, interval_s=0.04, pair_of_the_healthy=5.0):
+    """A monitor of three pitots in a dispute of all: probe 1 against the agreeing pair 2, 3, each
+    probe's held reading ``moved`` (m/s) from its reference; returns the arguments of
+    ``_held_verdict``."""
     state = monitor.MonitorState(3, 50)
     mon = state.arrays
     n = 3
@@ -47,9 +48,9 @@ def held_state(moved, noise_sigma=0.1, q_gain=1.0, interval_s=0.04):
     mon[8][:, 1] = interval_s
     pair_n = np.full((n, n), 1000, dtype=np.int64)
     pair_dis = np.zeros((n, n))
-    pair_dis[0, 1] = pair_dis[0, 2] = 5.0  # probe 1 against the agreeing pair 2, 3
+    pair_dis[0, 1] = pair_dis[0, 2] = pair_of_the_healthy
     window = np.full(n, 50, dtype=np.int64)
-    return (
+    return [
         0,
         mon[29][0],
         n,
@@ -60,33 +61,105 @@ def held_state(moved, noise_sigma=0.1, q_gain=1.0, interval_s=0.04):
         window,
         np.full(n, noise_sigma**2),
         np.array([q_gain, 1.0, 1.0]),
+        10.0,
         mon,
-    )
+    ]
 
 
-def test_the_probe_that_held_its_course_with_the_imu_settles_the_dispute():
-    assert monitor._held_verdict(*held_state([0.02, 0.5, 0.45])) == 0b001  # the pair drifted
-    assert monitor._held_verdict(*held_state([0.5, -0.02, 0.03])) == 0b110  # the lone probe did
+def verdict(args):
+    return monitor._held_verdict(*args)
 
 
-def test_no_verdict_in_bumpy_air_nor_when_the_movements_say_nothing():
-    # In turbulence a gust moves every probe off the IMU's prediction, and a fault can cancel it.
-    assert monitor._held_verdict(*held_state([0.02, 0.5, 0.45], q_gain=1e3)) == 0
+def test_the_probes_that_held_their_course_with_the_imu_settle_the_dispute():
+    assert verdict(held_state([0.02, 0.5, 0.45])) == 0b001  # the pair drifted
+    assert verdict(held_state([0.5, -0.02, 0.03])) == 0b110  # the lone probe did
+    # An isolated or unread probe has no say.
+    args = held_state([0.02, 0.5, 3.0])
+    args[4][2] = True
+    assert verdict(args) == 0b001
+    args = held_state([0.02, 0.5, np.nan])
+    args[3][2] = False
+    assert verdict(args) == 0b001
+
+
+def test_no_verdict_in_bumpy_air():
+    # The process-noise gain of turbulence: a gust moves every probe off the IMU's prediction.
+    assert verdict(held_state([0.02, 0.5, 0.45], q_gain=1e3)) == 0
+    # The corrections' buckets spread (the gain does not adapt while the probes disagree).
+    args = held_state([0.02, 0.5, 0.45])
+    args[-1][32][0, 6] = 1.0  # 1 (m/s)^2 per bucket: 4 sqrt(20) = 18 m/s over the window
+    assert verdict(args) == 0
+
+
+def test_no_verdict_when_the_movements_say_nothing():
     # Every probe moved alike (a gust front): nobody stayed.
-    assert monitor._held_verdict(*held_state([0.5, 0.48, 0.45])) == 0
-    # One moved half-way: neither with those that stayed nor clearly off.
-    assert monitor._held_verdict(*held_state([0.02, 0.5, 0.2])) == 0
+    assert verdict(held_state([0.5, 0.48, 0.45])) == 0
+    # One moved more than half the most, but within 3 standard deviations of its noise in a
+    # movement (0.5 m/s per sample: 0.43 m/s): neither with those that stayed nor clearly off.
+    assert verdict(held_state([0.02, 1.0, 0.4], noise_sigma=0.5)) == 0
+    assert verdict(held_state([0.02, 1.0, 0.55], noise_sigma=0.5)) == 0b001
     # Movements within the probes' noise (1 m/s per sample, smoothed over half a second).
-    assert monitor._held_verdict(*held_state([0.02, 0.5, 0.45], noise_sigma=1.0)) == 0
-    # No reference yet (no history before the dispute began).
+    assert verdict(held_state([0.02, 0.5, 0.45], noise_sigma=1.0)) == 0
+    # Those that stayed disagree with each other, or have not been compared for a full window.
+    assert verdict(held_state([0.02, 0.5, 0.2])) == 0
+    assert verdict(held_state([0.02, 0.5, 0.2], pair_of_the_healthy=0.0)) == 0b101
+    args = held_state([0.02, 0.5, 0.2], pair_of_the_healthy=0.0)
+    args[5][0, 2] = 10
+    assert verdict(args) == 0b101  # a pair not yet compared does not disagree
+    # No reference (no history before the dispute began), or a model that notes no corrections.
     args = held_state([0.02, 0.5, 0.45])
     args[-1][36][:, monitor.H_REF] = np.nan
-    assert monitor._held_verdict(*args) == 0
+    assert verdict(args) == 0
+    args = held_state([0.02, 0.5, 0.45])
+    args[-1][37][0, monitor.HV_NOTED] = 0.0
+    assert verdict(args) == 0
+
+
+def test_held_readings_are_the_readings_less_the_imu_prediction_and_restart_with_the_windows():
+    state = monitor.MonitorState(3, 50)
+    mon = state.arrays
+    cols = np.arange(3)
+    valid = np.ones(3, dtype=np.bool_)
+    mon[8][:, 1] = 0.1
+    monitor._held_track(0, 0.0, cols, 3, np.zeros(3), valid, 0.0, mon)
+    assert np.isnan(mon[36][0, monitor.H_NOW])  # the wind model: nothing noted, nothing kept
+    monitor.note_corrections(mon, np.array([0.0, np.nan, np.nan]))
+    assert mon[37][1, monitor.HV_NOTED] == 0.0  # the airspeed only
+    # The model follows the probes (+0.1 m/s a second of corrections) while the IMU predicts a
+    # steady speed of 50 m/s: probes 1 and 2 drift with the model, probe 3 stays at 50.
+    for k in range(81):
+        t = 0.1 * k
+        chain = mon[37][0, monitor.HV_CHAIN]
+        pred = 50.0 + chain
+        z = np.array([50.0 + 0.1 * t, 50.0 + 0.1 * t, 50.0])
+        monitor._held_track(0, t, cols, 3, z, valid, pred, mon)
+        monitor.note_corrections(mon, np.array([0.01, 0.0, 0.0]))
+    assert mon[37][0, monitor.HV_CLOSED] == 8
+    monitor._held_dispute(0, cols, 3, mon)
+    # Held readings: probes 1 and 2 0.1 t m/s, probe 3 0. The reference: the oldest of the 6
+    # buckets kept (t 2-3 s), its mean 2.45 s in.
+    np.testing.assert_allclose(mon[36][:, monitor.H_REF], [0.245, 0.245, 0.0], atol=1e-9)
+    assert abs(mon[36][2, monitor.H_NOW]) < 1e-9
+    assert mon[36][0, monitor.H_NOW] > 0.7
+    monitor.restart_windows(mon, state_prm(), 9.0)
+    assert mon[37][0, monitor.HV_CHAIN] == 0.0 and mon[37][0, monitor.HV_CLOSED] == 0.0
+    assert np.isnan(mon[36][:, monitor.H_NOW]).all() and np.isnan(mon[36][:, monitor.H_REF]).all()
+
+
+def state_prm():
+    """The monitor's per-probe parameters as far as restart_windows reads them (window, window_cfg,
+    window_s)."""
+    prm = [None] * 11
+    prm[1] = np.full(3, 50, dtype=np.int64)
+    prm[9] = np.full(3, 50, dtype=np.int64)
+    prm[10] = np.zeros(3)
+    return tuple(prm)
 
 
 def test_the_kernel_and_the_reference_settle_the_dispute_alike(cache):
     """The c172p flight above: the numpy reference keeps the same held readings (every output and
-    event equal to the compiled kernel's)."""
+    event equal to the compiled kernel's), and the healthy pitot was fused alone while the
+    drifting pair was still in: the IMU's verdict."""
     campaign = world_campaign(cache_dir=cache)
     run = simulated_run(campaign, "c172p", "world-drift-pair-slow", 1)
     fast = FdiEngine(run.layout, campaign.config).run(run.batch)
@@ -98,4 +171,7 @@ def test_the_kernel_and_the_reference_settle_the_dispute_alike(cache):
     assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
         (e.t, e.kind, e.variable, e.probe) for e in slow.events
     ]
-    assert {e.probe for e in fast.events if e.kind == "isolated"} == {2, 3}
+    faulty = sorted(run.layout.column("tas", f["probe"]) for f in run.manifest["faults"])
+    (healthy,) = set(range(3)) - set(faulty)
+    pair_in = ~fast.isolated[:, faulty].any(axis=1)
+    assert (pair_in & (fast.weight[:, healthy] == 1.0)).any()

@@ -706,8 +706,9 @@ def run_steps(
                 if math.isfinite(error):
                     restart_variable(x, P, 0, x[0] - error, p0_diag)
         if adaptive:
-            # All the probes changed beyond the IMU's prediction, restarts included: the IMU's own
-            # prediction, which settles a dispute of every probe (see the monitor's HELD_BUCKETS).
+            # What this step's updates and restarts changed beyond the IMU's prediction: the model
+            # less their sum is the IMU's own prediction, which settles a dispute of every probe
+            # (see the monitor's HELD_BUCKETS).
             corr = ws.corr
             for v in range(3):
                 corr[v] = x[v] - xp[v]
@@ -728,6 +729,7 @@ def run_steps(
             counts[C_RESETS] += 1
             event(evb, tk, EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
             reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, False, scratch)
+            mon_.restart_held(mon)  # the prediction jumped by what no correction carried
         scal[0] = tk
         for i in range(6):
             u_prev[i] = uk[i]

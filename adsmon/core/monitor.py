@@ -210,15 +210,19 @@ W_SUM, W_VALUE_SUM, W_COUNT, W_LAST, W_SUSPECT = (
 )
 W_N = 2 * CM_BUCKETS + 5
 #: A dispute of every probe is settled by the IMU (issue 11: two pitots drifting together, which
-#: the model followed, got the healthy third isolated). Each probe's held reading is its reading
-#: less the IMU's own prediction (the model's, less every correction the probes made since the
-#: windows started: :func:`note_corrections`), smoothed over HELD_TAU_S (s); its movement, that
-#: reading less its mean over the bucket (CM_BUCKET_S) that closed HELD_BUCKETS before the dispute
-#: began. A probe that moved at most HELD_STAY_SHARE of the most any probe moved held its course
+#: the model followed, got the healthy third isolated; it applies as well to one probe against the
+#: others). Each probe's held reading is its reading less the IMU's own prediction (the model's,
+#: less every correction the probes made since the held readings started: :func:`note_corrections`;
+#: the IMU biases the updates taught it stay in, so a long dispute's prediction follows the
+#: majority a little), smoothed over HELD_TAU_S (s); its movement, that reading less its mean
+#: over the oldest of its last HELD_BUCKETS buckets of CM_BUCKET_S when the dispute began (5.5-6.5 s
+#: before). A probe that moved at most HELD_STAY_SHARE of the most any probe moved held its course
 #: with the aircraft's motion; those that moved beyond HELD_MOVE_SIGMAS standard deviations of
-#: their noise in a movement went off it. In calm air only (the process-noise gain at most
-#: HELD_CALM_Q_GAIN; 10^3 and more in turbulence and gust fronts, where the air moves every probe
-#: off the IMU's prediction and a fault can cancel a gust).
+#: their noise in a movement went off it. In calm air only: the process-noise gain at most
+#: HELD_CALM_Q_GAIN (10^3 and more in turbulence and gust fronts, where the air moves every probe
+#: off the IMU's prediction and a fault can cancel a gust) and the corrections' buckets not bumpy
+#: (:func:`_bumpy`; the gain does not adapt during a dispute). Air that changes smoothly without
+#: an acceleration (wind shear in a climb) looks like a drift to it.
 HELD_BUCKETS = 6
 HELD_TAU_S = 0.5
 HELD_STAY_SHARE = 0.5
@@ -338,17 +342,9 @@ def restart_windows(mon, prm, t):
     longer than ``window_s`` (never fewer than ``MIN_WINDOW_SAMPLES``)."""
     last_fresh = mon[8]
     window, window_cfg, window_s = prm[1], prm[9], prm[10]
-    held_p, held_v = mon[36], mon[37]
-    for v in range(3):
-        held_v[v, HV_CHAIN] = 0.0
-        held_v[v, HV_START] = np.nan
-        held_v[v, HV_CLOSED] = 0.0
-        held_v[v, HV_DISPUTE] = 0.0
+    restart_held(mon)
     for j in range(mon[2].shape[0]):
         reset_window(mon, j)
-        held_p[j, :] = np.nan
-        held_p[j, H_SUM] = 0.0
-        held_p[j, H_COUNT] = 0.0
         if math.isfinite(last_fresh[j, 0]):
             last_fresh[j, 0] = t
         w = window_cfg[j]
@@ -566,8 +562,7 @@ def _disputed(j, cols, m, isolated, valid, pair_n, pair_dis, window):
         a = cols[p]
         if a == j or isolated[a] or not valid[a]:
             continue
-        lo, hi = (a, j) if a < j else (j, a)
-        if pair_n[lo, hi] >= window[j] and pair_dis[lo, hi] > DISAGREE:
+        if _pair_disagrees(a, j, pair_n, pair_dis, window):
             return True
     return False
 
@@ -795,10 +790,18 @@ def _window_total(v, buckets, cm, open_sum, open_buckets):
 
 @njit(cache=True, error_model="numpy")
 def note_corrections(mon, correction_v):
-    """Add the step's corrections (3,: what the measurement updates and any restart changed in each
-    variable beyond the IMU's prediction) to the sums behind the held readings (:func:`_held_track`)
-    of the variables in ``HELD_VARIABLES``; a model that never calls this (the wind model, whose
-    prediction is not the IMU's) gets no dispute settled by them."""
+    """Add one step's corrections to the sums behind the held readings (:func:`_held_track`).
+
+    Parameters
+    ----------
+    mon : tuple
+        :class:`MonitorState` arrays.
+    correction_v : ndarray, shape (3,)
+        What the step's measurement updates and restarts changed in each variable beyond the
+        model's prediction from the IMU (SI; NaN: nothing). Only the variables of
+        ``HELD_VARIABLES`` are kept. A model that never calls this (the wind model, whose
+        prediction is not the IMU's) gets no dispute settled by held readings.
+    """
     held_v = mon[37]
     for v in range(3):
         if HELD_VARIABLES & (1 << v):
@@ -808,10 +811,36 @@ def note_corrections(mon, correction_v):
 
 
 @njit(cache=True, error_model="numpy")
+def _clear_held_probe(held_p, j):
+    """Probe column j's held readings: no bucket closed, the open one empty, no reference."""
+    held_p[j, :] = np.nan
+    held_p[j, H_SUM] = 0.0
+    held_p[j, H_COUNT] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def restart_held(mon):
+    """Every held reading starts again (new windows, a filter reset: the model's prediction jumped
+    by what no correction carried, or its IMU biases were reset)."""
+    held_v = mon[37]
+    for v in range(3):
+        held_v[v, HV_CHAIN] = 0.0
+        held_v[v, HV_START] = np.nan
+        held_v[v, HV_CLOSED] = 0.0
+        held_v[v, HV_DISPUTE] = 0.0
+    for j in range(mon[36].shape[0]):
+        _clear_held_probe(mon[36], j)
+
+
+@njit(cache=True, error_model="numpy")
 def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
-    """Keep variable v's held readings: each probe's reading less the IMU's own prediction (``pred``
-    less the corrections summed so far), smoothed over ``HELD_TAU_S`` and in buckets of
-    ``CM_BUCKET_S`` (the last ``HELD_BUCKETS`` kept)."""
+    """Keep variable v's held readings at step time ``tk`` (s).
+
+    Each probe's reading ``z_k[j]`` less the IMU's own prediction (the model's ``pred`` less the
+    corrections summed since the held readings started, SI), smoothed over ``HELD_TAU_S`` and in
+    buckets of ``CM_BUCKET_S`` (the last ``HELD_BUCKETS`` kept). ``cols[:n_v]``: the variable's
+    probe columns; ``valid``: read this step.
+    """
     held_p, held_v, last_fresh = mon[36], mon[37], mon[8]
     if held_v[v, HV_NOTED] != 1.0:
         return
@@ -819,11 +848,9 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
     if start != start or tk < start or tk - start > 2.0 * HELD_BUCKETS * CM_BUCKET_S:
         held_v[v, HV_START] = tk
         held_v[v, HV_CLOSED] = 0.0
+        held_v[v, HV_DISPUTE] = 0.0
         for p in range(n_v):
-            j = cols[p]
-            held_p[j, :] = np.nan
-            held_p[j, H_SUM] = 0.0
-            held_p[j, H_COUNT] = 0.0
+            _clear_held_probe(held_p, cols[p])
     while tk - held_v[v, HV_START] >= CM_BUCKET_S:
         i = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS
         for p in range(n_v):
@@ -850,22 +877,23 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
 
 @njit(cache=True, error_model="numpy")
 def _held_dispute(v, cols, n_v, mon):
-    """Every probe of variable v is in a dispute: at its start, each probe's reference becomes its
-    bucket that closed ``HELD_BUCKETS`` before (NaN without that history)."""
+    """Every probe of variable v is in a dispute: at its start, each probe's reference becomes the
+    oldest of its ``HELD_BUCKETS`` closed buckets (its mean 5.5-6.5 s before; NaN without that
+    history, as within ``HELD_BUCKETS`` s of a restart: no verdict then)."""
     held_p, held_v = mon[36], mon[37]
     if held_v[v, HV_DISPUTE] == 1.0:
         return
     held_v[v, HV_DISPUTE] = 1.0
     enough = held_v[v, HV_NOTED] == 1.0 and held_v[v, HV_CLOSED] >= HELD_BUCKETS
-    ref = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS  # the bucket that closed HELD_BUCKETS ago
+    oldest = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS  # the next to be overwritten
     for p in range(n_v):
         j = cols[p]
-        held_p[j, H_REF] = held_p[j, ref] if enough else np.nan
+        held_p[j, H_REF] = held_p[j, oldest] if enough else np.nan
 
 
 @njit(cache=True, error_model="numpy")
 def _held_noise_share(interval):
-    """The variance of a held reading's movement (smoothed now less a bucket's mean) over the
+    """The variance of a held reading's movement (its smoothed value less a bucket's mean) over the
     probe's noise variance, for readings every ``interval`` s."""
     if not interval > 0.0:
         return 2.0
@@ -874,14 +902,46 @@ def _held_noise_share(interval):
 
 
 @njit(cache=True, error_model="numpy")
-def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise_var, q_gain, mon):
-    """Which of variable v's healthy probes (bits by position in ``cols``) held their course with
-    the IMU's prediction while the others went off it (see ``HELD_BUCKETS``); 0: no verdict (air
-    not calm, a probe without a history, nobody moved, nobody stayed, or those that stayed
-    disagree with each other)."""
+def _pair_disagrees(i, j, pair_n, pair_dis, window):
+    """Probes i and j disagree: a full window of their pair (``window[j]`` samples) beyond
+    ``DISAGREE``."""
+    lo, hi = (i, j) if i < j else (j, i)
+    return pair_n[lo, hi] >= window[j] and pair_dis[lo, hi] > DISAGREE
+
+
+@njit(cache=True, error_model="numpy")
+def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise_var, q_gain, limit, mon):
+    """Which of variable v's healthy probes held their course with the IMU's prediction while the
+    others went off it (see ``HELD_BUCKETS``).
+
+    Parameters
+    ----------
+    cols : ndarray of int, shape (>= n_v,)
+        The variable's probe columns; the verdict's bits are positions in it.
+    valid, isolated : ndarray of bool, shape (n_probes,)
+        Read this step; isolated.
+    pair_n, pair_dis : ndarray, shape (n_probes, n_probes)
+        Each pair's samples and windowed disagreement (upper triangle).
+    window : ndarray of int, shape (n_probes,)
+    noise_var : ndarray, shape (n_probes,)
+        Each probe's noise variance (SI^2).
+    q_gain : ndarray, shape (3,)
+        The process-noise gains (1: as configured).
+    limit : float
+        The variable's common-mode limit (SI): how bumpy the air is for its buckets.
+
+    Returns
+    -------
+    int
+        Bits by position: the probes that held; 0 for no verdict (air not calm, a probe without a
+        reference, nobody moved, nobody stayed, one in between, or those that stayed disagree
+        with each other).
+    """
     held_p, held_v = mon[36], mon[37]
     if held_v[v, HV_NOTED] != 1.0 or not q_gain[v] <= HELD_CALM_Q_GAIN:
         return 0
+    if _bumpy(_turbulence_limit(v, mon[32], True), limit):
+        return 0  # the corrections' buckets spread: the air moves (q_gain is frozen in a dispute)
     most = 0.0
     for p in range(n_v):
         j = cols[p]
@@ -898,12 +958,9 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
             continue
         moved = abs(held_p[j, H_NOW] - held_p[j, H_REF])
         if moved <= HELD_STAY_SHARE * most:
-            for q in range(n_v):
-                if stayed & (1 << q):
-                    i = cols[q]
-                    lo, hi = (i, j) if i < j else (j, i)
-                    if pair_n[lo, hi] < window[j] or pair_dis[lo, hi] > DISAGREE:
-                        return 0
+            for q in range(p):
+                if stayed & (1 << q) and _pair_disagrees(cols[q], j, pair_n, pair_dis, window):
+                    return 0
             stayed |= 1 << p
         elif moved > HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1])):
             n_moved += 1
@@ -1172,22 +1229,37 @@ def monitor_variables(
                 flag[j] = partners == 0 or disputed
                 if disputed or (partners == 0 and n_healthy >= 2):
                     all_agree = False
-            # Every healthy probe read in a dispute (one against the others): a majority is no proof,
-            # and the model has followed it. The IMU's own prediction says who held its course.
-            all_disputed, any_read = n_v >= 2 and prm[8][cols[0]] > 0.0, False
+            # Every healthy probe read in a dispute (one against the others, two drifting together
+            # against the third): a majority is no proof, and the model has followed it. The IMU's
+            # own prediction says who held its course.
+            all_disputed, any_read, all_read = n_v >= 2 and prm[8][cols[0]] > 0.0, False, True
             for p in range(n_v):
                 j = cols[p]
-                if not isolated[j] and valid[j]:
-                    any_read = True
-                    if not flag[j]:
-                        all_disputed = False
+                if not isolated[j]:
+                    if not valid[j]:
+                        all_read = False
+                    else:
+                        any_read = True
+                        if not flag[j]:
+                            all_disputed = False
             if all_disputed and any_read:
                 _held_dispute(v, cols, n_v, mon)
                 stayed = _held_verdict(
-                    v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise_var, q_gain, mon
+                    v,
+                    cols,
+                    n_v,
+                    valid,
+                    isolated,
+                    pair_n,
+                    pair_dis,
+                    window,
+                    noise_var,
+                    q_gain,
+                    prm[8][cols[0]],
+                    mon,
                 )
-            else:
-                mon[37][v, HV_DISPUTE] = 0.0
+            elif all_read:
+                mon[37][v, HV_DISPUTE] = 0.0  # over (a step that read only some probes says nothing)
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
@@ -1217,8 +1289,8 @@ def monitor_variables(
                             if not isolated[i] and valid[i] and pair_n[lo, hi] >= window[j]:
                                 if pair_dis[lo, hi] <= DISAGREE:
                                     pair_agrees = True
-                if not (n_v >= 2 and n_healthy >= 2 and n_off == n_healthy and pair_agrees):
-                    keep = -1
+                if not (n_v >= 2 and n_healthy >= 2 and n_off == n_healthy and pair_agrees) or stayed != 0:
+                    keep = -1  # (where the IMU settled the dispute, its verdict alone spares probes)
                 for p in range(n_v):
                     j = cols[p]
                     if valid[j]:
@@ -1283,7 +1355,7 @@ def monitor_variables(
                         arbitrate = True
                 if arbitrate:
                     for p in range(n_v):
-                        flag[cols[p]] = not stayed & (1 << p)
+                        flag[cols[p]] = (stayed & (1 << p)) == 0
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]

@@ -372,6 +372,7 @@ class ReferenceEngine:
                 counts[monitor.C_RESETS] += 1
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
                 self._reinitialise(False)
+                monitor.restart_held(m)  # the prediction jumped by what no correction carried
             else:
                 self.x, self.P = x, P
             self.scal[0], self.u_prev = tk, u.copy()
