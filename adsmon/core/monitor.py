@@ -234,14 +234,13 @@ HELD_CALM_Q_GAIN = 100.0
 #: that held its course (3 of 50 take-offs); the lift relation is their witness instead.
 HELD_VARIABLES = 0b001
 # Per probe (mon[36]): the closed buckets' mean held readings, then the open bucket's sum and
-# count, the smoothed held reading, and the reference of the dispute under way (the bucket that
-# closed HELD_BUCKETS before it began: what the probes read before it, where a slow drift had
-# barely started).
+# count, the smoothed held reading, and the reference of the dispute under way (the oldest bucket
+# kept when it began: what the probe read before it, where a slow drift had barely started).
 H_SUM, H_COUNT, H_NOW, H_REF = HELD_BUCKETS, HELD_BUCKETS + 1, HELD_BUCKETS + 2, HELD_BUCKETS + 3
 H_N = HELD_BUCKETS + 4
-# Per variable (mon[37]): the corrections summed since the windows started, the open bucket's
-# start, buckets closed, 1.0 once the model notes its corrections (the five-state model), and
-# 1.0 while every probe is in a dispute.
+# Per variable (mon[37]): the corrections summed since the held readings started (new windows, a
+# filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its
+# corrections (the five-state model's airspeed), and 1.0 while every probe is in a dispute.
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE = 0, 1, 2, 3, 4
 
 
@@ -1615,9 +1614,9 @@ def imu_noise(u, u_prev, est, count):
 
 def _held_state(n: int) -> np.ndarray:
     """The held readings per probe (n, ``H_N``): no bucket closed, the open one empty."""
-    held = np.full((n, H_N), np.nan)
-    held[:, H_SUM] = 0.0
-    held[:, H_COUNT] = 0.0
+    held = np.empty((n, H_N))
+    for j in range(n):
+        _clear_held_probe(held, j)
     return held
 
 
