@@ -6,8 +6,6 @@ import numpy as np
 import pytest
 
 from adsmon.core import monitor
-from adsmon.core.engine import FdiEngine
-from adsmon.core.reference import ReferenceEngine
 from adsmon.evaluate import _engine, simulated_run, world_campaign
 
 
@@ -154,24 +152,3 @@ def state_prm():
     prm[9] = np.full(3, 50, dtype=np.int64)
     prm[10] = np.zeros(3)
     return tuple(prm)
-
-
-def test_the_kernel_and_the_reference_settle_the_dispute_alike(cache):
-    """The c172p flight above: the numpy reference keeps the same held readings (every output and
-    event equal to the compiled kernel's), and the healthy pitot was fused alone while the
-    drifting pair was still in: the IMU's verdict."""
-    campaign = world_campaign(cache_dir=cache)
-    run = simulated_run(campaign, "c172p", "world-drift-pair-slow", 1)
-    fast = FdiEngine(run.layout, campaign.config).run(run.batch)
-    slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
-    for name in ("state", "fused", "innovation", "mse", "threshold", "weight", "noise"):
-        np.testing.assert_allclose(
-            getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
-        )
-    assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
-        (e.t, e.kind, e.variable, e.probe) for e in slow.events
-    ]
-    faulty = sorted(run.layout.column("tas", f["probe"]) for f in run.manifest["faults"])
-    (healthy,) = set(range(3)) - set(faulty)
-    pair_in = ~fast.isolated[:, faulty].any(axis=1)
-    assert (pair_in & (fast.weight[:, healthy] == 1.0)).any()

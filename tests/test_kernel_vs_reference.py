@@ -29,14 +29,8 @@ def faulty_batch():
     return batch
 
 
-@pytest.mark.parametrize(
-    ("plain", "gusts"), [(False, False), (True, False), (False, True)], ids=["adaptive", "plain", "gusts"]
-)
-def test_kernel_equals_reference(plain, gusts):
-    batch = faulty_batch()
-    cfg = EngineConfig(gust_sigma=(0.3, 0.002, 0.002)) if gusts else EngineConfig()
-    fast = (PlainEkf if plain else FdiEngine)(LAYOUT, cfg).run(batch)
-    slow = ReferenceEngine(LAYOUT, cfg, plain=plain).run(batch)
+def assert_same_run(fast, slow):
+    """The kernel's and the reference's outputs agree to 1e-9, with the same isolations and events."""
     for name in ("state", "fused", "innovation", "mse", "threshold", "weight", "noise"):
         np.testing.assert_allclose(
             getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
@@ -45,6 +39,17 @@ def test_kernel_equals_reference(plain, gusts):
     assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
         (e.t, e.kind, e.variable, e.probe) for e in slow.events
     ]
+
+
+@pytest.mark.parametrize(
+    ("plain", "gusts"), [(False, False), (True, False), (False, True)], ids=["adaptive", "plain", "gusts"]
+)
+def test_kernel_equals_reference(plain, gusts):
+    batch = faulty_batch()
+    cfg = EngineConfig(gust_sigma=(0.3, 0.002, 0.002)) if gusts else EngineConfig()
+    fast = (PlainEkf if plain else FdiEngine)(LAYOUT, cfg).run(batch)
+    slow = ReferenceEngine(LAYOUT, cfg, plain=plain).run(batch)
+    assert_same_run(fast, slow)
     if not plain:
         assert {("alpha", 1), ("alpha", 2), ("tas", 3), ("beta", 2)} <= {
             (e.variable, e.probe) for e in fast.events
@@ -81,12 +86,24 @@ def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path, scenar
     fits = engine._state[7]
     assert fits[0][lift.L_SLOPE_KNOWN] == 1.0 and fits[1][lift.L_SLOPE_KNOWN] == 1.0
     slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
-    for name in ("state", "fused", "innovation", "mse", "threshold", "weight", "noise"):
-        np.testing.assert_allclose(
-            getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name
-        )
-    assert [(e.t, e.kind, e.variable, e.probe) for e in fast.events] == [
-        (e.t, e.kind, e.variable, e.probe) for e in slow.events
-    ]
+    assert_same_run(fast, slow)
     if "triple-pitot" in scenario:
         assert any(e.detail == "common_mode" for e in fast.events)
+
+
+def test_kernel_equals_reference_where_the_imu_settles_a_dispute_of_every_pitot(tmp_path):
+    """A real JSBSim c172p flight with every world mismatch, two pitots drifting slowly together:
+    the reference keeps the same held readings as the kernel, and the healthy pitot was fused
+    alone while the drifting pair was still in (the IMU's verdict, see the monitor's
+    HELD_BUCKETS)."""
+    from adsmon.evaluate import simulated_run, world_campaign
+
+    campaign = world_campaign(cache_dir=str(tmp_path))
+    run = simulated_run(campaign, "c172p", "world-drift-pair-slow", 1)
+    fast = FdiEngine(run.layout, campaign.config).run(run.batch)
+    slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
+    assert_same_run(fast, slow)
+    faulty = sorted(run.layout.column("tas", f["probe"]) for f in run.manifest["faults"])
+    (healthy,) = set(range(3)) - set(faulty)
+    pair_in = ~fast.isolated[:, faulty].any(axis=1)
+    assert (pair_in & (fast.weight[:, healthy] == 1.0)).any()
