@@ -692,26 +692,23 @@ def run_steps(
             scalar_update(x, P, 3, _wrap(att[k, 0] - x[3]), r_att[0], K, AP)
             scalar_update(x, P, 4, att[k, 1] - x[4], r_att[1], K, AP)
         x[3] = _wrap(x[3])
-        if adaptive and decide:
-            # What the updates changed beyond the IMU's prediction, for the common-mode test.
-            corr = ws.corr
-            for v in range(3):
-                corr[v] = x[v] - xp[v]
-            isolated_now = mon_.common_mode(
-                k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
-            )
-            if isolated_now & 1:
-                # The pitots isolated as common mode: the airspeed restarts at the lift's.
-                error = mon_.witness_last(mon, 0)
-                if math.isfinite(error):
-                    restart_variable(x, P, 0, x[0] - error, p0_diag)
         if adaptive:
-            # What this step's updates and restarts changed beyond the IMU's prediction: the model
-            # less their sum is the IMU's own prediction, which settles a dispute of every probe
-            # (see the monitor's HELD_BUCKETS).
+            # What the updates changed beyond the IMU's prediction: for the common-mode test, and
+            # (with any restart) summed, the model less them is the IMU's own prediction, which
+            # settles a dispute of every probe (see the monitor's HELD_BUCKETS).
             corr = ws.corr
             for v in range(3):
                 corr[v] = x[v] - xp[v]
+            if decide:
+                isolated_now = mon_.common_mode(
+                    k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
+                )
+                if isolated_now & 1:
+                    # The pitots isolated as common mode: the airspeed restarts at the lift's.
+                    error = mon_.witness_last(mon, 0)
+                    if math.isfinite(error):
+                        restart_variable(x, P, 0, x[0] - error, p0_diag)
+                        corr[0] = x[0] - xp[0]
             mon_.note_corrections(mon, corr)
 
         # The full Cholesky test every few steps (counted in the state, so that a run in chunks

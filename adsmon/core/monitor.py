@@ -1347,14 +1347,11 @@ def monitor_variables(
                 if read_healthy and not flag[j]:
                     arbitrate = True
             if not arbitrate and stayed != 0:
-                # Everyone in a dispute, and the IMU says who held its course: they settle it.
+                # Everyone in a dispute, and the IMU says who held its course: they settle it (read
+                # this step, and not isolated above: the decisions spare them).
+                arbitrate = True
                 for p in range(n_v):
-                    j = cols[p]
-                    if valid[j] and not isolated[j] and stayed & (1 << p):
-                        arbitrate = True
-                if arbitrate:
-                    for p in range(n_v):
-                        flag[cols[p]] = (stayed & (1 << p)) == 0
+                    flag[cols[p]] = (stayed & (1 << p)) == 0
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
