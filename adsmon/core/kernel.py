@@ -339,7 +339,8 @@ def _is_spd(P, L):
 
 
 _Ws = namedtuple(
-    "_Ws", "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd lift wit"
+    "_Ws",
+    "k1 k2 k3 k4 xt um uc0 uc1 F G Phi Psi tmp tmp2 Gam Nb Mb K AP L xp res pred pvar corr qd lift wit given",
 )  # preallocated scratch arrays of one kernel call
 
 
@@ -367,13 +368,14 @@ def _make_workspace(n_probes):
         np.empty((NX, NX)),
         np.empty((NX, NX)),
         np.empty(NX),
-        np.empty((5, 3)),
+        np.empty((7, 3)),
         np.empty(3),
         np.empty(3),
         np.empty(3),
         np.empty(6),
         np.empty((3, 2)),
         np.empty((2, 3)),
+        np.zeros(3),
     )
 
 
@@ -532,6 +534,8 @@ def run_steps(
             keep_alive(owned)
             return k
         tk = t[k]
+        for i in range(3):
+            ws.given[i] = 0.0
         imu_ok = True
         for i in range(6):
             if not math.isfinite(imu[k, i]):
@@ -578,7 +582,7 @@ def run_steps(
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]
-            _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
+            _write_outputs(k, x, ws.given, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
             continue
         if phase[0] != 1.0:
             counts[C_NOT_MONITORED] += n_valid
@@ -597,7 +601,7 @@ def run_steps(
             scal[0] = tk
             for i in range(6):
                 u_prev[i] = uk[i]
-            _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
+            _write_outputs(k, x, ws.given, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
             continue
 
         qd = ws.qd
@@ -671,6 +675,7 @@ def run_steps(
                 r_v = res[1, v] + res[4, v]
                 # x[v] may already hold earlier scalar updates: the innovation is against it.
                 scalar_update(x, P, v, xp[v] + res[0, v] - x[v], r_v, K, AP)
+                ws.given[v] = given_shift(pvar[v], res, v)
         for a in range(2):
             v = a + 1
             if math.isfinite(z_lift[a]):
@@ -727,17 +732,36 @@ def run_steps(
             event(evb, tk, EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
             reinitialise(x, P, p0_diag, last_z, last_att, var_of_probe, isolated, False, scratch)
             mon_.restart_held(mon)  # the prediction jumped by what no correction carried
+            for i in range(3):
+                ws.given[i] = 0.0
         scal[0] = tk
         for i in range(6):
             u_prev[i] = uk[i]
-        _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
+        _write_outputs(k, x, ws.given, isolated, q_gain, o_state, o_bias, o_isolated, o_q)
     keep_alive(owned)
     return n
 
 
 @njit(cache=True, error_model="numpy")
-def _write_outputs(k, x, isolated, q_gain, o_state, o_bias, o_isolated, o_q):
-    for i in range(5):
+def given_shift(pvar, res, v):
+    """What the crew is given for variable ``v`` less the model's updated state: the given value's
+    measurement (``res[5, v]``, each probe weighed by its own noise) less the model's (``res[0, v]``),
+    through the gain the model's update had (the prediction's variance ``pvar``, the measurement's
+    ``res[1, v]`` and spread ``res[4, v]``; scalar: the other states are left as the model has them).
+
+    In still air the prediction outweighs the probes and the shift is small; in turbulence the
+    model follows the probes and the given value is their noise-weighted mean, which a gust
+    (common to every probe) does not bias.
+    """
+    gain = pvar / (pvar + res[1, v] + res[4, v])
+    return gain * (res[5, v] - res[0, v])
+
+
+@njit(cache=True, error_model="numpy")
+def _write_outputs(k, x, given, isolated, q_gain, o_state, o_bias, o_isolated, o_q):
+    for i in range(3):
+        o_state[k, i] = x[i] + given[i]
+    for i in range(3, 5):
         o_state[k, i] = x[i]
     for i in range(6):
         o_bias[k, i] = x[5 + i]

@@ -41,6 +41,12 @@ needs beyond them):
   expected ``H P H' + R`` raises or lowers a gain on the variable's process noise (innovation
   covariance matching), only while the probes agree with each other (a fault is differential and
   must not teach the filter to follow it).
+- **The value given, in moving air, weighs each probe by its own noise.** Eq. 30's MSE weights carry
+  the judgement and feed the model's update; but a gust adds the same to every probe's MSE, so in
+  turbulence they become equal and the given value is as noisy as a plain mean. Where the air moves
+  (``CALM_Q_GAIN``) or the MSEs' common part exceeds each probe's noise, the given value
+  (``StepOutputs.fused``, and the estimate through the update's gain) weighs the same probes by
+  their noise from the pairs (``OUTPUT_NOISE_FLOOR_RATIO``). Nothing judged depends on it.
 - **Never a drifting output.** While no probe of a variable is healthy, the output is the median of
   its readings (flagged in ``StepOutputs.median``), not the model coasting; unless its witness was
   read within ``CM_SYNTHETIC_FRESH_S``: the model the witness feeds is then the value.
@@ -111,6 +117,16 @@ N_COUNTS = 10
 
 #: Fusion weights use max(MSE, MSE_FLOOR_RATIO * R): a noise-free probe does not get an infinite weight.
 MSE_FLOOR_RATIO = 1e-9
+#: The value given to the crew weighs each fused probe by its own noise (its pair statistics: a
+#: gust moves every probe alike and leaves their differences alone), never by less than this
+#: fraction of its configured variance (a frozen probe in still air looks noise-free). The
+#: model's update keeps eq. 30's MSE weights, which carry the judgement. Only in moving air (a
+#: process-noise gain above CALM_Q_GAIN: in calm air the MSE weights do better, for they also see
+#: each probe's offset, a scale error's), while the probes' pairs agree (every one below
+#: CALM_DISAGREE) and each reading is within GIVEN_GATE_SIGMAS of its noise from the
+#: noise-weighted value; else the given value is the model's fusion.
+OUTPUT_NOISE_FLOOR_RATIO = 0.05
+GIVEN_GATE_SIGMAS = 3.0
 #: At most one rejected_input event per this many seconds (the counters hold every rejection).
 REJECT_EVENT_SPACING_S = 1.0
 #: A probe is silent after max(silent_after_s, SILENT_INTERVALS x its usual interval) without a reading.
@@ -139,6 +155,8 @@ RATIO_GAIN = 0.02
 #: Exponent of the process-noise gain's adaptation per air-data sample, and its bounds.
 Q_ADAPT_EXPONENT = 0.05
 Q_GAIN_MAX = 1e6
+#: Calm air: a process-noise gain at most this (10^3 and more in turbulence and gust fronts).
+CALM_Q_GAIN = 100.0
 #: A reading that has not changed by more than this fraction of itself is the same reading (a frozen
 #: vane repeats its value; a float32 log keeps it exactly, arithmetic within an ulp).
 STUCK_TOLERANCE = 1e-6
@@ -219,15 +237,14 @@ W_N = 2 * CM_BUCKETS + 5
 #: before). A probe that moved at most HELD_STAY_SHARE of the most any probe moved held its course
 #: with the aircraft's motion; those that moved beyond HELD_MOVE_SIGMAS standard deviations of
 #: their noise in a movement went off it. In calm air only: the process-noise gain at most
-#: HELD_CALM_Q_GAIN (10^3 and more in turbulence and gust fronts, where the air moves every probe
-#: off the IMU's prediction and a fault can cancel a gust) and the corrections' buckets not bumpy
+#: CALM_Q_GAIN (in turbulence and gust fronts the air moves every probe off the IMU's prediction
+#: and a fault can cancel a gust) and the corrections' buckets not bumpy
 #: (:func:`_bumpy`; the gain does not adapt during a dispute). Air that changes smoothly without
 #: an acceleration (wind shear in a climb) looks like a drift to it.
 HELD_BUCKETS = 6
 HELD_TAU_S = 0.5
 HELD_STAY_SHARE = 0.5
 HELD_MOVE_SIGMAS = 3.0
-HELD_CALM_Q_GAIN = 100.0
 #: The variables so settled (bits): the airspeed, whose prediction integrates the longitudinal
 #: acceleration. The angles' prediction drifts (1 deg in 6 s in a c172p's climb-out, through the
 #: gravity and attitude terms), so that a vane's 3 % bias cancelled the drift and looked the one
@@ -937,7 +954,7 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
         with each other).
     """
     held_p, held_v = mon[36], mon[37]
-    if held_v[v, HV_NOTED] != 1.0 or not q_gain[v] <= HELD_CALM_Q_GAIN:
+    if held_v[v, HV_NOTED] != 1.0 or not q_gain[v] <= CALM_Q_GAIN:
         return 0
     if _bumpy(_turbulence_limit(v, mon[32], True), limit):
         return 0  # the corrections' buckets spread: the air moves (q_gain is frozen in a dispute)
@@ -974,6 +991,88 @@ def isolate_silent(mon, evb, t, v, j, threshold):
     mon[5][j] = True
     reset_window(mon, j)
     event(evb, t, EV_ISOLATED, v, j, np.nan, threshold, D_SILENT)
+
+
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
+def _given_fusion(
+    v,
+    cols,
+    n_v,
+    z_k,
+    pred,
+    valid,
+    isolated,
+    arbitrate,
+    flag,
+    noise_var,
+    r_cfg,
+    pair_n,
+    last_fresh,
+    mse,
+    moving,
+    res,
+):
+    """The value given to the crew: the fused probes (read, healthy, not kept out of a dispute) weighed
+    by their own noise into ``res[5:7, v]``, the measurement less the prediction ``pred`` and its
+    variance, in moving air (``moving``) or where the part of their windowed MSEs (``mse``, row of
+    the step) common to every probe exceeds the noise of each. Left as the model's (eq. 30's MSE
+    weights) otherwise, while a fused probe's noise or MSE is unknown, or while a reading is beyond
+    :data:`GIVEN_GATE_SIGMAS` of its noise from the others' value (a fault at its first samples,
+    before the MSE and the pairs see it).
+
+    Each noise (never below :data:`OUTPUT_NOISE_FLOOR_RATIO` of the configured) is shrunk towards
+    their mean by as much of their spread as the estimates' own sampling error explains (positive
+    part James-Stein). A probe's estimate from the pairs' variances, each over ``N`` samples (the
+    pairs' count, at most 2 NOISE_TAU_S over the interval ``last_fresh[:, 1]``), has a standard error
+    of about sqrt(3) r sqrt(2 / N): 14 % at 2.5 Hz, where three equally noisy probes would
+    otherwise be weighed by chance.
+    """
+    m, r_sum, common, loudest, n_eff = 0, 0.0, np.inf, 0.0, np.inf
+    for p in range(n_v):
+        j = cols[p]
+        if not valid[j] or isolated[j] or (arbitrate and flag[j]):
+            continue
+        if not (math.isfinite(noise_var[j]) and math.isfinite(mse[j])):
+            return
+        r_own = max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j])
+        common = min(common, mse[j] - r_own)
+        loudest = max(loudest, r_own)
+        r_sum += r_own
+        m += 1
+        interval = last_fresh[j, 1]
+        if interval > 0.0:
+            n_eff = min(n_eff, 2.0 * NOISE_TAU_S / interval)
+        for q in range(p + 1, n_v):
+            i = cols[q]
+            if valid[i] and not isolated[i] and not (arbitrate and flag[i]):
+                n_eff = min(n_eff, pair_n[min(i, j), max(i, j)])
+    if m == 0 or not (moving or common > loudest):
+        return
+    r_mean = r_sum / m
+    spread2 = 0.0
+    for p in range(n_v):
+        j = cols[p]
+        if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
+            spread2 += (max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j]) - r_mean) ** 2 / m
+    sampling2 = 3.0 * r_mean * r_mean * 2.0 / max(n_eff, 1.0)
+    keep = max(0.0, 1.0 - sampling2 / spread2) if spread2 > 0.0 else 0.0
+    gw, gwe = 0.0, 0.0
+    for p in range(n_v):
+        j = cols[p]
+        if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
+            r_own = r_mean + keep * (max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j]) - r_mean)
+            gw += 1.0 / r_own
+            gwe += (z_k[j] - pred) / r_own
+    given = gwe / gw
+    for p in range(n_v):
+        j = cols[p]
+        if not valid[j] or isolated[j] or (arbitrate and flag[j]):
+            continue
+        r_own = max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j])
+        if (z_k[j] - pred - given) ** 2 > GIVEN_GATE_SIGMAS * GIVEN_GATE_SIGMAS * r_own:
+            return
+    res[5, v] = given
+    res[6, v] = 1.0 / gw  # inverse-variance weights
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -1073,13 +1172,15 @@ def monitor_variables(
     decide : bool
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
-    res : ndarray, shape (5, 3)
+    res : ndarray, shape (7, 3)
         Written per variable: the consolidated measurement minus the prediction and its noise
         variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
         asks the model to restart the variable's state from the consolidated value (else 0.0); the
-        consolidated value, the mean of the healthy probes read this step (NaN if none); and the
+        consolidated value, the mean of the healthy probes read this step (NaN if none); the
         spread of the fused probes about their weighted mean beyond what their noise explains
-        (variance, >= 0; 0 with one probe): how much they disagree now.
+        (variance, >= 0; 0 with one probe): how much they disagree now; and the given value's
+        measurement less the prediction and its noise variance (the same probes weighed by their
+        own noise, :data:`OUTPUT_NOISE_FLOOR_RATIO`; NaN with no update), which is ``o_fused``.
     """
     r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
@@ -1098,6 +1199,8 @@ def monitor_variables(
         res[2, v] = 0.0
         res[3, v] = np.nan
         res[4, v] = 0.0
+        res[5, v] = np.nan
+        res[6, v] = np.nan
         if n_per_var[v] == 0:
             continue
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
@@ -1390,7 +1493,27 @@ def monitor_variables(
                 # the sums above.
                 excess = swe2 / sw - innovation * innovation - swr / sw + variance
                 res[4, v] = max(excess, 0.0)
-            o_fused[k, v] = pred + innovation
+            res[5, v], res[6, v] = innovation, variance
+            if adaptive and math.isfinite(spread_v[v]) and spread_v[v] < CALM_DISAGREE:
+                _given_fusion(
+                    v,
+                    cols,
+                    n_v,
+                    z_k,
+                    pred,
+                    valid,
+                    isolated,
+                    arbitrate,
+                    flag,
+                    noise_var,
+                    r_cfg,
+                    pair_n,
+                    last_fresh,
+                    o_mse[k],
+                    q_gain[v] > CALM_Q_GAIN,
+                    res,
+                )
+            o_fused[k, v] = pred + res[5, v]
             if v == 0:
                 mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
             if adaptive and not reinit:

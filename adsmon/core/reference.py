@@ -183,8 +183,10 @@ class ReferenceEngine:
         valid = np.zeros(self.layout.n_probes, dtype=bool)
         events: list[Event] = []
 
-        def record(k: int) -> None:
+        def record(k: int, given_shift: np.ndarray | None = None) -> None:
             out.state[k] = self.x[:5]
+            if given_shift is not None:
+                out.state[k, :3] += given_shift
             out.bias[k] = self.x[5:]
             out.q_gain[k] = q_gain
             out.isolated[k] = isolated
@@ -267,7 +269,7 @@ class ReferenceEngine:
             x_prior = x.copy()
             outs = output_views(out, 0)
             decide = monitor.settled(tk, self.phase, self.settle_s) and ok
-            res = np.zeros((5, 3))
+            res = np.zeros((7, 3))
             monitor.monitor_variables(
                 k,
                 tk,
@@ -310,6 +312,7 @@ class ReferenceEngine:
                     witness[0, 0], r_speed = lift.speed_error(
                         self.lift[0], tk, x_lift[0], res[3, 1], x_prior[0], self.v_min
                     )
+            given = np.zeros(3)  # the given value less the state (kernel.given_shift)
             for v, innov, var, reinit, cons in results:
                 if reinit:
                     kernel.restart_variable(x, P, v, cons, self.p0)
@@ -317,6 +320,7 @@ class ReferenceEngine:
                     H_rows.append(v)
                     innovations.append(innov)
                     variances.append(var + res[4, v])
+                    given[v] = kernel.given_shift(P[v, v], res, v)
             for a, v in ((0, 1), (1, 2)):
                 if np.isfinite(z_lift[a]):
                     H_rows.append(v)
@@ -373,9 +377,10 @@ class ReferenceEngine:
                 monitor.event(evb, tk, monitor.EV_FILTER_RESET, -1, 0, np.nan, np.nan, 0)
                 self._reinitialise(False)
                 monitor.restart_held(m)  # the prediction jumped by what no correction carried
+                given[:] = 0.0
             else:
                 self.x, self.P = x, P
             self.scal[0], self.u_prev = tk, u.copy()
-            record(k)
+            record(k, given)
         out.events = events + drain_events(self.layout, evb)
         return out

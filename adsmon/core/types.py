@@ -191,9 +191,12 @@ class StepOutputs:
     ----------
     t : ndarray, shape (n,)
     state : ndarray, shape (n, 5)
-        Posterior estimate ``[V_TAS, alpha, beta, phi, theta]``.
+        Posterior estimate ``[V_TAS, alpha, beta, phi, theta]``: the model's, its first three moved
+        by the update's gain from eq. 30's consolidated measurement to ``fused`` (the value given).
     fused : ndarray, shape (n, 3)
-        Consolidated measurement of tas/alpha/beta (eq. 30) where one was formed this step, else NaN.
+        Consolidated measurement of tas/alpha/beta where one was formed this step, else NaN: the
+        healthy probes with eq. 30's MSE-reciprocal weights, or in moving air each weighed by its
+        own noise (:data:`adsmon.core.monitor.OUTPUT_NOISE_FLOOR_RATIO`).
     innovation : ndarray, shape (n, n_probes)
         Probe minus predicted output where the probe was fresh, else NaN.
     mse : ndarray, shape (n, n_probes)
@@ -201,7 +204,8 @@ class StepOutputs:
     threshold : ndarray, shape (n, n_probes)
         Isolation threshold T.
     weight : ndarray, shape (n, n_probes)
-        Fusion weight (0 for isolated or absent probes; the weights of a variable add to 1).
+        Eq. 30's fusion weight, the model's (0 for isolated or absent probes; the weights of a
+        variable add to 1).
     isolated : ndarray of bool, shape (n, n_probes)
     events : list of Event
     noise : ndarray, shape (n, n_probes)
