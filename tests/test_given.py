@@ -56,7 +56,7 @@ def given_arguments(z, noise_var, mse, moving=True, interval_s=0.04, pair_count=
     n = len(z)
     last_fresh = np.zeros((n, 2))
     last_fresh[:, 1] = interval_s
-    res = np.full((7, 3), np.nan)
+    res = np.full((6, 3), np.nan)
     args = (
         0,
         np.arange(n, dtype=np.int64),
@@ -83,7 +83,6 @@ def test_in_moving_air_each_probe_weighs_by_its_own_noise():
     monitor._given_fusion(*args)
     weights = np.array([1.0, 1.0, 0.25])  # (their estimates are taken as they are, less 0.4 %)
     assert res[5, 0] == pytest.approx(np.sum(weights * [1.0, 2.0, 4.0]) / weights.sum(), rel=1e-2)
-    assert res[6, 0] == pytest.approx(1.0 / weights.sum(), rel=1e-2)
 
 
 def test_in_calm_air_the_model_keeps_its_fusion_unless_the_common_part_dominates():
@@ -111,12 +110,12 @@ def test_a_reading_far_from_the_others_leaves_the_model_its_fusion():
 def test_noise_estimates_that_differ_by_their_sampling_error_alone_weigh_the_same():
     # Three probes at 2.5 Hz: each noise estimate from about 300 samples has a 14 % standard
     # error, so estimates 0.9, 1.0 and 1.1 are no evidence: equal weights (the plain mean).
-    z, noise, mse = [1.0, 2.0, 6.0], [0.9, 1.0, 1.1], [9.0, 9.0, 9.0]
+    z, noise, mse = [1.0, 2.0, 5.0], [0.9, 1.0, 1.1], [9.0, 9.0, 9.0]
     args, res = given_arguments(z, noise, mse, interval_s=0.4)
     monitor._given_fusion(*args)
-    assert res[5, 0] == pytest.approx(3.0)
-    # The same estimates from 25 Hz pairs (3000 samples, 4.5 %) are taken nearly as they are.
+    assert res[5, 0] == pytest.approx(8.0 / 3.0)
+    # The same estimates from 25 Hz pairs (3000 samples, 4.5 %) keep 70 % of their spread.
     args, res = given_arguments(z, noise, mse, interval_s=0.04)
     monitor._given_fusion(*args)
-    raw = np.sum(np.array(z) / noise) / np.sum(1.0 / np.array(noise))
-    assert abs(res[5, 0] - raw) < 0.5 * abs(raw - 3.0)
+    kept = 1.0 + 0.7 * (np.array(noise) - 1.0)
+    assert res[5, 0] == pytest.approx(np.sum(np.array(z) / kept) / np.sum(1.0 / kept), rel=1e-9)

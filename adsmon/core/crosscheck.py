@@ -70,7 +70,7 @@ def run_crosscheck_steps(
         np.zeros(max(n_probes * n_probes, 4)),
         np.zeros(3),
         np.zeros(3),
-        np.zeros((7, 3)),
+        np.zeros((6, 3)),
     )
     var_of_probe, n_per_var, valid, scratch, pred_v, pvar_v, res = borrowed(owned)
     n_per_var[0] = n_probes

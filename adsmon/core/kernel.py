@@ -368,7 +368,7 @@ def _make_workspace(n_probes):
         np.empty((NX, NX)),
         np.empty((NX, NX)),
         np.empty(NX),
-        np.empty((7, 3)),
+        np.empty((6, 3)),
         np.empty(3),
         np.empty(3),
         np.empty(3),
@@ -708,6 +708,9 @@ def run_steps(
                 isolated_now = mon_.common_mode(
                     k, tk, corr, wit, var_of_probe, n_per_var, prm, mon, z_k, valid, mon_outs, evb, scratch
                 )
+                for v in range(3):
+                    if isolated_now & (1 << v):
+                        ws.given[v] = 0.0  # its probes are out: the value given is not theirs
                 if isolated_now & 1:
                     # The pitots isolated as common mode: the airspeed restarts at the lift's.
                     error = mon_.witness_last(mon, 0)
@@ -744,10 +747,11 @@ def run_steps(
 
 @njit(cache=True, error_model="numpy")
 def given_shift(pvar, res, v):
-    """What the crew is given for variable ``v`` less the model's updated state: the given value's
-    measurement (``res[5, v]``, each probe weighed by its own noise) less the model's (``res[0, v]``),
-    through the gain the model's update had (the prediction's variance ``pvar``, the measurement's
-    ``res[1, v]`` and spread ``res[4, v]``; scalar: the other states are left as the model has them).
+    """What the crew is given for variable ``v`` less the five-state model's updated state: the given
+    value's measurement (``res[5, v]``, each probe weighed by its own noise) less the model's
+    (``res[0, v]``), through the scalar gain of the prediction's variance ``pvar`` against the model's
+    measurement variance ``res[1, v]`` and spread ``res[4, v]`` (the update's gain but for the
+    updates before it in the step; the other states are left as the model has them).
 
     In still air the prediction outweighs the probes and the shift is small; in turbulence the
     model follows the probes and the given value is their noise-weighted mean, which a gust

@@ -1013,19 +1013,20 @@ def _given_fusion(
     res,
 ):
     """The value given to the crew: the fused probes (read, healthy, not kept out of a dispute) weighed
-    by their own noise into ``res[5:7, v]``, the measurement less the prediction ``pred`` and its
-    variance, in moving air (``moving``) or where the part of their windowed MSEs (``mse``, row of
-    the step) common to every probe exceeds the noise of each. Left as the model's (eq. 30's MSE
-    weights) otherwise, while a fused probe's noise or MSE is unknown, or while a reading is beyond
-    :data:`GIVEN_GATE_SIGMAS` of its noise from the others' value (a fault at its first samples,
-    before the MSE and the pairs see it).
+    by their own noise, into ``res[5, v]`` (the measurement less the prediction ``pred``), in moving
+    air (``moving``) or where the part of their windowed MSEs (``mse``, row of the step) common to
+    every probe exceeds the noise of each. Left as the model's (eq. 30's MSE weights) otherwise,
+    while a fused probe's noise or MSE is unknown, or while a reading is beyond
+    :data:`GIVEN_GATE_SIGMAS` of its noise from the noise-weighted value, itself included (a fault
+    at its first samples, before the MSE and the pairs see it).
 
     Each noise (never below :data:`OUTPUT_NOISE_FLOOR_RATIO` of the configured) is shrunk towards
     their mean by as much of their spread as the estimates' own sampling error explains (positive
     part James-Stein). A probe's estimate from the pairs' variances, each over ``N`` samples (the
     pairs' count, at most 2 NOISE_TAU_S over the interval ``last_fresh[:, 1]``), has a standard error
     of about sqrt(3) r sqrt(2 / N): 14 % at 2.5 Hz, where three equally noisy probes would
-    otherwise be weighed by chance.
+    otherwise be weighed by chance. Two probes have one noise estimate between them: their plain
+    mean.
     """
     m, r_sum, common, loudest, n_eff = 0, 0.0, np.inf, 0.0, np.inf
     for p in range(n_v):
@@ -1072,7 +1073,6 @@ def _given_fusion(
         if (z_k[j] - pred - given) ** 2 > GIVEN_GATE_SIGMAS * GIVEN_GATE_SIGMAS * r_own:
             return
     res[5, v] = given
-    res[6, v] = 1.0 / gw  # inverse-variance weights
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
@@ -1172,15 +1172,15 @@ def monitor_variables(
     decide : bool
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
-    res : ndarray, shape (7, 3)
+    res : ndarray, shape (6, 3)
         Written per variable: the consolidated measurement minus the prediction and its noise
         variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
         asks the model to restart the variable's state from the consolidated value (else 0.0); the
         consolidated value, the mean of the healthy probes read this step (NaN if none); the
         spread of the fused probes about their weighted mean beyond what their noise explains
         (variance, >= 0; 0 with one probe): how much they disagree now; and the given value's
-        measurement less the prediction and its noise variance (the same probes weighed by their
-        own noise, :data:`OUTPUT_NOISE_FLOOR_RATIO`; NaN with no update), which is ``o_fused``.
+        measurement less the prediction (the same probes, in moving air weighed by their own
+        noise, :data:`OUTPUT_NOISE_FLOOR_RATIO`; NaN with no update), which is ``o_fused``.
     """
     r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
@@ -1200,7 +1200,6 @@ def monitor_variables(
         res[3, v] = np.nan
         res[4, v] = 0.0
         res[5, v] = np.nan
-        res[6, v] = np.nan
         if n_per_var[v] == 0:
             continue
         cols, n_v = columns(v, var_of_probe, all_cols, n_cols)
@@ -1493,7 +1492,7 @@ def monitor_variables(
                 # the sums above.
                 excess = swe2 / sw - innovation * innovation - swr / sw + variance
                 res[4, v] = max(excess, 0.0)
-            res[5, v], res[6, v] = innovation, variance
+            res[5, v] = innovation
             if adaptive and math.isfinite(spread_v[v]) and spread_v[v] < CALM_DISAGREE:
                 _given_fusion(
                     v,

@@ -269,7 +269,7 @@ class ReferenceEngine:
             x_prior = x.copy()
             outs = output_views(out, 0)
             decide = monitor.settled(tk, self.phase, self.settle_s) and ok
-            res = np.zeros((7, 3))
+            res = np.zeros((6, 3))
             monitor.monitor_variables(
                 k,
                 tk,
@@ -364,6 +364,9 @@ class ReferenceEngine:
                     evb,
                     self.scratch,
                 )
+                for v in range(3):
+                    if isolated_now & (1 << v):
+                        given[v] = 0.0  # its probes are out: the value given is not theirs
                 if isolated_now & 1:
                     # The pitots isolated as common mode: the airspeed restarts at the lift's.
                     error = monitor.witness_last(m, 0)

@@ -191,8 +191,9 @@ class StepOutputs:
     ----------
     t : ndarray, shape (n,)
     state : ndarray, shape (n, 5)
-        Posterior estimate ``[V_TAS, alpha, beta, phi, theta]``: the model's, its first three moved
-        by the update's gain from eq. 30's consolidated measurement to ``fused`` (the value given).
+        Posterior estimate ``[V_TAS, alpha, beta, phi, theta]``; on the five-state model its first
+        three moved, through the prediction's gain, from eq. 30's consolidated measurement to
+        ``fused`` (the value given); the cross-check's airspeed is ``fused``.
     fused : ndarray, shape (n, 3)
         Consolidated measurement of tas/alpha/beta where one was formed this step, else NaN: the
         healthy probes with eq. 30's MSE-reciprocal weights, or in moving air each weighed by its

@@ -151,7 +151,7 @@ def run_wind_steps(
         np.zeros(3),
         np.zeros(3),
         np.zeros(3),
-        np.zeros((7, 3)),
+        np.zeros((6, 3)),
         np.full((2, 3), np.nan),  # no witness of the wind model's airspeed
     )
     var_of_probe, n_per_var, valid, scratch, H, K, v, pred, pvar, corr, res, no_witness = borrowed(owned)
