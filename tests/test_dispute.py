@@ -133,7 +133,7 @@ def test_held_readings_are_the_readings_less_the_imu_prediction_and_restart_with
         monitor._held_track(0, t, cols, 3, z, valid, pred, mon)
         monitor.note_corrections(mon, np.array([0.01, 0.0, 0.0]))
     assert mon[37][0, monitor.HV_CLOSED] == 8
-    monitor._held_dispute(0, cols, 3, mon)
+    monitor._held_dispute(0, 0.0, cols, 3, mon)
     # Held readings: probes 1 and 2 0.1 t m/s, probe 3 0. The reference: the oldest of the 6
     # buckets kept (t 2-3 s), its mean 2.45 s in.
     np.testing.assert_allclose(mon[36][:, monitor.H_REF], [0.245, 0.245, 0.0], atol=1e-9)
@@ -152,3 +152,45 @@ def state_prm():
     prm[9] = np.full(3, 50, dtype=np.int64)
     prm[10] = np.zeros(3)
     return tuple(prm)
+
+
+@pytest.mark.parametrize(("aircraft", "seed"), [("B747", 14), ("c172p", 25)])
+def test_an_oscillating_vane_pair_in_turbulence_is_isolated_not_the_healthy_vane(cache, aircraft, seed):
+    """Real JSBSim flights in moderate turbulence with every world mismatch, two vanes oscillating
+    in phase (Table 1-1): the model followed the pair and the healthy vane's MSE rose first (B747
+    seed 14 isolated it with one of the pair; c172p seed 25 found nothing). Alpha now coasts on the
+    IMU and the lift relation while every vane is in a dispute (COAST_S)."""
+    campaign = world_campaign(cache_dir=cache)
+    run = simulated_run(campaign, aircraft, "world-turb-moderate-table1-1", seed)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    assert len(faulty) == 2
+    isolated = {
+        e.probe
+        for e in _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
+        if e.kind == "isolated" and e.variable == "alpha"
+    }
+    assert isolated == faulty
+
+
+def coast_arguments(since_s=0.0, now_s=1.0, n_v=3, witnessed=0b010, q_gain=1e3, mismatch=False):
+    """``_coasts``'s arguments for alpha (variable 1), every vane in a dispute since ``since_s``."""
+    mon = monitor.MonitorState(3, 50).arrays
+    mon[37][1, monitor.HV_DISPUTE] = 1.0
+    mon[37][1, monitor.HV_SINCE] = since_s
+    mism = np.zeros(3, dtype=np.bool_)
+    mism[1] = mismatch
+    return 1, now_s, n_v, witnessed, np.full(3, q_gain), mism, mon
+
+
+def test_alpha_coasts_only_early_in_a_dispute_of_three_vanes_in_moving_air_with_its_lift():
+    assert monitor._coasts(*coast_arguments())
+    assert monitor._coasts(*coast_arguments(now_s=monitor.COAST_S))
+    assert not monitor._coasts(*coast_arguments(now_s=monitor.COAST_S + 0.1))  # too long: drifts
+    assert not monitor._coasts(*coast_arguments(n_v=2))  # a pair: no third to arbitrate for
+    assert not monitor._coasts(*coast_arguments(witnessed=0b000))  # no lift relation
+    assert not monitor._coasts(*coast_arguments(witnessed=0b100))  # beta's, not alpha's
+    assert not monitor._coasts(*coast_arguments(q_gain=monitor.CALM_Q_GAIN))  # calm air
+    assert not monitor._coasts(*coast_arguments(mismatch=True))
+    args = list(coast_arguments())
+    args[-1][37][1, monitor.HV_DISPUTE] = 0.0  # the dispute is over
+    assert not monitor._coasts(*args)

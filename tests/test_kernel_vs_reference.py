@@ -72,10 +72,10 @@ def test_series_transition_matches_expm(dt):
     "scenario, seed", [("world-turb-light-table1-1", 1), ("world-turb-moderate-triple-pitot", 3)]
 )
 def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path, scenario, seed):
-    """Real JSBSim c172p flights in turbulence, an oscillating pair of vanes, and every pitot
-    running away (found by the lift's airspeed witness): the lift and side-force fits become
-    ready, and the kernel and the reference still agree (their lift measurements, the witness,
-    restarts and decisions included)."""
+    """Real JSBSim c172p flights in turbulence, an oscillating pair of vanes (alpha coasts on the
+    IMU and the lift for a while), and every pitot running away (found by the lift's airspeed
+    witness): the lift and side-force fits become ready, and the kernel and the reference still
+    agree (their lift measurements, the witness, restarts and decisions included)."""
     from adsmon.core import lift
     from adsmon.evaluate import simulated_run, world_campaign
 
@@ -87,6 +87,13 @@ def test_kernel_equals_reference_with_the_lift_relations_in_use(tmp_path, scenar
     assert fits[0][lift.L_SLOPE_KNOWN] == 1.0 and fits[1][lift.L_SLOPE_KNOWN] == 1.0
     slow = ReferenceEngine(run.layout, campaign.config).run(run.batch)
     assert_same_run(fast, slow)
+    if "table1-1" in scenario:
+        # Alpha coasted on the IMU and the lift (every vane out of the fusion, the model given).
+        vanes = run.layout.variable_index == 1
+        read = run.batch.probes_fresh[:, vanes].any(axis=1)
+        out_of_fusion = np.nan_to_num(fast.weight[:, vanes]).sum(axis=1) == 0.0
+        coasting = read & out_of_fusion & np.isfinite(fast.fused[:, 1]) & ~fast.median[:, 1]
+        assert coasting.any()
     if "triple-pitot" in scenario:
         assert any(e.detail == "common_mode" for e in fast.events)
 

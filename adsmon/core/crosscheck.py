@@ -142,6 +142,7 @@ def run_crosscheck_steps(
             evb,
             adaptive,
             decide,
+            0,  # no variable measured but by its probes
             scratch,
             res,
         )

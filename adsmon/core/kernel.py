@@ -51,6 +51,10 @@ _ARITHMETIC = mon_.ARITHMETIC
 
 #: Steps between two full tests of the covariance's positive definiteness (see run_steps).
 CHOLESKY_EVERY = 8
+#: The variables the lift relation measures without their probes (bits: alpha), which may coast on
+#: it while every vane is in a dispute (:data:`adsmon.core.monitor.COAST_S`). Beta's side-force
+#: relation is too weak for it: coasting it lost 3 % biases in turbulence.
+COAST_LIFT = 0b010
 
 MODE_ADAPTIVE = 0
 MODE_PLAIN = 1
@@ -637,6 +641,7 @@ def run_steps(
             evb,
             adaptive,
             decide,
+            COAST_LIFT if use_lift else 0,
             scratch,
             res,
         )
@@ -647,7 +652,7 @@ def run_steps(
         for a in range(2):
             v = a + 1
             x_lift[a], z_lift[a], r_lift[a] = np.nan, np.nan, np.nan
-            if use_lift and n_per_var[v] > 0 and res[2, v] == 0.0 and math.isfinite(res[0, v]):
+            if use_lift and n_per_var[v] > 0 and res[2, v] == 0.0 and math.isfinite(res[5, v]):
                 sign = lift_.LOAD_SIGN[a]
                 x_lift[a] = lift_.regressor(sign * uk[3 - v], sign * xp[8 - v], xp[0], grav[k], v_min)
                 if not mism[v]:

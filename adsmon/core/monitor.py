@@ -257,8 +257,17 @@ H_SUM, H_COUNT, H_NOW, H_REF = HELD_BUCKETS, HELD_BUCKETS + 1, HELD_BUCKETS + 2,
 H_N = HELD_BUCKETS + 4
 # Per variable (mon[37]): the corrections summed since the held readings started (new windows, a
 # filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its
-# corrections (the five-state model's airspeed), and 1.0 while every probe is in a dispute.
-HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE = 0, 1, 2, 3, 4
+# corrections (the five-state model's airspeed), 1.0 while every probe is in a dispute, and when
+# that dispute began (s).
+HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE = 0, 1, 2, 3, 4, 5
+#: Where every vane is in a dispute in moving air (a pair oscillating or running away in phase
+#: against the third: the model followed the pair and the healthy vane's MSE rose first), alpha
+#: coasts on the IMU and the lift relation, which no vane feeds, for at most COAST_S (s) from the
+#: dispute's start: long enough to judge a pair (0.4-1.2 s in moderate turbulence), short of the
+#: drift a long coast brings (19 deg in 26 s on a c172p whose oscillating pair was readmitted).
+#: Only for the variables the model measures otherwise (``witnessed``), and not in calm air, where
+#: the MSE weights settle it (a biased vane on a take-off looked the one that held).
+COAST_S = 3.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -892,14 +901,15 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
 
 
 @njit(cache=True, error_model="numpy")
-def _held_dispute(v, cols, n_v, mon):
-    """Every probe of variable v is in a dispute: at its start, each probe's reference becomes the
-    oldest of its ``HELD_BUCKETS`` closed buckets (its mean 5.5-6.5 s before; NaN without that
-    history, as within ``HELD_BUCKETS`` s of a restart: no verdict then)."""
+def _held_dispute(v, tk, cols, n_v, mon):
+    """Every probe of variable v is in a dispute: at its start (time ``tk``, s), each probe's
+    reference becomes the oldest of its ``HELD_BUCKETS`` closed buckets (its mean 5.5-6.5 s before;
+    NaN without that history, as within ``HELD_BUCKETS`` s of a restart: no verdict then)."""
     held_p, held_v = mon[36], mon[37]
     if held_v[v, HV_DISPUTE] == 1.0:
         return
     held_v[v, HV_DISPUTE] = 1.0
+    held_v[v, HV_SINCE] = tk
     enough = held_v[v, HV_NOTED] == 1.0 and held_v[v, HV_CLOSED] >= HELD_BUCKETS
     oldest = int(held_v[v, HV_CLOSED]) % HELD_BUCKETS  # the next to be overwritten
     for p in range(n_v):
@@ -915,6 +925,22 @@ def _held_noise_share(interval):
         return 2.0
     gain = min(interval / HELD_TAU_S, 1.0)
     return gain / (2.0 - gain) + min(interval / CM_BUCKET_S, 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _coasts(v, tk, n_v, witnessed, q_gain, mism, mon):
+    """Variable v, every probe of it in a dispute that began at most :data:`COAST_S` ago, coasts
+    on the model: three probes or more, measured otherwise (``witnessed``), in moving air, no
+    model mismatch."""
+    held_v = mon[37]
+    return (
+        n_v >= 3
+        and (witnessed >> v) & 1 == 1
+        and q_gain[v] > CALM_Q_GAIN
+        and not mism[v]
+        and held_v[v, HV_DISPUTE] == 1.0
+        and tk - held_v[v, HV_SINCE] <= COAST_S
+    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -1144,6 +1170,7 @@ def monitor_variables(
     evb,
     adaptive,
     decide,
+    witnessed,
     scratch,
     res,
 ):
@@ -1172,6 +1199,9 @@ def monitor_variables(
     decide : bool
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
+    witnessed : int
+        Bits of the variables the model also measures without their probes (the five-state
+        model's alpha, through the lift relation): those may coast on it (:data:`COAST_S`).
     res : ndarray, shape (6, 3)
         Written per variable: the consolidated measurement minus the prediction and its noise
         variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
@@ -1180,7 +1210,8 @@ def monitor_variables(
         spread of the fused probes about their weighted mean beyond what their noise explains
         (variance, >= 0; 0 with one probe): how much they disagree now; and the given value's
         measurement less the prediction (the same probes, in moving air weighed by their own
-        noise, :data:`OUTPUT_NOISE_FLOOR_RATIO`; NaN with no update), which is ``o_fused``.
+        noise, :data:`OUTPUT_NOISE_FLOOR_RATIO`; 0 while the variable coasts, :data:`COAST_S`; NaN
+        with no update), which is ``o_fused``.
     """
     r_cfg, window, thr_mult, thr_abs, hysteresis, hold_s, silent_s, stuck_s = prm[:8]
     run_value, run_since, stuck = mon[26], mon[27], mon[28]
@@ -1344,7 +1375,7 @@ def monitor_variables(
                         if not flag[j]:
                             all_disputed = False
             if all_disputed and any_read:
-                _held_dispute(v, cols, n_v, mon)
+                _held_dispute(v, tk, cols, n_v, mon)
                 stayed = _held_verdict(
                     v,
                     cols,
@@ -1440,7 +1471,7 @@ def monitor_variables(
         # coast, and a majority is no proof. Not in the cross-check, which has no model of its own
         # (its common-mode limit is 0).
         # ``flag`` now marks the disputed probes (the decisions above are done with it).
-        arbitrate = False
+        arbitrate = coast = False
         if adaptive and decide and prm[8][cols[0]] > 0.0:
             for p in range(n_v):
                 j = cols[p]
@@ -1454,6 +1485,8 @@ def monitor_variables(
                 arbitrate = True
                 for p in range(n_v):
                     flag[cols[p]] = (stayed & (1 << p)) == 0
+            elif not arbitrate and _coasts(v, tk, n_v, witnessed, q_gain, mism, mon):
+                arbitrate = coast = True  # every vane out: the IMU and the lift judge (COAST_S)
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
             j = cols[p]
@@ -1523,6 +1556,11 @@ def monitor_variables(
                 if n_v < 2 or (math.isfinite(spread_v[v]) and spread_v[v] < DISAGREE):
                     g = q_gain[v] * max(ratio_v[v], 1e-3) ** Q_ADAPT_EXPONENT
                     q_gain[v] = min(max(g, 1.0), Q_GAIN_MAX)
+        elif n_read > 0 and coast:
+            # Every vane out while alpha coasts: the model, which the lift relation updates, is the
+            # value given (its innovation 0: the lift's update at the vanes' rate goes on).
+            o_fused[k, v] = pred
+            res[5, v] = 0.0
         elif n_read > 0 and tk - mon[35][v, W_LAST] <= CM_SYNTHETIC_FRESH_S:
             # No probe healthy, but the witness read lately: the model, which takes the witness's
             # value (the lift's airspeed) while no probe is healthy, is the value given (a
@@ -1768,7 +1806,7 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 5; see :func:`_held_track`).
+    variable (3, 6; see :func:`_held_track`).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1812,7 +1850,7 @@ class MonitorState:
             np.zeros((2, n, n)),
             _witness_state(),
             _held_state(n),
-            np.array([[0.0, np.nan, 0.0, 0.0, 0.0]] * 3),
+            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan]] * 3),
         )
         self.buffers = event_buffers()
 

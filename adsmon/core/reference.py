@@ -285,6 +285,7 @@ class ReferenceEngine:
                 evb,
                 not self.plain,
                 decide,
+                kernel.COAST_LIFT if self.use_lift else 0,
                 self.scratch,
                 res,
             )
@@ -296,7 +297,7 @@ class ReferenceEngine:
             # measurement of each.
             x_lift, z_lift, r_lift = [np.nan, np.nan], [np.nan, np.nan], [np.nan, np.nan]
             for a, v in ((0, 1), (1, 2)):
-                if self.use_lift and self.n_per_var[v] and res[2, v] == 0.0 and np.isfinite(res[0, v]):
+                if self.use_lift and self.n_per_var[v] and res[2, v] == 0.0 and np.isfinite(res[5, v]):
                     sign = lift.LOAD_SIGN[a]
                     x_lift[a] = lift.regressor(
                         sign * u[3 - v], sign * x_prior[8 - v], x_prior[0], batch.gravity[k], self.v_min

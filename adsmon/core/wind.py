@@ -246,6 +246,7 @@ def run_wind_steps(
             evb,
             adaptive,
             decide,
+            0,  # no variable measured but by its probes
             scratch,
             res,
         )
