@@ -14,20 +14,22 @@ def cache(tmp_path_factory):
     return str(tmp_path_factory.mktemp("flights"))
 
 
+def faulty_and_isolated(cache, aircraft, scenario, seed, variable):
+    """A world flight's faulty probes and the probes of ``variable`` the engine isolated."""
+    campaign = world_campaign(cache_dir=cache)
+    run = simulated_run(campaign, aircraft, scenario, seed)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    events = _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
+    return faulty, {e.probe for e in events if e.kind == "isolated" and e.variable == variable}
+
+
 @pytest.mark.parametrize(("aircraft", "seed"), [("c172p", 1), ("B747", 9)])
 def test_two_pitots_drifting_slowly_together_are_isolated_not_the_healthy_third(cache, aircraft, seed):
     """Real JSBSim flights with every world mismatch (IMU biases and noise, each probe its own noise),
     calm air, two pitots drifting together at 0.05-0.3 m/s per second: the model followed the pair
     and the healthy third was isolated 2-5 s after the onset (both seeds did so before the rule)."""
-    campaign = world_campaign(cache_dir=cache)
-    run = simulated_run(campaign, aircraft, "world-drift-pair-slow", seed)
-    faulty = {f["probe"] for f in run.manifest["faults"]}
+    faulty, isolated = faulty_and_isolated(cache, aircraft, "world-drift-pair-slow", seed, "tas")
     assert len(faulty) == 2
-    isolated = {
-        e.probe
-        for e in _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
-        if e.kind == "isolated" and e.variable == "tas"
-    }
     assert isolated == faulty
 
 
@@ -160,15 +162,8 @@ def test_an_oscillating_vane_pair_in_turbulence_is_isolated_not_the_healthy_vane
     in phase (Table 1-1): the model followed the pair and the healthy vane's MSE rose first (B747
     seed 14 isolated it with one of the pair; c172p seed 25 found nothing). Alpha now coasts on the
     IMU and the lift relation while every vane is in a dispute (COAST_S)."""
-    campaign = world_campaign(cache_dir=cache)
-    run = simulated_run(campaign, aircraft, "world-turb-moderate-table1-1", seed)
-    faulty = {f["probe"] for f in run.manifest["faults"]}
+    faulty, isolated = faulty_and_isolated(cache, aircraft, "world-turb-moderate-table1-1", seed, "alpha")
     assert len(faulty) == 2
-    isolated = {
-        e.probe
-        for e in _engine("adaptive-ekf", run, campaign.config).run(run.batch).events
-        if e.kind == "isolated" and e.variable == "alpha"
-    }
     assert isolated == faulty
 
 

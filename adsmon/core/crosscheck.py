@@ -142,7 +142,7 @@ def run_crosscheck_steps(
             evb,
             adaptive,
             decide,
-            0,  # no variable measured but by its probes
+            0,  # no variable measured but by its probes: none coasts
             scratch,
             res,
         )

@@ -47,9 +47,14 @@ needs beyond them):
   (``CALM_Q_GAIN``) or the MSEs' common part exceeds each probe's noise, the given value
   (``StepOutputs.fused``, and the estimate through the update's gain) weighs the same probes by
   their noise from the pairs (``OUTPUT_NOISE_FLOOR_RATIO``). Nothing judged depends on it.
+- **Alpha coasts, for a while, where every vane is in a dispute in moving air.** A pair oscillating
+  in phase against the third carries the model in turbulence; for at most ``COAST_S`` from the
+  dispute's start no vane is fused and alpha coasts on the IMU and the lift relation (the
+  variables the model measures otherwise, ``witnessed``), which judges the vanes.
 - **Never a drifting output.** While no probe of a variable is healthy, the output is the median of
   its readings (flagged in ``StepOutputs.median``), not the model coasting; unless its witness was
-  read within ``CM_SYNTHETIC_FRESH_S``: the model the witness feeds is then the value.
+  read within ``CM_SYNTHETIC_FRESH_S`` (or alpha coasts, above): the model the witness feeds is
+  then the value.
 
 Everything works on preallocated arrays (the compiled kernels' convention); the state lives in
 :class:`MonitorState`.
@@ -122,9 +127,10 @@ MSE_FLOOR_RATIO = 1e-9
 #: fraction of its configured variance (a frozen probe in still air looks noise-free). The
 #: model's update keeps eq. 30's MSE weights, which carry the judgement. Only in moving air (a
 #: process-noise gain above CALM_Q_GAIN: in calm air the MSE weights do better, for they also see
-#: each probe's offset, a scale error's), while the probes' pairs agree (every one below
-#: CALM_DISAGREE) and each reading is within GIVEN_GATE_SIGMAS of its noise from the
-#: noise-weighted value; else the given value is the model's fusion.
+#: each probe's offset, a scale error's) or where the part of the MSEs common to every probe
+#: exceeds each probe's noise, while the probes' pairs agree (every one below CALM_DISAGREE) and
+#: each reading is within GIVEN_GATE_SIGMAS of its noise from the noise-weighted value; else the
+#: given value is the model's fusion.
 OUTPUT_NOISE_FLOOR_RATIO = 0.05
 GIVEN_GATE_SIGMAS = 3.0
 #: At most one rejected_input event per this many seconds (the counters hold every rejection).
@@ -1019,6 +1025,18 @@ def isolate_silent(mon, evb, t, v, j, threshold):
     event(evb, t, EV_ISOLATED, v, j, np.nan, threshold, D_SILENT)
 
 
+@njit(cache=True, error_model="numpy")
+def _in_fusion(j, valid, isolated, arbitrate, flag):
+    """Probe j is in this step's fusion: read, healthy, not kept out of a dispute."""
+    return valid[j] and not isolated[j] and not (arbitrate and flag[j])
+
+
+@njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
+def _own_noise(j, noise_var, r_cfg):
+    """Probe j's noise variance for the value given (:data:`OUTPUT_NOISE_FLOOR_RATIO`)."""
+    return max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j])
+
+
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
 def _given_fusion(
     v,
@@ -1057,11 +1075,11 @@ def _given_fusion(
     m, r_sum, common, loudest, n_eff = 0, 0.0, np.inf, 0.0, np.inf
     for p in range(n_v):
         j = cols[p]
-        if not valid[j] or isolated[j] or (arbitrate and flag[j]):
+        if not _in_fusion(j, valid, isolated, arbitrate, flag):
             continue
         if not (math.isfinite(noise_var[j]) and math.isfinite(mse[j])):
             return
-        r_own = max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j])
+        r_own = _own_noise(j, noise_var, r_cfg)
         common = min(common, mse[j] - r_own)
         loudest = max(loudest, r_own)
         r_sum += r_own
@@ -1071,7 +1089,7 @@ def _given_fusion(
             n_eff = min(n_eff, 2.0 * NOISE_TAU_S / interval)
         for q in range(p + 1, n_v):
             i = cols[q]
-            if valid[i] and not isolated[i] and not (arbitrate and flag[i]):
+            if _in_fusion(i, valid, isolated, arbitrate, flag):
                 n_eff = min(n_eff, pair_n[min(i, j), max(i, j)])
     if m == 0 or not (moving or common > loudest):
         return
@@ -1079,25 +1097,25 @@ def _given_fusion(
     spread2 = 0.0
     for p in range(n_v):
         j = cols[p]
-        if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
-            spread2 += (max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j]) - r_mean) ** 2 / m
+        if _in_fusion(j, valid, isolated, arbitrate, flag):
+            spread2 += (_own_noise(j, noise_var, r_cfg) - r_mean) ** 2 / m
     sampling2 = 3.0 * r_mean * r_mean * 2.0 / max(n_eff, 1.0)
     keep = max(0.0, 1.0 - sampling2 / spread2) if spread2 > 0.0 else 0.0
     gw, gwe = 0.0, 0.0
     for p in range(n_v):
         j = cols[p]
-        if valid[j] and not isolated[j] and not (arbitrate and flag[j]):
-            r_own = r_mean + keep * (max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j]) - r_mean)
+        if _in_fusion(j, valid, isolated, arbitrate, flag):
+            r_own = r_mean + keep * (_own_noise(j, noise_var, r_cfg) - r_mean)
             gw += 1.0 / r_own
             gwe += (z_k[j] - pred) / r_own
     given = gwe / gw
     for p in range(n_v):
         j = cols[p]
-        if not valid[j] or isolated[j] or (arbitrate and flag[j]):
-            continue
-        r_own = max(noise_var[j], OUTPUT_NOISE_FLOOR_RATIO * r_cfg[j])
-        if (z_k[j] - pred - given) ** 2 > GIVEN_GATE_SIGMAS * GIVEN_GATE_SIGMAS * r_own:
-            return
+        if _in_fusion(j, valid, isolated, arbitrate, flag):
+            if (z_k[j] - pred - given) ** 2 > GIVEN_GATE_SIGMAS * GIVEN_GATE_SIGMAS * _own_noise(
+                j, noise_var, r_cfg
+            ):
+                return
     res[5, v] = given
 
 
