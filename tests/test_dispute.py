@@ -167,21 +167,23 @@ def test_an_oscillating_vane_pair_in_turbulence_is_isolated_not_the_healthy_vane
     assert isolated == faulty
 
 
-def coast_arguments(since_s=0.0, now_s=1.0, n_v=3, witnessed=0b010, q_gain=1e3, mismatch=False):
+def coast_arguments(since_s=0.0, now_s=1.0, n_v=3, n_healthy=3, witnessed=0b010, q_gain=1e3, mismatch=False):
     """``_coasts``'s arguments for alpha (variable 1), every vane in a dispute since ``since_s``."""
     mon = monitor.MonitorState(3, 50).arrays
     mon[37][1, monitor.HV_DISPUTE] = 1.0
     mon[37][1, monitor.HV_SINCE] = since_s
     mism = np.zeros(3, dtype=np.bool_)
     mism[1] = mismatch
-    return 1, now_s, n_v, witnessed, np.full(3, q_gain), mism, mon
+    return 1, now_s, n_v, n_healthy, witnessed, np.full(3, q_gain), mism, mon
 
 
 def test_alpha_coasts_only_early_in_a_dispute_of_three_vanes_in_moving_air_with_its_lift():
     assert monitor._coasts(*coast_arguments())
     assert monitor._coasts(*coast_arguments(now_s=monitor.COAST_S))
     assert not monitor._coasts(*coast_arguments(now_s=monitor.COAST_S + 0.1))  # too long: drifts
-    assert not monitor._coasts(*coast_arguments(n_v=2))  # a pair: no third to arbitrate for
+    assert monitor._coasts(*coast_arguments(n_healthy=2))  # the pair's survivor against the third
+    assert not monitor._coasts(*coast_arguments(n_healthy=1))  # no dispute left
+    assert not monitor._coasts(*coast_arguments(n_v=2, n_healthy=2))  # a pair: no third
     assert not monitor._coasts(*coast_arguments(witnessed=0b000))  # no lift relation
     assert not monitor._coasts(*coast_arguments(witnessed=0b100))  # beta's, not alpha's
     assert not monitor._coasts(*coast_arguments(q_gain=monitor.CALM_Q_GAIN))  # calm air

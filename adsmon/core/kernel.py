@@ -52,8 +52,8 @@ _ARITHMETIC = mon_.ARITHMETIC
 #: Steps between two full tests of the covariance's positive definiteness (see run_steps).
 CHOLESKY_EVERY = 8
 #: The variables the lift relation measures without their probes (bits: alpha), which may coast on
-#: it while every vane is in a dispute (:data:`adsmon.core.monitor.COAST_S`). Beta's side-force
-#: relation is too weak for it: coasting it lost 3 % biases in turbulence.
+#: it, while its fit is ready, when every vane is in a dispute (:data:`adsmon.core.monitor.COAST_S`).
+#: Beta's side-force relation is too weak for it: coasting it lost 3 % biases in turbulence.
 COAST_LIFT = 0b010
 
 MODE_ADAPTIVE = 0
@@ -641,7 +641,7 @@ def run_steps(
             evb,
             adaptive,
             decide,
-            COAST_LIFT if use_lift else 0,
+            COAST_LIFT if use_lift and lift_.ready(lift_fit[0], tk) else 0,
             scratch,
             res,
         )

@@ -271,8 +271,10 @@ HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE = 0, 1, 2, 3, 4, 5
 #: coasts on the IMU and the lift relation, which no vane feeds, for at most COAST_S (s) from the
 #: dispute's start: long enough to judge a pair (0.4-1.2 s in moderate turbulence), short of the
 #: drift a long coast brings (19 deg in 26 s on a c172p whose oscillating pair was readmitted).
-#: Only for the variables the model measures otherwise (``witnessed``), and not in calm air, where
-#: the MSE weights settle it (a biased vane on a take-off looked the one that held).
+#: Only for the variables the model measures otherwise (``witnessed``: the five-state model's
+#: alpha while its lift fit is ready), three vanes or more, two of them healthy at least, and not
+#: in calm air, where the
+#: MSE weights settle it (a biased vane on a take-off looked the one that held).
 COAST_S = 3.0
 
 
@@ -934,13 +936,21 @@ def _held_noise_share(interval):
 
 
 @njit(cache=True, error_model="numpy")
-def _coasts(v, tk, n_v, witnessed, q_gain, mism, mon):
+def _coasts(v, tk, n_v, n_healthy, witnessed, q_gain, mism, mon):
     """Variable v, every probe of it in a dispute that began at most :data:`COAST_S` ago, coasts
-    on the model: three probes or more, measured otherwise (``witnessed``), in moving air, no
-    model mismatch."""
+    on the model: three probes or more (a pair against a third, and then the pair's survivor
+    against it: the lift judges between two as well), two of them healthy at least (a dispute),
+    measured otherwise (``witnessed``), in moving air, no model mismatch.
+
+    The clock is the dispute's (``HV_SINCE``): it starts when every healthy probe first disputes
+    and runs on while one probe is left alone (it counts as disputed) and through a readmission
+    that disputes again, so that a second dispute without a step of agreement between does not
+    coast.
+    """
     held_v = mon[37]
     return (
         n_v >= 3
+        and n_healthy >= 2
         and (witnessed >> v) & 1 == 1
         and q_gain[v] > CALM_Q_GAIN
         and not mism[v]
@@ -1218,8 +1228,8 @@ def monitor_variables(
         False while the filter settles after monitoring starts (biases and noise still being
         learnt): everything is computed, nothing is judged.
     witnessed : int
-        Bits of the variables the model also measures without their probes (the five-state
-        model's alpha, through the lift relation): those may coast on it (:data:`COAST_S`).
+        Bits of the variables the model also measures this step without their probes (the
+        five-state model's alpha, through a ready lift fit): those may coast on it (:data:`COAST_S`).
     res : ndarray, shape (6, 3)
         Written per variable: the consolidated measurement minus the prediction and its noise
         variance, for the model's update (NaN: no update this step); 1.0 where a model mismatch
@@ -1486,14 +1496,17 @@ def monitor_variables(
         # (the quietest probe drifting would otherwise pull the estimate along and get a healthy
         # partner isolated). When every probe is in a dispute (one probe against all the others, or
         # a frozen pair against the one healthy vane) all stay in: the model alone is not trusted to
-        # coast, and a majority is no proof. Not in the cross-check, which has no model of its own
-        # (its common-mode limit is 0).
+        # coast (but for alpha's first COAST_S with the lift), and a majority is no proof. Not in
+        # the cross-check, which has no model of its own (its common-mode limit is 0).
         # ``flag`` now marks the disputed probes (the decisions above are done with it).
         arbitrate = coast = False
         if adaptive and decide and prm[8][cols[0]] > 0.0:
+            n_healthy = 0
             for p in range(n_v):
                 j = cols[p]
                 read_healthy = valid[j] and not isolated[j]
+                if not isolated[j]:
+                    n_healthy += 1
                 flag[j] = read_healthy and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 if read_healthy and not flag[j]:
                     arbitrate = True
@@ -1503,7 +1516,7 @@ def monitor_variables(
                 arbitrate = True
                 for p in range(n_v):
                     flag[cols[p]] = (stayed & (1 << p)) == 0
-            elif not arbitrate and _coasts(v, tk, n_v, witnessed, q_gain, mism, mon):
+            elif not arbitrate and _coasts(v, tk, n_v, n_healthy, witnessed, q_gain, mism, mon):
                 arbitrate = coast = True  # every vane out: the IMU and the lift judge (COAST_S)
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):

@@ -285,7 +285,7 @@ class ReferenceEngine:
                 evb,
                 not self.plain,
                 decide,
-                kernel.COAST_LIFT if self.use_lift else 0,
+                kernel.COAST_LIFT if self.use_lift and lift.ready(self.lift[0], tk) else 0,
                 self.scratch,
                 res,
             )
