@@ -172,9 +172,9 @@ def coast_arguments(since_s=0.0, now_s=1.0, n_v=3, n_healthy=3, witnessed=0b010,
     mon = monitor.MonitorState(3, 50).arrays
     mon[37][1, monitor.HV_DISPUTE] = 1.0
     mon[37][1, monitor.HV_SINCE] = since_s
-    mism = np.zeros(3, dtype=np.bool_)
-    mism[1] = mismatch
-    return 1, now_s, n_v, n_healthy, witnessed, np.full(3, q_gain), mism, mon
+    mon[21][:] = q_gain
+    mon[16][1] = mismatch
+    return 1, now_s, n_v, n_healthy, witnessed, mon
 
 
 def test_alpha_coasts_only_early_in_a_dispute_of_three_vanes_in_moving_air_with_its_lift():

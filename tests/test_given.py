@@ -54,8 +54,11 @@ def given_arguments(z, noise_var, mse, moving=True, interval_s=0.04, pair_count=
     """``_given_fusion``'s arguments for three probes of one variable (prediction 0, configured
     variance 1, each reading ``z``), and its result array (NaN where it writes nothing)."""
     n = len(z)
-    last_fresh = np.zeros((n, 2))
-    last_fresh[:, 1] = interval_s
+    mon = monitor.MonitorState(n, 50).arrays
+    mon[8][:, 1] = interval_s  # each probe's usual interval
+    mon[9][:] = noise_var
+    mon[12][:, :] = pair_count
+    mon[21][0] = 1e3 if moving else 1.0  # the process-noise gain: above CALM_Q_GAIN is moving air
     res = np.full((6, 3), np.nan)
     args = (
         0,
@@ -64,15 +67,10 @@ def given_arguments(z, noise_var, mse, moving=True, interval_s=0.04, pair_count=
         np.asarray(z, dtype=float),
         0.0,
         np.ones(n, dtype=np.bool_),
-        np.zeros(n, dtype=np.bool_),
         False,
-        np.zeros(n, dtype=np.bool_),
-        np.asarray(noise_var, dtype=float),
         np.ones(n),
-        np.full((n, n), pair_count, dtype=np.int64),
-        last_fresh,
         np.asarray(mse, dtype=float),
-        moving,
+        mon,
         res,
     )
     return args, res

@@ -936,7 +936,7 @@ def _held_noise_share(interval):
 
 
 @njit(cache=True, error_model="numpy")
-def _coasts(v, tk, n_v, n_healthy, witnessed, q_gain, mism, mon):
+def _coasts(v, tk, n_v, n_healthy, witnessed, mon):
     """Variable v, every probe of it in a dispute that began at most :data:`COAST_S` ago, coasts
     on the model: three probes or more (a pair against a third, and then the pair's survivor
     against it: the lift judges between two as well), two of them healthy at least (a dispute),
@@ -952,8 +952,8 @@ def _coasts(v, tk, n_v, n_healthy, witnessed, q_gain, mism, mon):
         n_v >= 3
         and n_healthy >= 2
         and (witnessed >> v) & 1 == 1
-        and q_gain[v] > CALM_Q_GAIN
-        and not mism[v]
+        and mon[21][v] > CALM_Q_GAIN
+        and not mon[16][v]
         and held_v[v, HV_DISPUTE] == 1.0
         and tk - held_v[v, HV_SINCE] <= COAST_S
     )
@@ -1048,31 +1048,15 @@ def _own_noise(j, noise_var, r_cfg):
 
 
 @njit(cache=True, error_model="numpy", fastmath=ARITHMETIC)
-def _given_fusion(
-    v,
-    cols,
-    n_v,
-    z_k,
-    pred,
-    valid,
-    isolated,
-    arbitrate,
-    flag,
-    noise_var,
-    r_cfg,
-    pair_n,
-    last_fresh,
-    mse,
-    moving,
-    res,
-):
+def _given_fusion(v, cols, n_v, z_k, pred, valid, arbitrate, r_cfg, mse, mon, res):
     """The value given to the crew: the fused probes (read, healthy, not kept out of a dispute) weighed
     by their own noise, into ``res[5, v]`` (the measurement less the prediction ``pred``), in moving
-    air (``moving``) or where the part of their windowed MSEs (``mse``, row of the step) common to
-    every probe exceeds the noise of each. Left as the model's (eq. 30's MSE weights) otherwise,
-    while a fused probe's noise or MSE is unknown, or while a reading is beyond
-    :data:`GIVEN_GATE_SIGMAS` of its noise from the noise-weighted value, itself included (a fault
-    at its first samples, before the MSE and the pairs see it).
+    air (a process-noise gain above :data:`CALM_Q_GAIN`) or where the part of their windowed MSEs
+    (``mse``, row of the step) common to every probe exceeds the noise of each. Left as the model's
+    (eq. 30's MSE weights) otherwise, while a fused probe's noise or MSE is unknown, or while a
+    reading is beyond :data:`GIVEN_GATE_SIGMAS` of its noise from the noise-weighted value, itself
+    included (a fault at its first samples, before the MSE and the pairs see it). The probes' noise,
+    pair counts, intervals, health and dispute flags and the gain come from ``mon``.
 
     Each noise (never below :data:`OUTPUT_NOISE_FLOOR_RATIO` of the configured) is shrunk towards
     their mean by as much of their spread as the estimates' own sampling error explains (positive
@@ -1082,6 +1066,8 @@ def _given_fusion(
     otherwise be weighed by chance. Two probes have one noise estimate between them: their plain
     mean.
     """
+    isolated, last_fresh, noise_var, pair_n, flag = mon[5], mon[8], mon[9], mon[12], mon[25]
+    moving = mon[21][v] > CALM_Q_GAIN
     m, r_sum, common, loudest, n_eff = 0, 0.0, np.inf, 0.0, np.inf
     for p in range(n_v):
         j = cols[p]
@@ -1516,7 +1502,7 @@ def monitor_variables(
                 arbitrate = True
                 for p in range(n_v):
                     flag[cols[p]] = (stayed & (1 << p)) == 0
-            elif not arbitrate and _coasts(v, tk, n_v, n_healthy, witnessed, q_gain, mism, mon):
+            elif not arbitrate and _coasts(v, tk, n_v, n_healthy, witnessed, mon):
                 arbitrate = coast = True  # every vane out: the IMU and the lift judge (COAST_S)
         sw, swe, swe2, swr, sw2r, s_ok, n_ok, n_read = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
         for p in range(n_v):
@@ -1558,24 +1544,7 @@ def monitor_variables(
                 res[4, v] = max(excess, 0.0)
             res[5, v] = innovation
             if adaptive and math.isfinite(spread_v[v]) and spread_v[v] < CALM_DISAGREE:
-                _given_fusion(
-                    v,
-                    cols,
-                    n_v,
-                    z_k,
-                    pred,
-                    valid,
-                    isolated,
-                    arbitrate,
-                    flag,
-                    noise_var,
-                    r_cfg,
-                    pair_n,
-                    last_fresh,
-                    o_mse[k],
-                    q_gain[v] > CALM_Q_GAIN,
-                    res,
-                )
+                _given_fusion(v, cols, n_v, z_k, pred, valid, arbitrate, r_cfg, o_mse[k], mon, res)
             o_fused[k, v] = pred + res[5, v]
             if v == 0:
                 mon[32][0, 5] = consolidated  # the airspeed that scales the angles' common-mode test
