@@ -157,7 +157,9 @@ WORLD_MISMATCHES = (
     "wind",  # a settled wind of 0-15 m/s from any direction
     "probe-noise",  # each probe its own noise, 0.3x-5x the configured sigma
     "probe-scale",  # probe scale-factor errors up to 0.05 % (more reads as a bias fault)
-    "imu-bias",  # accel 0.05-0.3 m/s^2 and gyro 0.05-0.3 deg/s per axis, random signs, random walk
+    # accel 0.05-0.3 m/s^2 and gyro 0.05-0.3 deg/s per axis, random signs, random walk; and the
+    # heading the gyros leave, 1-5 deg off (what the pitot-only model starts its wind from)
+    "imu-bias",
     "imu-noise",  # IMU white noise 3x-30x the defaults
     "vibration",  # narrow-band accelerometer noise, 0.05-0.5 m/s^2 RMS at 8-20 Hz
     "imu-scale",  # IMU scale-factor errors 0.5-2 %
@@ -670,6 +672,7 @@ def world_draw(aircraft: str, scenario: Scenario, seed: int, pitot_only: bool = 
     lo, hi = scenario.probe_noise_x
     noise_x = np.exp(rng.uniform(math.log(lo), math.log(hi), (3, 3)))
     probe_scale = rng.uniform(-0.0005, 0.0005, (3, 3))
+    heading_bias = math.radians(float(rng.uniform(1.0, 5.0))) * float(_signs(rng, 1)[0])
     base = SensorSuite()
     triplex = TriplexConfig()
     sensors = {"gps_velocity_sigma_m_s": GPS_VELOCITY_SIGMA_M_S if pitot_only else 0.0}
@@ -679,6 +682,8 @@ def world_draw(aircraft: str, scenario: Scenario, seed: int, pitot_only: bool = 
             gyro_bias_rad_s=tuple(gyro_bias),
             accel_bias_walk=accel_walk,
             gyro_bias_walk=gyro_walk,
+            heading_bias_rad=heading_bias,
+            heading_sigma_rad=base.attitude_sigma_rad,
         )
     if "imu-noise" in on:
         sensors.update(
@@ -791,6 +796,7 @@ def streams_batch(streams, gravity: float, pitot_only: bool) -> tuple[StepBatch,
         np.full(len(t), gravity),
         velocity,
         landed,
+        streams.attitude[:, 2],
     )
     return batch, ProbeLayout((3, 0, 0) if pitot_only else (3, 3, 3))
 

@@ -54,7 +54,8 @@ def recording_streams(
     else:  # the ISA at the logged altitude
         pressure = np.column_stack(isa_troposphere(position[:, 2]))
     att_fresh = b.attitude_fresh
-    attitude = np.column_stack([b.attitude[att_fresh], np.zeros(int(att_fresh.sum()))])
+    heading = b.heading[att_fresh] if b.heading is not None else np.full(int(att_fresh.sum()), np.nan)
+    attitude = np.column_stack([b.attitude[att_fresh], heading])
     return TriplexFlight(
         t_imu=b.t,
         imu=b.imu,

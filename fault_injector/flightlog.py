@@ -58,6 +58,9 @@ class SensorSuite:
         White noise on the GPS ground velocity per sample (NED).
     gps_velocity_lag_s : float
         First-order lag of the GPS ground velocity (a receiver's filter), s.
+    heading_bias_rad, heading_sigma_rad : float
+        A constant error of the heading (an autopilot's yaw from a compass) and its white noise per
+        sample, rad (none by default: the heading as flown).
     """
 
     accel_sigma_m_s2: float = 0.01
@@ -77,6 +80,8 @@ class SensorSuite:
     vibration_bandwidth_hz: float = 1.0
     gps_velocity_sigma_m_s: float = 0.0
     gps_velocity_lag_s: float = 0.0
+    heading_bias_rad: float = 0.0
+    heading_sigma_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if self.imu_message not in ("HIGHRES_IMU", "RAW_IMU"):
@@ -185,6 +190,9 @@ def simulated_flight_streams(
     imu = flight.imu * scale + additive
     att = np.stack([flight.state[:, 3], flight.state[:, 4], flight.psi], axis=1)
     att[:, :2] += rng.normal(size=(n, 2)) * sensors.attitude_sigma_rad
+    # Its own stream, so that the other sensors' draws are as before the heading had an error.
+    heading_noise = np.random.default_rng([seed, 7]).normal(size=n) * sensors.heading_sigma_rad
+    att[:, 2] = np.remainder(att[:, 2] + sensors.heading_bias_rad + heading_noise + np.pi, 2 * np.pi) - np.pi
     sim_rate = flight.spec.rate_hz
     air_idx = np.arange(0, n, max(1, int(round(sim_rate / sensors.air_rate_hz))))
     slow_idx = np.arange(0, n, max(1, int(round(sim_rate / sensors.position_rate_hz))))

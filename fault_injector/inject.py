@@ -54,4 +54,5 @@ class BatchInjector:
             np.stack(fresh_cols, axis=1),
             batch.gravity,
             batch.velocity,
+            heading=batch.heading,
         )

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pymavlink import DFReader, mavutil
 from pyulog import ULog
+from scipy.spatial.transform import Rotation
 
 from adsmon.core.assemble import NotMonitorableError, assemble
 from adsmon.sources import detect_format, read_log
@@ -136,6 +137,7 @@ def test_dataflash_units(shared_logs):
     assert ch.t[0] == pytest.approx(att.TimeUS * 1e-6)
     assert ch.values[0, 0] == pytest.approx(np.radians(att.Roll))
     assert ch.values[0, 1] == pytest.approx(np.radians(att.Pitch))
+    assert ch.values[0, 2] == pytest.approx(np.radians(att.Yaw))  # 0-360 deg, as ArduPilot logs it
     imu = next(c for c in rec.channels if c.label == "IMU[0]")
     assert {c.label for c in rec.channels if c.kind == "imu"} == {"IMU[0]", "IMU[1]"}  # IMU and IMU2
     assert -10.5 < np.median(imu.values[:, 2]) < -9.0
@@ -165,6 +167,15 @@ def test_ulogs_match_pyulog(shared_logs, name):
     np.testing.assert_allclose(np.median(a.batch.imu[:, :3], axis=0), expected, atol=0.6)
     tas = a.batch.probes[a.batch.probes_fresh[:, 0], 0]
     assert np.all(np.abs(tas) < 15)  # ground: noise and wind only
+    # The heading: the yaw of pyulog's quaternions by scipy's own Euler angles (z-y-x, NED).
+    attitudes = ULog(str(path), message_name_filter_list=["vehicle_attitude"]).data_list
+    q = next(d for d in attitudes if d.multi_id == 0).data
+    quat = np.column_stack([q["q[1]"], q["q[2]"], q["q[3]"], q["q[0]"]]).astype(np.float64)  # x y z w
+    yaw = Rotation.from_quat(quat).as_euler("ZYX")[:, 0]
+    channel = next(c for c in read_log(path).channels if c.kind == "attitude")
+    np.testing.assert_allclose(channel.values[:, 2], yaw, atol=1e-5)
+    heading = a.batch.heading[a.batch.attitude_fresh]
+    assert len(heading) > 100 and np.isin(heading, channel.values[:, 2]).all()
 
 
 def test_corrupt_ulog_is_sorted_and_says_so(shared_logs):
@@ -172,3 +183,16 @@ def test_corrupt_ulog_is_sorted_and_says_so(shared_logs):
     a = assemble(rec)
     assert a.counts["reordered_imu"] > 0
     assert rec.notes  # pyulog's corruption report is passed on
+
+
+def test_tlog_heading_is_the_attitudes_yaw(shared_logs):
+    """The heading the pitot-only model starts its wind from: ATTITUDE.yaw (rad), as pymavlink reads it."""
+    path = shared_logs / "alfa_2018-07-30-17-36-35.tlog"
+    conn = mavutil.mavlink_connection(str(path))
+    yaws = []
+    while (m := conn.recv_match(type="ATTITUDE")) is not None:
+        yaws.append(m.yaw)
+    a = assemble(read_log(path))
+    heading = a.batch.heading[a.batch.attitude_fresh]
+    assert len(heading) > 0.9 * len(yaws) and np.all(np.abs(heading) <= np.pi)
+    assert np.isin(heading, np.array(yaws)).all()

@@ -68,7 +68,7 @@ def test_scaled_imu2_and_highres(rec):
 def test_attitude_radians(rec):
     c = values(rec, "ATTITUDE")
     assert c.t[0] == pytest.approx(2.010)
-    np.testing.assert_allclose(c.values[0], [0.1, -0.2], rtol=1e-6)
+    np.testing.assert_allclose(c.values[0], [0.1, -0.2, 1.0], rtol=1e-6)  # roll, pitch, yaw
 
 
 def test_untimed_messages_take_the_latest_boot_time(rec):

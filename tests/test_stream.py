@@ -65,5 +65,6 @@ def test_streaming_steps_equal_offline_steps(path):
     assert differs.sum() <= offline.counts.get("reordered_velocity", 0)
     att = want.attitude_fresh
     np.testing.assert_allclose(live["attitude"][att], want.attitude[att], rtol=1e-12)
+    np.testing.assert_allclose(live["heading"][att], want.heading[att], rtol=1e-12)
     if want.landed is not None:
         np.testing.assert_array_equal(live["landed"], want.landed)

@@ -419,8 +419,10 @@ def _assemble_one(rec: Recording, config: EngineConfig | None, options: Assembly
 
     att_idx, att_used = _attach(t, attitude.t, options.max_age_s, counts, "attitude")
     att = np.full((n, 2), np.nan)
+    heading = np.full(n, np.nan)
     att_fresh = np.zeros(n, dtype=bool)
-    att[att_idx] = attitude.values[att_used]
+    att[att_idx] = attitude.values[att_used, :2]
+    heading[att_idx] = attitude.values[att_used, 2]
     att_fresh[att_idx] = True
 
     positions = rec.of_kind("position")
@@ -462,7 +464,7 @@ def _assemble_one(rec: Recording, config: EngineConfig | None, options: Assembly
     limits = rec.of_kind("min_airspeed")
     if limits:
         min_airspeed, min_airspeed_label = float(limits[0].values[-1, 0]), limits[0].label
-    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity, velocity, landed)
+    batch = StepBatch(t, imu.values, att, att_fresh, probes, fresh, gravity, velocity, landed, heading)
     unused = sorted({c.label for c in rec.channels if c.kind not in SETTING_KINDS} - used_labels)
     start = {}
     for kind in ("eas2tas", "pressure", "position"):

@@ -8,7 +8,7 @@ Sources (tlog, dataflash, ULog, live links) and their adapters fill a :class:`Ch
 kind       values                                   examples
 ========== ======================================= ==========================================
 imu        Ax, Ay, Az (m/s^2), p, q, r (rad/s)      HIGHRES_IMU[0], RAW_IMU[0], IMU[1], sensor_combined
-attitude   phi, theta (rad)                         ATTITUDE, ATT, vehicle_attitude
+attitude   phi, theta, psi (rad; psi NaN: none)     ATTITUDE, ATT, vehicle_attitude
 tas        true airspeed (m/s)                      NAMED_VALUE_FLOAT TAS2, airspeed[0]
 eas        indicated/equivalent airspeed (m/s)      VFR_HUD, AIRSPEED[1], ARSP[0]
 alpha      angle of attack (rad)                    NAMED_VALUE_FLOAT AOA1, AOA_SSA, AOA
@@ -54,7 +54,7 @@ KINDS = (
     "min_airspeed",
     "parameter",
 )
-WIDTH = {"imu": 6, "attitude": 2, "pressure": 2, "position": 2, "velocity": 3}
+WIDTH = {"imu": 6, "attitude": 3, "pressure": 2, "position": 2, "velocity": 3}
 #: Kinds that describe the vehicle rather than measure the flight (no rate, no steps).
 SETTING_KINDS = ("min_airspeed", "parameter")
 #: Why a channel is not a probe when an adapter only knows that it is an estimate.

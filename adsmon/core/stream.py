@@ -41,7 +41,7 @@ class StreamingAssembler:
         n = len(plan.probes)
         self._pending = np.full(n, np.nan)
         self._pending_t = np.full(n, np.nan)
-        self._pending_att = (math.nan, math.nan, math.nan)  # t, phi, theta
+        self._pending_att = (math.nan, math.nan, math.nan, math.nan)  # t, phi, theta, psi
         self._velocity = (math.nan, (math.nan, math.nan, math.nan))  # t, NED
         self._landed_t = -math.inf
         self._landed = False
@@ -87,7 +87,7 @@ class StreamingAssembler:
             self._count("attitude")
             if self._pending_att[0] == self._pending_att[0]:
                 self._count("dropped_attitude_superseded")
-            self._pending_att = (t, values[0], values[1])
+            self._pending_att = (t, values[0], values[1], values[2])
         elif kind in ("tas", "eas", "alpha", "beta"):
             j = self._column.get((kind, label))
             if j is None:
@@ -122,7 +122,7 @@ class StreamingAssembler:
         self._count("reboots")
         self._last_imu_t = -math.inf
         self._pending_t[:] = np.nan
-        self._pending_att = (math.nan, math.nan, math.nan)
+        self._pending_att = (math.nan, math.nan, math.nan, math.nan)
         self._velocity = (math.nan, (math.nan, math.nan, math.nan))
         self._landed_t = -math.inf
         self._landed = False
@@ -149,7 +149,7 @@ class StreamingAssembler:
         stale = held & ~newer & ~fresh
         if stale.any():
             self._count("dropped_air_no_imu_step", int(stale.sum()))
-        t_att, phi, theta = self._pending_att
+        t_att, phi, theta, psi = self._pending_att
         att_held = t_att == t_att
         att_newer = att_held and t_att > t + SAME_INSTANT_S
         att_fresh = att_held and not att_newer and t - t_att <= max_age
@@ -160,11 +160,11 @@ class StreamingAssembler:
             vel = (math.nan, math.nan, math.nan)
         landed = self._landed and self._landed_t <= t + SAME_INSTANT_S
         self._rows.append(
-            (t, imu, phi, theta, att_fresh, self._pending.copy(), fresh, self._gravity, vel, landed)
+            (t, imu, phi, theta, psi, att_fresh, self._pending.copy(), fresh, self._gravity, vel, landed)
         )
         self._pending_t[~newer] = np.nan
         if not att_newer:
-            self._pending_att = (math.nan, math.nan, math.nan)
+            self._pending_att = (math.nan, math.nan, math.nan, math.nan)
         self._count("imu")
 
     @property
@@ -178,7 +178,7 @@ class StreamingAssembler:
         if not rows:
             return None
         self._rows = []
-        t, imu, phi, theta, att_fresh, probes, fresh, gravity, vel, landed = zip(*rows)
+        t, imu, phi, theta, psi, att_fresh, probes, fresh, gravity, vel, landed = zip(*rows)
         return StepBatch(
             np.array(t),
             np.array(imu),
@@ -189,4 +189,5 @@ class StreamingAssembler:
             np.array(gravity),
             np.array(vel) if self.plan.velocity_label is not None else None,
             np.array(landed) if self.plan.landed_label is not None else None,
+            np.array(psi),
         )

@@ -105,6 +105,10 @@ class StepBatch:
         True where the source's own landed state (EXTENDED_SYS_STATE, ULog vehicle_land_detected,
         dataflash) says the vehicle is on the ground, held at each step; None when the source
         carries no landed state.
+    heading : ndarray, shape (n,), optional
+        The attitude's heading (yaw, rad from true north), read only where ``attitude_fresh``; NaN
+        where the source gave none. None when the batch was built without one (the pitot-only
+        model then starts its wind along the track).
     """
 
     t: np.ndarray
@@ -116,6 +120,7 @@ class StepBatch:
     gravity: np.ndarray
     velocity: np.ndarray | None = None
     landed: np.ndarray | None = None
+    heading: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -130,6 +135,8 @@ class StepBatch:
             self.velocity = np.ascontiguousarray(self.velocity, dtype=np.float64).reshape(n, 3)
         if self.landed is not None:
             self.landed = np.ascontiguousarray(self.landed, dtype=np.bool_).reshape(n)
+        if self.heading is not None:
+            self.heading = np.ascontiguousarray(self.heading, dtype=np.float64).reshape(n)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -147,6 +154,7 @@ class StepBatch:
             self.gravity[s],
             None if self.velocity is None else self.velocity[s],
             None if self.landed is None else self.landed[s],
+            None if self.heading is None else self.heading[s],
         )
 
 

@@ -386,7 +386,7 @@ class MavlinkAdapter:
         self.out.add("imu", m.get_type(), self._boot_ms(m.time_boot_ms), _milli_imu(m))
 
     def _attitude(self, m) -> None:
-        self.out.add("attitude", "ATTITUDE", self._boot_ms(m.time_boot_ms), (m.roll, m.pitch))
+        self.out.add("attitude", "ATTITUDE", self._boot_ms(m.time_boot_ms), (m.roll, m.pitch, m.yaw))
 
     def _vfr_hud(self, m) -> None:
         self.out.add("eas", "VFR_HUD", self._untimed(), m.airspeed, priority=2)
@@ -599,7 +599,15 @@ def _columns_attitude(c, text):
     return (
         _time_boot_ms(c),
         None,
-        [("attitude", "ATTITUDE", np.column_stack([_f8(c["roll"]), _f8(c["pitch"])]), 1, None)],
+        [
+            (
+                "attitude",
+                "ATTITUDE",
+                np.column_stack([_f8(c["roll"]), _f8(c["pitch"]), _f8(c["yaw"])]),
+                1,
+                None,
+            )
+        ],
     )
 
 
@@ -869,8 +877,11 @@ class DataflashAdapter:
         append[1](tuple(values))
 
     def _att(self, m) -> None:
-        t, roll, pitch = self._fields(m, ("Roll", "Pitch"))
-        self.out.add("attitude", "ATT", t, (roll * DEG, pitch * DEG))
+        if "Yaw" in m.fmt.colhash:
+            t, roll, pitch, yaw = self._fields(m, ("Roll", "Pitch", "Yaw"))
+        else:
+            (t, roll, pitch), yaw = self._fields(m, ("Roll", "Pitch")), math.nan
+        self.out.add("attitude", "ATT", t, (roll * DEG, pitch * DEG, yaw * DEG))
 
     def _arsp(self, m) -> None:
         colhash = m.fmt.colhash
@@ -1024,7 +1035,8 @@ def ulog_channels(topics: list[tuple[str, int, dict]], parameters: dict[str, flo
             w, x, y, z = (d[f"q[{i}]"] for i in range(4))
             roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
             pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-            add("attitude", "vehicle_attitude", t, np.stack([roll, pitch], axis=1))
+            yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            add("attitude", "vehicle_attitude", t, np.stack([roll, pitch, yaw], axis=1))
         elif name == "airspeed":
             if "true_airspeed_m_s" in d:
                 add("tas", f"airspeed[{multi_id}]", t, d["true_airspeed_m_s"], priority=1)

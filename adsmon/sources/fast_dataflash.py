@@ -427,7 +427,8 @@ def read_fast(path, data: np.ndarray) -> Recording | None:  # noqa: C901 - the a
                 out.add("imu", f"IMU[{i}]", index[sel], t[sel], v[sel])
         elif kind == "ATT":
             t = _time(rec, fmt)
-            v = np.column_stack([_column(rec, fmt, "Roll") * DEG, _column(rec, fmt, "Pitch") * DEG])
+            yaw = _column(rec, fmt, "Yaw") * DEG if "Yaw" in cols else np.full(len(rec), np.nan)
+            v = np.column_stack([_column(rec, fmt, "Roll") * DEG, _column(rec, fmt, "Pitch") * DEG, yaw])
             out.add("attitude", "ATT", index, t, v)
         elif kind == "ARSP":
             health = "H" if "H" in cols else "Health" if "Health" in cols else None
