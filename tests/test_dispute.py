@@ -5,8 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adsmon.core import monitor
+from adsmon.core import monitor, wind
+from adsmon.core.types import ProbeLayout
+from adsmon.core.wind import WindEkf
 from adsmon.evaluate import _engine, simulated_run, world_campaign
+
+LAYOUT = ProbeLayout((3, 0, 0))
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +117,25 @@ def test_no_verdict_when_the_movements_say_nothing():
     args = held_state([0.02, 0.5, 0.45])
     args[-1][37][0, monitor.HV_NOTED] = 0.0
     assert verdict(args) == 0
+    # A prediction the model says is not to be trusted now (the wind model: the airflow turned).
+    args = held_state([0.02, 0.5, 0.45])
+    args[-1][37][0, monitor.HV_TURNED] = 1.0
+    assert verdict(args) == 0
+
+
+def test_a_verdict_counts_once_it_has_held_as_long_as_the_model_asks():
+    """A biased probe's smoothed held reading on its way past the others reads "held its course"
+    for a tenth of a second: on the wind model only a verdict that stays the same for 1 s counts;
+    the five-state model asks for none."""
+    mon = monitor.MonitorState(3, 50).arrays
+    assert monitor._confirmed(0, 0.0, 0b001, mon) == 0b001
+    mon = WindEkf(LAYOUT)._monitor.arrays
+    t = np.arange(0.0, 3.0, 0.04)
+    got = [monitor._confirmed(0, tk, 0b001 if tk < 0.1 or tk >= 1.0 else 0b010, mon) for tk in t]
+    confirmed_at = t[np.array(got) != 0]
+    assert confirmed_at[0] == pytest.approx(1.0 + wind.WIND_HELD_CONFIRM_S, abs=0.04)
+    assert set(got) == {0, 0b001}
+    assert monitor._confirmed(0, 3.0, 0, mon) == 0 and monitor._confirmed(0, 3.1, 0b001, mon) == 0
 
 
 def test_held_readings_are_the_readings_less_the_imu_prediction_and_restart_with_the_windows():

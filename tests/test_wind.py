@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adsmon.core import monitor
+from adsmon.core import monitor, wind
 from adsmon.core.engine import FdiEngine
 from adsmon.core.models import engine_for, model_name
 from adsmon.core.types import ProbeLayout, StepBatch
 from adsmon.core.wind import MODEL_NAME, PlainWindEkf, WindEkf, airspeed, airspeed_jacobian
-from adsmon.evaluate import _engine, simulated_run, world_campaign
+from adsmon.evaluate import Campaign, _engine, real_run, simulated_run, world_campaign
 from adsmon.service import Injection, analyze_log
 from fault_injector.simulate import FlightSpec, simulate
 
@@ -346,3 +346,102 @@ def test_in_turbulence_a_wind_estimate_settling_is_no_common_error(world_cache, 
     run = simulated_run(campaign, "c172p:pitot", scenario, seed)
     out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
     assert not [e for e in out.events if e.kind == "isolated"]
+
+
+def test_the_wind_starts_from_the_heading_where_there_is_one():
+    """No sideslip: the air moves along the heading, so the wind is the ground velocity less the
+    horizontal airspeed along it; without a heading, along the track (no cross wind)."""
+    v, tas, p0 = np.array([30.0, 10.0, -2.0]), 35.0, 100.0
+    heading = np.radians(40.0)
+    x, P = np.zeros(2), np.zeros((2, 2))
+    wind._start_wind(x, P, v, tas, p0, heading)
+    h = np.sqrt(tas**2 - v[2] ** 2)
+    np.testing.assert_allclose(x, v[:2] - h * np.array([np.cos(heading), np.sin(heading)]))
+    np.testing.assert_allclose(airspeed(x, v), tas)
+    wind._start_wind(x, P, v, tas, p0, np.nan)
+    along = v[:2] / np.hypot(*v[:2])
+    assert abs(x[0] * along[1] - x[1] * along[0]) < 1e-12  # no cross component
+    np.testing.assert_allclose(airspeed(x, v), tas)
+    np.testing.assert_allclose(P, np.diag([p0, p0]))
+
+
+def _turn_flags(turn_deg):
+    """``_held_turned`` over 21 s of flight: a dispute begins at 8 s and lasts to the end (longer
+    than the ring keeps), the airflow turns ``turn_deg`` from 16 to 19 s. The flags, one a step."""
+    mon = monitor.MonitorState(3, 50).arrays
+    ring = np.full((wind.H_RING + 1, 3), np.nan)
+    flags = []
+    for k in range(211):
+        tk = 100.0 + 0.1 * k
+        track = np.radians(turn_deg) * min(max(tk - 116.0, 0.0) / 3.0, 1.0)
+        if tk >= 108.0 and mon[37][0, monitor.HV_DISPUTE] == 0.0:
+            mon[37][0, monitor.HV_DISPUTE], mon[37][0, monitor.HV_SINCE] = 1.0, tk
+        wind._held_turned(tk, -np.array([np.cos(track), np.sin(track)]), ring, mon)
+        flags.append(mon[37][0, monitor.HV_TURNED])
+    return flags
+
+
+def test_a_dispute_is_not_settled_by_the_held_wind_once_the_airflow_turned():
+    """The held prediction settles a dispute of the pitots while the airflow keeps its direction
+    since the reference (6 s before the dispute, kept while the dispute lasts); a 30 deg turn ends
+    that, a 10 deg one does not; without 6 s of history there is no reference."""
+    straight, small, turned = _turn_flags(0.0), _turn_flags(10.0), _turn_flags(30.0)
+    assert straight[:60] == [1.0] * 60  # the first 6 s: no reference yet
+    assert straight[61:] == [0.0] * 150  # 13 s of dispute: the ring has turned over
+    assert small[160:] == [0.0] * 51
+    assert turned[160:170] == [0.0] * 10 and turned[-1] == 1.0
+
+
+def test_the_wind_model_decides_the_same_on_a_flight_run_in_pieces(world_cache):
+    """What the wind model keeps between calls (its wind, the monitor, the held readings' history
+    of ``H``) is its state: a flight run in pieces, as a live link or a long log is, gives the same
+    isolations at the same steps as in one call (a drift pair, which the held wind settles)."""
+    campaign = world_campaign(cache_dir=world_cache)
+    run = simulated_run(campaign, "c172p:pitot", "world-drift-pair-slow", 1)
+    whole = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    engine = _engine("adaptive-ekf", run, campaign.config)
+    n, piece = len(run.batch), 700
+    parts = [engine.run(run.batch.slice(i, min(i + piece, n))) for i in range(0, n, piece)]
+    events = [(e.t, e.kind, e.probe) for p in parts for e in p.events]
+    assert [(e.t, e.kind, e.probe) for e in whole.events] == events
+    assert any(kind == "isolated" for _, kind, _ in events)
+    np.testing.assert_array_equal(np.concatenate([p.isolated for p in parts]), whole.isolated)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_two_pitots_drifting_together_are_isolated_and_the_healthy_third_kept(world_cache, seed):
+    """Issue 11: c172p:pitot with every world mismatch, two pitots drifting together at 0.05-0.3
+    m/s a second. The wind estimate follows the pair, so the third's MSE rises first; the
+    prediction with the wind held (the corrections since the reference taken off) shows who moved:
+    the pair goes, the third stays (it was isolated on 48 of 50 such flights before)."""
+    campaign = world_campaign(cache_dir=world_cache)
+    run = simulated_run(campaign, "c172p:pitot", "world-drift-pair-slow", seed)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    assert len(faulty) == 2
+    assert {e.probe for e in out.events if e.kind == "isolated"} == faulty
+
+
+@pytest.mark.parametrize("seed", [10, 22])
+def test_one_drifting_pitot_in_a_climb_is_isolated_not_the_two_healthy_ones(world_cache, seed):
+    """One pitot drifting while the c172p pulls up into a climb in a 13 m/s cross wind. Started
+    along the track, the wind estimate was that cross wind off, and the climb moved the held
+    prediction 1.3 m/s: the two healthy pitots looked the ones that moved. Started from the heading
+    (1-5 deg off, as drawn), it is not."""
+    campaign = world_campaign(cache_dir=world_cache)
+    run = simulated_run(campaign, "c172p:pitot", "world-drift", seed)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    assert {e.probe for e in out.events if e.kind == "isolated"} == faulty
+
+
+def test_on_a_real_flight_a_turn_keeps_the_held_wind_from_blaming_the_healthy_pitots():
+    """ALFA 17-36-35, one pitot emulated drifting (seed 1): the dispute comes in a 40 deg turn at
+    17 m/s, where the held wind's error moved the prediction 2.6 m/s; that settles nothing, and
+    only the drifting pitot is isolated."""
+    campaign = Campaign()
+    run = real_run(campaign, str(SHARED_LOGS / "alfa_2018-07-30-17-36-35.tlog"), "drift", 1)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    isolated = {e.probe for e in out.events if e.kind == "isolated" and e.detail != "common_mode"}
+    assert isolated == faulty

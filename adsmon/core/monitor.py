@@ -246,7 +246,9 @@ W_N = 2 * CM_BUCKETS + 5
 #: CALM_Q_GAIN (in turbulence and gust fronts the air moves every probe off the IMU's prediction
 #: and a fault can cancel a gust) and the corrections' buckets not bumpy
 #: (:func:`_bumpy`; the gain does not adapt during a dispute). Air that changes smoothly without
-#: an acceleration (wind shear in a climb) looks like a drift to it.
+#: an acceleration (wind shear in a climb) looks like a drift to it. The wind model's own
+#: prediction is the wind held (session 17): it flags when that is not to be trusted
+#: (``HV_TURNED``) and asks a verdict to hold a while before it counts (``HV_CONFIRM_S``).
 HELD_BUCKETS = 6
 HELD_TAU_S = 0.5
 HELD_STAY_SHARE = 0.5
@@ -263,9 +265,12 @@ H_SUM, H_COUNT, H_NOW, H_REF = HELD_BUCKETS, HELD_BUCKETS + 1, HELD_BUCKETS + 2,
 H_N = HELD_BUCKETS + 4
 # Per variable (mon[37]): the corrections summed since the held readings started (new windows, a
 # filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its
-# corrections (the five-state model's airspeed), 1.0 while every probe is in a dispute, and when
-# that dispute began (s).
-HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE = 0, 1, 2, 3, 4, 5
+# corrections (the five-state model's airspeed, the wind model's), 1.0 while every probe is in a
+# dispute, and when that dispute began (s); 1.0 while the model says its held prediction is not
+# to be trusted (the wind model: the airflow turned since the dispute's reference); the verdict
+# under way and since when (s), and how long a verdict must hold before it counts (the model's, s).
+HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
+HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S = 7, 8, 9
 #: Where every vane is in a dispute in moving air (a pair oscillating or running away in phase
 #: against the third: the model followed the pair and the healthy vane's MSE rose first), alpha
 #: coasts on the IMU and the lift relation, which no vane feeds, for at most COAST_S (s) from the
@@ -832,8 +837,9 @@ def note_corrections(mon, correction_v):
     correction_v : ndarray, shape (3,)
         What the step's measurement updates and restarts changed in each variable beyond the
         model's prediction from the IMU (SI; NaN: nothing). Only the variables of
-        ``HELD_VARIABLES`` are kept. A model that never calls this (the wind model, whose
-        prediction is not the IMU's) gets no dispute settled by held readings.
+        ``HELD_VARIABLES`` are kept. A model that never calls this gets no dispute settled by held
+        readings. The wind model calls it with the airspeed its wind updates added: taken off,
+        its prediction is the wind held (while the airflow keeps its direction: ``HV_TURNED``).
     """
     held_v = mon[37]
     for v in range(3):
@@ -861,6 +867,7 @@ def restart_held(mon):
         held_v[v, HV_START] = np.nan
         held_v[v, HV_CLOSED] = 0.0
         held_v[v, HV_DISPUTE] = 0.0
+        held_v[v, HV_VERDICT] = 0.0
     for j in range(mon[36].shape[0]):
         _clear_held_probe(mon[36], j)
 
@@ -882,6 +889,7 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
         held_v[v, HV_START] = tk
         held_v[v, HV_CLOSED] = 0.0
         held_v[v, HV_DISPUTE] = 0.0
+        held_v[v, HV_VERDICT] = 0.0
         for p in range(n_v):
             _clear_held_probe(held_p, cols[p])
     while tk - held_v[v, HV_START] >= CM_BUCKET_S:
@@ -996,7 +1004,7 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
         with each other).
     """
     held_p, held_v = mon[36], mon[37]
-    if held_v[v, HV_NOTED] != 1.0 or not q_gain[v] <= CALM_Q_GAIN:
+    if held_v[v, HV_NOTED] != 1.0 or held_v[v, HV_TURNED] == 1.0 or not q_gain[v] <= CALM_Q_GAIN:
         return 0
     if _bumpy(_turbulence_limit(v, mon[32], True), limit):
         return 0  # the corrections' buckets spread: the air moves (q_gain is frozen in a dispute)
@@ -1025,6 +1033,17 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
         else:
             return 0
     return stayed if n_moved > 0 else 0
+
+
+@njit(cache=True, error_model="numpy")
+def _confirmed(v, tk, verdict, mon):
+    """Variable v's held verdict (bits, 0: none) once the same one has held for the model's
+    ``HV_CONFIRM_S`` (0 unless the model sets it; time ``tk``, s), else 0."""
+    held_v = mon[37]
+    if verdict == 0 or verdict != held_v[v, HV_VERDICT]:
+        held_v[v, HV_VERDICT] = verdict
+        held_v[v, HV_VERDICT_SINCE] = tk
+    return verdict if verdict != 0 and tk - held_v[v, HV_VERDICT_SINCE] >= held_v[v, HV_CONFIRM_S] else 0
 
 
 @njit(cache=True, error_model="numpy")
@@ -1390,22 +1409,28 @@ def monitor_variables(
                             all_disputed = False
             if all_disputed and any_read:
                 _held_dispute(v, tk, cols, n_v, mon)
-                stayed = _held_verdict(
+                stayed = _confirmed(
                     v,
-                    cols,
-                    n_v,
-                    valid,
-                    isolated,
-                    pair_n,
-                    pair_dis,
-                    window,
-                    noise_var,
-                    q_gain,
-                    prm[8][cols[0]],
+                    tk,
+                    _held_verdict(
+                        v,
+                        cols,
+                        n_v,
+                        valid,
+                        isolated,
+                        pair_n,
+                        pair_dis,
+                        window,
+                        noise_var,
+                        q_gain,
+                        prm[8][cols[0]],
+                        mon,
+                    ),
                     mon,
                 )
             elif all_read:
                 mon[37][v, HV_DISPUTE] = 0.0  # over (a step that read only some probes says nothing)
+                mon[37][v, HV_VERDICT] = 0.0
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
@@ -1806,7 +1831,7 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 6; see :func:`_held_track`).
+    variable (3, 10; see :func:`_held_track`).
     """
 
     def __init__(self, n_probes: int, window_max: int) -> None:
@@ -1850,7 +1875,7 @@ class MonitorState:
             np.zeros((2, n, n)),
             _witness_state(),
             _held_state(n),
-            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan]] * 3),
+            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, 0.0]] * 3),
         )
         self.buffers = event_buffers()
 

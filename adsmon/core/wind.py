@@ -13,7 +13,11 @@ silence, and MSE-reciprocal fusion (eqs. 27-30), and a Joseph-form update with t
 What it can and cannot see: a probe that departs from the others (bias, noise, oscillation,
 runaway, stuck, dropout) is isolated as in the five-state model; a common-mode error of every
 pitot is taken for wind while the aircraft flies straight, and shows only when a turn changes the
-heading (a wind does not turn with the aircraft; a pitot error does). Below a ground speed of
+heading (a wind does not turn with the aircraft; a pitot error does). Two pitots of three drifting
+together pull the wind along, and the healthy third is the one off it: the monitor's held readings
+settle that dispute with the wind held (this model's corrections summed and taken off), while the
+airflow keeps its direction (:func:`_held_turned`), from a wind started on the heading where the
+source gives one (:func:`_start_wind`). Below a ground speed of
 ``min_airspeed_m_s`` (on the ground, hovering, or into a headwind as strong as the airspeed)
 nothing is monitored.
 
@@ -41,9 +45,15 @@ from .monitor import (
     D_GROUND_SLOW,
     D_LANDED,
     EV_DATA_GAP,
+    HELD_BUCKETS,
+    HV_CONFIRM_S,
+    HV_DISPUTE,
+    HV_SINCE,
+    HV_TURNED,
     common_mode,
     event,
     monitor_variables,
+    note_corrections,
     note_rejected,
     restart_calibration,
     restart_windows,
@@ -105,30 +115,108 @@ def _update(x, P, H, innovation, r, K):
 
 
 @njit(cache=True, error_model="numpy")
-def _start_wind(x, P, v, mean, p0_wind):
-    """Wind along the track that explains the mean reading ``mean``: the cross component is not
-    observed yet (it barely changes the airspeed)."""
+def _start_wind(x, P, v, mean, p0_wind, heading):
+    """The wind that explains the mean reading ``mean`` (m/s): the ground velocity ``v`` less the
+    horizontal airspeed along ``heading`` (rad; no sideslip); without a heading (NaN), along the
+    track, the cross component not observed yet (it barely changes the airspeed)."""
     v_h = math.hypot(v[0], v[1])
     z_h = math.sqrt(max(mean * mean - v[2] * v[2], 0.0))
+    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
+    if math.isfinite(heading):
+        x[0] = v[0] - z_h * math.cos(heading)
+        x[1] = v[1] - z_h * math.sin(heading)
+        return
     scale = 1.0 - z_h / v_h if v_h > 1e-3 else 0.0
     x[0] = v[0] * scale
     x[1] = v[1] * scale
-    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p0_wind, 0.0, 0.0, p0_wind
+
+
+#: The held prediction (the wind held, see the monitor's ``HELD_BUCKETS``) settles no dispute once
+#: the airspeed's sensitivity to the wind, ``H``, has moved by more than this since the dispute's
+#: reference (``2 sin(turn / 2)`` in a turn, 0.3: 17 deg; ``1 - cos`` of a climb's angle, which
+#: it takes 46 deg to reach): a wind error then moves the
+#: prediction by ``(H - H_ref) . dw``, and the summed corrections stand for the held wind less
+#: well. (ALFA 2018-07-30-17-36-35, a 40 deg turn at 17 m/s, isolated two healthy pitots of three
+#: at 0.5; 50 simulated two-pitot drifts: 40 of 50 right at 0.1 and 0.2, 43 at 0.35 and 0.5.)
+HELD_TURN_MAX = 0.3
+#: A held verdict counts once the same one has held this long (s): a pitot's smoothed held
+#: reading on its way past the others reads "held its course" for a tenth of a second, and the
+#: held wind lacks a gust front's change, so the healthy ones look as if they had moved (a 3 % bias
+#: 5 s after a front: the biased pitot alone was fused for 0.1 s). Not on the five-state model,
+#: whose verdict must come before the MSE isolates the healthy third (its drift pairs 174 -> 136
+#: of 200 with 1 s).
+WIND_HELD_CONFIRM_S = 1.0
+#: Seconds of ``H`` kept (one sample a second), for the reference HELD_BUCKETS seconds back.
+H_RING = 10
+
+
+@njit(cache=True, error_model="numpy")
+def _held_turned(tk, H, h_ring, mon):
+    """Flag in the monitor whether the airflow turned since the reference of a dispute of the pitots
+    (the one under way, or one that would begin now): ``H`` (d airspeed / d wind, shape (2,)) against
+    its value ``HELD_BUCKETS`` s before the dispute began, kept once a second in ``h_ring``
+    (``H_RING + 1``, 3: H and the second, then the dispute's reference and its start)."""
+    second = math.floor(tk)
+    i = int(second) % H_RING
+    if h_ring[i, 2] != second:
+        h_ring[i, 0] = H[0]
+        h_ring[i, 1] = H[1]
+        h_ring[i, 2] = second
+    held_v = mon[37]
+    ongoing = held_v[0, HV_DISPUTE] == 1.0
+    start = held_v[0, HV_SINCE] if ongoing else tk
+    ref = h_ring[H_RING]
+    if not (ongoing and ref[2] == start):
+        back = math.floor(start) - HELD_BUCKETS
+        j = int(back) % H_RING
+        if h_ring[j, 2] != back:
+            held_v[0, HV_TURNED] = 1.0  # no reference kept: nothing to say the air held its course
+            return
+        ref[0] = h_ring[j, 0]
+        ref[1] = h_ring[j, 1]
+        ref[2] = start if ongoing else np.nan
+    d0 = H[0] - ref[0]
+    d1 = H[1] - ref[1]
+    held_v[0, HV_TURNED] = 1.0 if d0 * d0 + d1 * d1 > HELD_TURN_MAX * HELD_TURN_MAX else 0.0
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def run_wind_steps(
-    mode, t, att, att_fresh, z, z_fresh, vel, landed, prm, fprm, x, P, scal, phase, mon, counts, outs, evb
+    mode,
+    t,
+    att,
+    att_fresh,
+    heading,
+    z,
+    z_fresh,
+    vel,
+    landed,
+    prm,
+    fprm,
+    x,
+    P,
+    scal,
+    phase,
+    h_ring,
+    mon,
+    counts,
+    outs,
+    evb,
 ):
     """Run the pitot-only FDI over ``len(t)`` steps; state arrays are updated in place.
 
     ``fprm = [q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s, settle_s]``; ``scal`` holds
-    ``[t_prev, initialised, t_last_reject_event]``, ``phase`` the monitored phase; every probe is an
-    airspeed probe. ``outs`` as the five-state kernel's. Returns the number of steps done (fewer
-    when the event buffers are nearly full).
+    ``[t_prev, initialised, t_last_reject_event, heading, t_heading]`` (the latest heading read, rad,
+    and when), ``phase`` the monitored phase, ``h_ring`` the airspeed's wind sensitivity kept for
+    :func:`_held_turned` (``H_RING + 1``, 3); ``heading`` (rad, NaN: none) is read where
+    ``att_fresh``; every probe is an airspeed probe. ``outs`` as the five-state kernel's. Returns
+    the number of steps done (fewer when the event buffers are nearly full).
     """
     # Borrowed views (no reference counting, see :mod:`adsmon.core.borrow`): the caller owns these.
-    t, att, att_fresh, z, z_fresh, vel, landed = borrowed((t, att, att_fresh, z, z_fresh, vel, landed))
+    t, att, att_fresh, heading, z, z_fresh, vel, landed = borrowed(
+        (t, att, att_fresh, heading, z, z_fresh, vel, landed)
+    )
+    h_ring = borrowed(h_ring)
     prm, fprm, x, P, scal, phase, mon, counts, outs, evb = borrowed(
         (prm, fprm, x, P, scal, phase, mon, counts, outs, evb)
     )
@@ -168,6 +256,11 @@ def run_wind_steps(
         )
         if rejected:
             note_rejected(tk, scal, evb)
+        if att_fresh[k] and math.isfinite(heading[k]):
+            scal[3] = heading[k]
+            scal[4] = tk
+        # A heading older than a data gap says little of where the nose points now.
+        heading_now = scal[3] if 0.0 <= tk - scal[4] <= gap_s else np.nan
         vel_ok = math.isfinite(vel[k, 0]) and math.isfinite(vel[k, 1]) and math.isfinite(vel[k, 2])
         for i in range(3):
             v[i] = vel[k, i]
@@ -200,7 +293,8 @@ def run_wind_steps(
                 counts[C_NOT_MONITORED] += n_valid
                 continue
             counts[C_AIR_USED] += n_valid
-            _start_wind(x, P, v, mean, p0_wind)
+            _start_wind(x, P, v, mean, p0_wind, heading_now)
+            h_ring[:, 2] = np.nan  # the held readings start again: so does H's history
             restart_windows(mon, prm, tk)
             restart_calibration(mon)
             scal[1] = 1.0
@@ -213,6 +307,7 @@ def run_wind_steps(
         if not (dt > 0.0) or dt > gap_s:
             counts[C_GAPS] += 1
             event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
+            h_ring[:, 2] = np.nan
             restart_windows(mon, prm, tk)
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
@@ -226,6 +321,8 @@ def run_wind_steps(
         P[1, 1] += q * dt
 
         h = airspeed_jacobian(x, v, H)
+        if adaptive:
+            _held_turned(tk, H, h_ring, mon)
         hph = H[0] * (P[0, 0] * H[0] + P[0, 1] * H[1]) + H[1] * (P[1, 0] * H[0] + P[1, 1] * H[1])
         decide = settled(tk, phase, settle_s) and ok  # not while the phase is ending
         pred[0] = h
@@ -251,12 +348,16 @@ def run_wind_steps(
             res,
         )
         if res[2, 0] != 0.0:
-            _start_wind(x, P, v, res[3, 0], p0_wind)
+            _start_wind(x, P, v, res[3, 0], p0_wind, heading_now)
         elif math.isfinite(res[0, 0]):
             _update(x, P, H, res[0, 0], res[1, 0] + r_vel, K)
-        if adaptive and decide:
-            # The airspeed the update moved beyond the prediction (a wind change the data forced).
+        if adaptive:
+            # The airspeed the update moved beyond the prediction (a wind change the data forced):
+            # for the common-mode test and, summed, the prediction with the wind held, which
+            # settles a dispute of every pitot (two drifting together: the monitor's HELD_BUCKETS).
             corr[0] = airspeed(x, v) - h
+            note_corrections(mon, corr)
+        if adaptive and decide:
             common_mode(
                 k,
                 tk,
@@ -314,15 +415,18 @@ class WindEkf(MonitoredModel):
         """Forget everything: the next step starts a new flight."""
         self.wind = np.zeros(2)
         self.P = np.diag(np.full(2, self.config.wind_initial_sigma_m_s**2))
-        self._scal = np.array([np.nan, 0.0, -np.inf])
+        self._scal = np.array([np.nan, 0.0, -np.inf, np.nan, -np.inf])
         self._phase = np.array([0.0, np.nan, np.nan])
+        self._h_ring = np.full((H_RING + 1, 3), np.nan)
         self._new_monitor()
+        self._monitor.arrays[37][:, HV_CONFIRM_S] = WIND_HELD_CONFIRM_S
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (which must carry ``velocity``)."""
         m, cfg = self._monitor, self.config
         velocity = batch.velocity if batch.velocity is not None else np.full((len(batch), 3), np.nan)
         landed = landed_steps(batch)
+        heading = batch.heading if batch.heading is not None else np.full(len(batch), np.nan)
         fprm = np.array(
             [
                 cfg.wind_sigma_m_s**2,
@@ -341,6 +445,7 @@ class WindEkf(MonitoredModel):
                 batch.t[start:],
                 batch.attitude[start:],
                 batch.attitude_fresh[start:],
+                heading[start:],
                 batch.probes[start:],
                 batch.probes_fresh[start:],
                 velocity[start:],
@@ -351,6 +456,7 @@ class WindEkf(MonitoredModel):
                 self.P,
                 self._scal,
                 self._phase,
+                self._h_ring,
                 m.arrays,
                 m.counts,
                 kernel_outputs(out, start),
