@@ -137,7 +137,8 @@ def _start_wind(x, P, v, mean, p0_wind, heading):
 #: it takes 46 deg to reach): a wind error then moves the
 #: prediction by ``(H - H_ref) . dw``, and the summed corrections stand for the held wind less
 #: well. (ALFA 2018-07-30-17-36-35, a 40 deg turn at 17 m/s, isolated two healthy pitots of three
-#: at 0.5; 50 simulated two-pitot drifts: 40 of 50 right at 0.1 and 0.2, 43 at 0.35 and 0.5.)
+#: at 0.5; of 50 simulated two-pitot drifts, with a variant that also shaped the wind's covariance
+#: by the heading, 40 were right at 0.1 and 0.2, 43 at 0.35 and 0.5; 42 at 0.3 as kept.)
 HELD_TURN_MAX = 0.3
 #: A held verdict counts once the same one has held this long (s): a pitot's smoothed held
 #: reading on its way past the others reads "held its course" for a tenth of a second, and the
