@@ -65,6 +65,13 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope="session")
+def world_flights(tmp_path_factory) -> str:
+    """One JSBSim flight cache for the modules that fly world seeds: a flight is simulated once a
+    session (keyed by its spec), whichever module asks first."""
+    return str(tmp_path_factory.mktemp("world-flights"))
+
+
+@pytest.fixture(scope="session")
 def shared_logs() -> Path:
     """The real public flight logs of ../shared/flightlogs (never copied into the project)."""
     if _absent():

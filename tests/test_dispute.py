@@ -14,8 +14,8 @@ LAYOUT = ProbeLayout((3, 0, 0))
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("flights"))
+def cache(world_flights):
+    return world_flights
 
 
 def faulty_and_isolated(cache, aircraft, scenario, seed, variable):

@@ -10,8 +10,8 @@ from adsmon.evaluate import _engine, given_value, simulated_run, world_campaign
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("flights"))
+def cache(world_flights):
+    return world_flights
 
 
 def rms_against_median(run, out, settle_s):

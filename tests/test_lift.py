@@ -60,8 +60,8 @@ def test_a_slope_once_known_is_kept_through_steady_flight():
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("flights"))
+def cache(world_flights):
+    return world_flights
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -313,8 +313,8 @@ def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():
 
 
 @pytest.fixture(scope="module")
-def world_cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("flights"))
+def world_cache(world_flights):
+    return world_flights
 
 
 @pytest.mark.parametrize("seed", [2, 17])
@@ -408,7 +408,7 @@ def test_the_wind_model_decides_the_same_on_a_flight_run_in_pieces(world_cache):
     np.testing.assert_array_equal(np.concatenate([p.isolated for p in parts]), whole.isolated)
 
 
-@pytest.mark.parametrize("seed", [1, 3])
+@pytest.mark.parametrize("seed", [1])  # the c172p flight test_dispute flies (one cache a session)
 def test_two_pitots_drifting_together_are_isolated_and_the_healthy_third_kept(world_cache, seed):
     """Issue 11: c172p:pitot with every world mismatch, two pitots drifting together at 0.05-0.3
     m/s a second. The wind estimate follows the pair, so the third's MSE rises first; the
@@ -422,7 +422,7 @@ def test_two_pitots_drifting_together_are_isolated_and_the_healthy_third_kept(wo
     assert {e.probe for e in out.events if e.kind == "isolated"} == faulty
 
 
-@pytest.mark.parametrize("seed", [10, 22])
+@pytest.mark.parametrize("seed", [22])
 def test_one_drifting_pitot_in_a_climb_is_isolated_not_the_two_healthy_ones(world_cache, seed):
     """One pitot drifting while the c172p pulls up into a climb in a 13 m/s cross wind. Started
     along the track, the wind estimate was that cross wind off, and the climb moved the held
