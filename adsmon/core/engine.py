@@ -161,10 +161,15 @@ def landed_steps(batch: StepBatch) -> np.ndarray:
 
 class MonitoredModel:
     """What the compiled models' classes share: their monitor's state and counts (the subclass sets
-    ``layout`` and ``_probe_params``)."""
+    ``layout`` and ``_probe_params``, and may set ``held_confirm_s``: how long a held verdict must
+    hold before it counts, s; see :class:`~adsmon.core.monitor.MonitorState`)."""
+
+    held_confirm_s = 0.0
 
     def _new_monitor(self) -> None:
-        self._monitor = MonitorState(self.layout.n_probes, int(self._probe_params[1].max(initial=2)))
+        self._monitor = MonitorState(
+            self.layout.n_probes, int(self._probe_params[1].max(initial=2)), self.held_confirm_s
+        )
         self.isolated = self._monitor.isolated
 
     @property

@@ -278,8 +278,8 @@ HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S = 7, 8, 9
 #: drift a long coast brings (19 deg in 26 s on a c172p whose oscillating pair was readmitted).
 #: Only for the variables the model measures otherwise (``witnessed``: the five-state model's
 #: alpha while its lift fit is ready), three vanes or more, two of them healthy at least, and not
-#: in calm air, where the
-#: MSE weights settle it (a biased vane on a take-off looked the one that held).
+#: in calm air, where the MSE weights settle it (a biased vane on a take-off looked the one that
+#: held).
 COAST_S = 3.0
 
 
@@ -1831,10 +1831,10 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 10; see :func:`_held_track`).
+    variable (3, 10; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
     """
 
-    def __init__(self, n_probes: int, window_max: int) -> None:
+    def __init__(self, n_probes: int, window_max: int, held_confirm_s: float = 0.0) -> None:
         n = n_probes
         self.counts = np.zeros(N_COUNTS, dtype=np.int64)
         self.arrays = (
@@ -1875,7 +1875,7 @@ class MonitorState:
             np.zeros((2, n, n)),
             _witness_state(),
             _held_state(n),
-            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, 0.0]] * 3),
+            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s]] * 3),
         )
         self.buffers = event_buffers()
 

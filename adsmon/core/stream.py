@@ -26,6 +26,9 @@ from .assemble import SAME_INSTANT_S, AssemblyPlan, eas_to_tas_factor
 from .gravity import normal_gravity
 from .types import StepBatch
 
+#: No attitude sample waiting: its time, phi, theta and psi.
+_NO_ATTITUDE = (math.nan, math.nan, math.nan, math.nan)
+
 
 class StreamingAssembler:
     """Builds steps one IMU sample at a time.
@@ -41,7 +44,7 @@ class StreamingAssembler:
         n = len(plan.probes)
         self._pending = np.full(n, np.nan)
         self._pending_t = np.full(n, np.nan)
-        self._pending_att = (math.nan, math.nan, math.nan, math.nan)  # t, phi, theta, psi
+        self._pending_att = _NO_ATTITUDE
         self._velocity = (math.nan, (math.nan, math.nan, math.nan))  # t, NED
         self._landed_t = -math.inf
         self._landed = False
@@ -122,7 +125,7 @@ class StreamingAssembler:
         self._count("reboots")
         self._last_imu_t = -math.inf
         self._pending_t[:] = np.nan
-        self._pending_att = (math.nan, math.nan, math.nan, math.nan)
+        self._pending_att = _NO_ATTITUDE
         self._velocity = (math.nan, (math.nan, math.nan, math.nan))
         self._landed_t = -math.inf
         self._landed = False
@@ -164,7 +167,7 @@ class StreamingAssembler:
         )
         self._pending_t[~newer] = np.nan
         if not att_newer:
-            self._pending_att = (math.nan, math.nan, math.nan, math.nan)
+            self._pending_att = _NO_ATTITUDE
         self._count("imu")
 
     @property

@@ -46,7 +46,6 @@ from .monitor import (
     D_LANDED,
     EV_DATA_GAP,
     HELD_BUCKETS,
-    HV_CONFIRM_S,
     HV_DISPUTE,
     HV_SINCE,
     HV_TURNED,
@@ -181,6 +180,14 @@ def _held_turned(tk, H, h_ring, mon):
     held_v[0, HV_TURNED] = 1.0 if d0 * d0 + d1 * d1 > HELD_TURN_MAX * HELD_TURN_MAX else 0.0
 
 
+@njit(cache=True, error_model="numpy")
+def _restart_windows(mon, prm, tk, h_ring):
+    """The monitor's windows and held readings start again at ``tk`` (s), and so does the history
+    of ``H`` behind their reference (``h_ring``, :func:`_held_turned`)."""
+    h_ring[:, 2] = np.nan
+    restart_windows(mon, prm, tk)
+
+
 @njit(cache=True, error_model="numpy", nogil=True)
 def run_wind_steps(
     mode,
@@ -295,8 +302,7 @@ def run_wind_steps(
                 continue
             counts[C_AIR_USED] += n_valid
             _start_wind(x, P, v, mean, p0_wind, heading_now)
-            h_ring[:, 2] = np.nan  # the held readings start again: so does H's history
-            restart_windows(mon, prm, tk)
+            _restart_windows(mon, prm, tk, h_ring)
             restart_calibration(mon)
             scal[1] = 1.0
             scal[0] = tk
@@ -308,8 +314,7 @@ def run_wind_steps(
         if not (dt > 0.0) or dt > gap_s:
             counts[C_GAPS] += 1
             event(evb, tk, EV_DATA_GAP, -1, 0, np.nan, np.nan, 0)
-            h_ring[:, 2] = np.nan
-            restart_windows(mon, prm, tk)
+            _restart_windows(mon, prm, tk, h_ring)
             if dt > 0.0:
                 P[0, 0] += q_wind * dt  # the wind kept changing while nothing came
                 P[1, 1] += q_wind * dt
@@ -400,6 +405,7 @@ class WindEkf(MonitoredModel):
     name = "adaptive-ekf"
     model = MODEL_NAME
     _mode = kernel.MODE_ADAPTIVE
+    held_confirm_s = WIND_HELD_CONFIRM_S
 
     def __init__(self, layout: ProbeLayout, config: EngineConfig | None = None) -> None:
         if layout.counts[0] < 1 or layout.counts[1] or layout.counts[2]:
@@ -420,7 +426,6 @@ class WindEkf(MonitoredModel):
         self._phase = np.array([0.0, np.nan, np.nan])
         self._h_ring = np.full((H_RING + 1, 3), np.nan)
         self._new_monitor()
-        self._monitor.arrays[37][:, HV_CONFIRM_S] = WIND_HELD_CONFIRM_S
 
     def run(self, batch: StepBatch) -> StepOutputs:
         """Process the steps of ``batch`` (which must carry ``velocity``)."""
