@@ -228,10 +228,12 @@ def test_a_witness_that_sees_the_runaway_finds_it_without_waiting_for_the_usual_
 def test_in_bumpy_air_a_runaway_does_not_teach_the_wind_models_usual_rate(seed):
     """A runaway of every pitot that starts before the usual rate is known: in bumpy air the wind
     model learns no usual rate, so the runaway is found once the test judges (once the window is
-    full, or, in air it finds bumpy, at 40 s, once the spread of the buckets that left the window
-    is known); a model that integrates the IMU learns the rate (its biases leave such rates), and
-    there the runaway hides in it. Bumpy air with no runaway: no alarm either way."""
-    assert 20.0 <= _first_common_mode_alarm(False, seed, 5.0) <= 41.0
+    full, or, in air it finds bumpy, at 30 s, once CM_WIND_BASE_MIN buckets have left the window:
+    the five-state model would wait to 40 s); a model that integrates the IMU learns the rate (its
+    biases leave such rates), and there the runaway hides in it. Bumpy air with no runaway: no
+    alarm either way."""
+    assert monitor.CM_WIND_BASE_MIN < monitor.CM_BASE_MIN
+    assert 20.0 <= _first_common_mode_alarm(False, seed, 5.0) <= 31.0
     assert _first_common_mode_alarm(True, seed, 5.0) is None
     assert _first_common_mode_alarm(False, seed, np.inf) is None
     assert _first_common_mode_alarm(True, seed, np.inf) is None
@@ -296,11 +298,53 @@ def test_probes_held_out_on_the_witnesss_word_are_released_when_they_read_its_va
 def test_in_severe_air_the_common_mode_test_does_not_judge(seed):
     """A wind swinging one way for 15 s in severe air (buckets spread 4.5 m/s) sums like a runaway:
     c172p:pitot seed 44 of the campaign isolated its three pitots so. Not judged there; the same
-    swing in moderate air (spread 2) is a common error beyond the air's spread, and found."""
+    swing in moderate air (spread 2) is a common error beyond the air's spread, and found. The
+    same early in a flight, with a slower swing."""
     swing = dict(runaway_from_s=130.0, runaway_to_s=145.0, rate=6.0, seconds=150.0)
     assert 2.0 < monitor.CM_SEVERE_SPREAD < 4.5
     assert _first_common_mode_alarm(False, seed, spread=4.5, **swing) is None
     assert _first_common_mode_alarm(False, seed, spread=2.0, **swing) is not None
+    # Early in a flight, before CM_BASE_MIN buckets have left the window (the wind model judges
+    # from CM_WIND_BASE_MIN), its severe air is told by the window's own spread.
+    early = dict(runaway_from_s=22.0, runaway_to_s=37.0, seconds=40.0)
+    assert _first_common_mode_alarm(False, seed, spread=4.5, rate=6.0, **early) is None
+    found = _first_common_mode_alarm(False, seed, spread=2.0, rate=2.0, **early)
+    assert found is not None and found < monitor.CM_BUCKETS + monitor.CM_BASE_MIN
+
+
+def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread():
+    """``H`` kept once a second: a turn of 40 deg within the last 20 s flags the window, one of 20
+    deg or one that left the window does not; a data gap (which clears what was kept) flags it
+    until 20 s have been kept again. A flagged window's sums count as CM_WIND_TURN_SUM_BUCKETS
+    independent buckets, a straight one's as CM_WIND_SUM_BUCKETS."""
+
+    def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None):
+        ring = np.full((wind.H_RING + 1, 3), np.nan)
+        mon = monitor.MonitorState(3, 50).arrays
+        H = np.zeros(2)
+        for k in range(int(10 * (now_s - 100.0)) + 1):
+            tk = 100.0 + 0.1 * k
+            if gap_at_s is not None and abs(tk - gap_at_s) < 0.05:
+                ring[:, 2] = np.nan  # what a data gap's restart (_restart_windows) does to it
+            track = np.radians(turn_deg) if tk >= turn_at_s else 0.0
+            H[:] = -np.cos(track), -np.sin(track)
+            wind._held_turned(tk, H, ring, mon)
+        return wind._window_turned(now_s, H, ring)
+
+    assert turned(40.0, 120.0)
+    assert not turned(20.0, 120.0)
+    assert not turned(40.0, 105.0)  # 25 s ago: the window has only the new course
+    assert turned(0.0, 120.0, gap_at_s=120.0)
+    assert not turned(0.0, 120.0, gap_at_s=109.0)
+    cm = monitor.MonitorState(1, 2).arrays[32]
+    cm[0, 6] = 1.5**2
+    straight = monitor._turbulence_limit(0, cm, False)
+    in_turn = monitor._turbulence_limit(0, cm, False, True)
+    sigma = monitor.CM_TURBULENCE_SIGMAS * 1.5
+    np.testing.assert_allclose(straight, sigma * np.sqrt(monitor.CM_WIND_SUM_BUCKETS))
+    np.testing.assert_allclose(in_turn, sigma * np.sqrt(monitor.CM_WIND_TURN_SUM_BUCKETS))
+    assert straight < in_turn
+    assert monitor._turbulence_limit(0, cm, True, True) == monitor._turbulence_limit(0, cm, True)
 
 
 def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():
@@ -317,15 +361,17 @@ def world_cache(world_flights):
     return world_flights
 
 
-@pytest.mark.parametrize("seed", [2, 17])
-def test_in_light_turbulence_a_runaway_of_every_pitot_is_found_by_the_wind_model(world_cache, seed):
-    """A real JSBSim c172p flight with pitots and GPS only, in light turbulence with every world
-    mismatch, every pitot running away together at 1 m/s a second from 23 s: the three pitots are
-    isolated as common mode. Seed 2 was missed while the wind model learnt a usual rate in bumpy
-    air; seed 17 is missed, with the rate learnt in calm air only, when its window sums, which a
-    gust takes back, are judged against the spread of 20 independent buckets."""
+@pytest.mark.parametrize(("level", "seed"), [("light", 2), ("light", 17), ("moderate", 0)])
+def test_in_turbulence_a_runaway_of_every_pitot_is_found_by_the_wind_model(world_cache, level, seed):
+    """A real JSBSim c172p flight with pitots and GPS only, in turbulence with every world
+    mismatch, every pitot running away together at 1 m/s a second: the three pitots are isolated
+    as common mode. Light seed 2 was missed while the wind model learnt a usual rate in bumpy air;
+    light seed 17 is missed, with the rate learnt in calm air only, when its window sums, which a
+    gust takes back, are judged against the spread of 20 independent buckets. Moderate seed 0
+    (from 17 s, flying straight) was missed while the window was judged as 16 buckets and only
+    once 20 buckets had left it (from 52 s of the 60, when the runaway had left the window)."""
     campaign = world_campaign(cache_dir=world_cache)
-    run = simulated_run(campaign, "c172p:pitot", "world-turb-light-triple-pitot", seed)
+    run = simulated_run(campaign, "c172p:pitot", f"world-turb-{level}-triple-pitot", seed)
     onset = min(f["t_start"] for f in run.manifest["faults"])
     out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
     isolated = [e for e in out.events if e.kind == "isolated"]
@@ -340,8 +386,9 @@ def test_in_turbulence_a_wind_estimate_settling_is_no_common_error(world_cache, 
     """Fault-free c172p:pitot flights in turbulence. Moderate, seed 141: the wind estimate, which
     only the speed observes, slid 20 m/s off and settled as the aircraft turned 35 deg in 20 s, and
     its window summed 23 m/s: counted as 10 or 12 independent buckets, the air's spread called that
-    a common error; as 16, it is not. Light, seed 40: a usual rate learnt from the wind's first
-    settling had turned a later 5 m/s into 16."""
+    a common error; as 16, it is not (since session 18, 16 in a window with a turn, 9 elsewhere).
+    Light, seed 40: a usual rate learnt from the wind's first settling had turned a later 5 m/s
+    into 16."""
     campaign = world_campaign(cache_dir=world_cache)
     run = simulated_run(campaign, "c172p:pitot", scenario, seed)
     out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)

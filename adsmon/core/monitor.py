@@ -181,13 +181,30 @@ CM_BASE_BUCKETS = 120
 CM_BASE_MIN = 20
 CM_TURBULENCE_SIGMAS = 4.0
 #: The wind model's corrections are its wind estimate's changes, which a gust takes back a few
-#: seconds later: its window sums spread as this many independent buckets would, not 20 (fault-free
-#: flights: 2.3-11 on 16 simulated turbulent c172p:pitot flights and 3 real ALFA ones; of 10, 12
-#: and 16 tried, 16 is the least with no false alarm on 150 seeds of each fault-free turbulence row:
-#: 10 and 12 raised one, where the wind estimate, which only its speed observes, had slid 20 m/s off
-#: and settled in a turn). The air is bumpy for the wind model (:func:`_bumpy`) at 12 % more
-#: spread than for the five-state model.
-CM_WIND_SUM_BUCKETS = 16
+#: seconds later: its window sums spread as this many independent buckets would, not 20. Fault-free
+#: c172p:pitot flights, seeds 0-49: the largest 20 s sum of a flight is at most 10.4 times its
+#: buckets' spread in moderate turbulence (at most 14.7 m/s), 11 times in light (11.6 m/s); 9
+#: counts it as 12.
+#: A triple-pitot runaway in moderate turbulence, seeds 0-49, judged with no wait: found on 31
+#: flights of 50 counted as 16 (sessions 14-17), 46 as 12, 49 as 9; as kept (9, 16 in a turn, the
+#: wait of CM_WIND_BASE_MIN), 47 (15 in session 17). The air is bumpy for judging the wind
+#: model's airspeed (:func:`_bumpy`) from a bucket spread of 0.63 m/s in a straight window, 0.47 in
+#: a turn and for learning its usual rate (0.28 for the five-state model's airspeed).
+CM_WIND_SUM_BUCKETS = 9
+#: ... and this many in a window in which its airflow turned (``WIND_CM_TURN_MAX`` in
+#: :mod:`adsmon.core.wind`): a turn observes the wind across the airflow, which the speed alone
+#: did not, and the wind's settling adds to the sum (fault-free moderate turbulence, seeds 50-149,
+#: counted as 9: four flights, each judged in a turn of 41-98 deg, isolated their three pitots at
+#: 16-22 m/s; as 12, two). 16 is the count of every window before session 18.
+CM_WIND_TURN_SUM_BUCKETS = 16
+#: In bumpy air the wind model judges once this many buckets have left its window, not
+#: CM_BASE_MIN: it learns its usual rate in calm air only, so the wait learns nothing, and it was
+#: 52 s of a 60 s flight (a runaway begun at 15 s, summed to 24 m/s by 35 s against a limit of 18,
+#: had gone out of the window when the test began; with no wait, still counted as 16, light
+#: turbulence 39 -> 50 of 50 flights found). Ten let the wind's settling through the first turn
+#: after its start leave the window (moderate turbulence, Table 1-3 seed 16: 15.1 m/s, an alarm,
+#: when judged at once).
+CM_WIND_BASE_MIN = 10
 #: Buckets that left the window spread beyond this (m/s; for the angles the wind across the
 #: airflow) are severe air, where the test does not judge: a wind swinging one way for tens of
 #: seconds sums like a runaway (campaign, 1 s buckets: moderate 1.4-2.7, severe 3.3-6.8, both
@@ -634,7 +651,7 @@ def _sample_variance(values, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit):
+def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit, turned=False):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
@@ -643,10 +660,13 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     before it is judged. In turbulence (buckets spread about their mean; a runaway's are steady)
     the limit grows with that spread (``CM_TURBULENCE_SIGMAS`` times what 20 independent buckets
     would sum to), and the test waits for the usual rate. Unless ``imu_driven`` (the wind model)
-    the rate learns in calm air only, and the window's buckets count as ``CM_WIND_SUM_BUCKETS``
-    independent ones (the corrections are the wind's changes, which a gust takes back). In severe
-    air (the buckets that left the window spread beyond ``CM_SEVERE_SPREAD``) it does not judge,
-    until calmer buckets have replaced them (up to ``CM_BASE_BUCKETS`` of them).
+    the rate learns in calm air only, the window's buckets count as ``CM_WIND_SUM_BUCKETS``
+    independent ones (the corrections are the wind's changes, which a gust takes back), and the
+    wait is ``CM_WIND_BASE_MIN`` buckets; ``turned`` (its airflow turned within the window):
+    ``CM_WIND_TURN_SUM_BUCKETS`` instead. In severe air (the buckets that left the window spread
+    beyond ``CM_SEVERE_SPREAD``; for the wind model, the window's own until ``CM_BASE_MIN`` have
+    left it) it does not judge, until calmer buckets have replaced them (up to
+    ``CM_BASE_BUCKETS`` of them).
 
     ``witness``: the step's independent measure of the model's error in the variable (SI; NaN:
     none), kept per bucket with the model's ``value`` at the same steps in ``wit`` (3, ``W_N``:
@@ -680,7 +700,9 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             # while as its wind settles, or as a runaway gets under way, and a rate learnt from
             # that was later taken off as if usual (c172p:pitot light turbulence seed 40 isolated
             # its three healthy pitots so).
-            if imu_driven or not _bumpy(_turbulence_limit(v, cm, imu_driven), limit):
+            # Calm for the wind model's rate as before session 18: its window counted as
+            # CM_WIND_TURN_SUM_BUCKETS (a stricter calm than the one it judges by).
+            if imu_driven or not _bumpy(_turbulence_limit(v, cm, imu_driven, True), limit):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
                 cm[v, 7] = n_rate + 1
@@ -712,9 +734,11 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
         wit[v, W_COUNT] += 1.0
     if cm[v, 1] < CM_BUCKETS:
         return False
-    if cm[v, 8] > CM_SEVERE_SPREAD * CM_SEVERE_SPREAD:
-        # Severe air (told by the buckets that left the window: a runaway's onset spreads the
-        # window's own): its slow swings sum like a common error.
+    # Severe air (told by the buckets that left the window: a runaway's onset spreads the window's
+    # own; by the window's, for the wind model, until CM_BASE_MIN have left it, as it judges
+    # sooner and its runaways are slow): its slow swings sum like a common error.
+    few_left = not imu_driven and cm[v, 3] < CM_BASE_MIN
+    if (cm[v, 6] if few_left else cm[v, 8]) > CM_SEVERE_SPREAD * CM_SEVERE_SPREAD:
         return False
     # The witness judges outside severe air, told here by the window's own buckets too (the
     # buckets that left it are too few early in a flight): a relation fitted over 30 s does not
@@ -722,9 +746,9 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     calm_enough = cm[v, 6] <= CM_SEVERE_SPREAD * CM_SEVERE_SPREAD
     if calm_enough and _witnessed(v, wit, int(cm[v, 1]), limit, CM_WITNESS_MIN_BUCKETS):
         return CM_WITNESSED
-    turbulence = _turbulence_limit(v, cm, imu_driven)
-    if cm[v, 3] < CM_BASE_MIN and _bumpy(turbulence, limit):
-        return False  # judge once CM_BASE_MIN buckets have left the window (the air's spread)
+    turbulence = _turbulence_limit(v, cm, imu_driven, turned)
+    if cm[v, 3] < (CM_BASE_MIN if imu_driven else CM_WIND_BASE_MIN) and _bumpy(turbulence, limit):
+        return False  # judge once that many buckets have left the window (the air's spread)
     total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
     return _beyond(total, limit, turbulence)
 
@@ -805,11 +829,15 @@ def _beyond(total, limit, turbulence):
 
 
 @njit(cache=True, error_model="numpy")
-def _turbulence_limit(v, cm, imu_driven):
+def _turbulence_limit(v, cm, imu_driven, turned=False):
     """What variable v's window would sum to in the air's spread: ``CM_TURBULENCE_SIGMAS`` times
     that of ``CM_BUCKETS`` independent buckets (``CM_WIND_SUM_BUCKETS`` for the wind model, not
-    ``imu_driven``, whose corrections a gust takes back)."""
-    n_sum = CM_BUCKETS if imu_driven else CM_WIND_SUM_BUCKETS
+    ``imu_driven``, whose corrections a gust takes back; ``CM_WIND_TURN_SUM_BUCKETS`` where its
+    airflow ``turned`` in the window)."""
+    if imu_driven:
+        n_sum = CM_BUCKETS
+    else:
+        n_sum = CM_WIND_TURN_SUM_BUCKETS if turned else CM_WIND_SUM_BUCKETS
     return CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * n_sum)
 
 
@@ -1618,6 +1646,7 @@ def common_mode(
     evb,
     scratch,
     imu_driven=True,
+    turned=False,
 ):
     """The common-mode test of every variable after the model's update at step ``k``, time ``tk``.
 
@@ -1636,7 +1665,8 @@ def common_mode(
     scale errors leave a steady rate in the corrections that the usual rate must learn, even while a
     window is beyond its limit; False for the wind model (a prediction from the ground velocity),
     which learns its usual rate in calm air only and whose window sums spread less (see
-    :func:`_common_mode`).
+    :func:`_common_mode`). ``turned``: the wind model's airflow turned within the window
+    (:func:`adsmon.core.wind._window_turned`), whose sums then spread more.
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
     held_off, held = mon[17], mon[18]
@@ -1672,7 +1702,9 @@ def common_mode(
             value *= cm[0, 5]
         if not math.isfinite(correction):
             continue
-        code = _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit)
+        code = _common_mode(
+            v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit, turned
+        )
         if not code:
             continue
         if code == CM_WITNESSED:

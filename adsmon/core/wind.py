@@ -42,6 +42,7 @@ from .monitor import (
     C_GAPS,
     C_NOT_MONITORED,
     C_UNINITIALISED,
+    CM_BUCKETS,
     D_GROUND_SLOW,
     D_LANDED,
     EV_DATA_GAP,
@@ -146,8 +147,14 @@ HELD_TURN_MAX = 0.3
 #: whose verdict must come before the MSE isolates the healthy third (its drift pairs 174 -> 136
 #: of 200 with 1 s).
 WIND_HELD_CONFIRM_S = 1.0
-#: Seconds of ``H`` kept (one sample a second), for the reference HELD_BUCKETS seconds back.
-H_RING = 10
+#: Seconds of ``H`` kept (one sample a second): for the held reference HELD_BUCKETS seconds back,
+#: and for the common-mode window (:func:`_window_turned`).
+H_RING = CM_BUCKETS + 1
+#: The common-mode test counts a window in which ``H`` moved by more than this (29 deg of turn)
+#: as one whose sums spread more (``CM_WIND_TURN_SUM_BUCKETS``). Not judging such windows at all
+#: kept the alarms away too, but missed the runaways of every pitot found in turns of 35-100 deg
+#: (moderate turbulence 49 -> 40 of 50 flights, light 50 -> 42).
+WIND_CM_TURN_MAX = 0.5
 
 
 @njit(cache=True, error_model="numpy")
@@ -178,6 +185,24 @@ def _held_turned(tk, H, h_ring, mon):
     d0 = H[0] - ref[0]
     d1 = H[1] - ref[1]
     held_v[0, HV_TURNED] = 1.0 if d0 * d0 + d1 * d1 > HELD_TURN_MAX * HELD_TURN_MAX else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _window_turned(tk, H, h_ring):
+    """Whether ``H`` (shape (2,)) moved by more than ``WIND_CM_TURN_MAX`` from any of its values of
+    the last ``CM_BUCKETS`` s kept in ``h_ring`` (:func:`_held_turned` keeps them); also when a
+    second of them is not kept (after a data gap, which clears the ring but not the common-mode
+    window): a turn there is not known not to have happened."""
+    now = math.floor(tk)
+    kept = 0
+    for j in range(H_RING):
+        if now - CM_BUCKETS <= h_ring[j, 2] <= now:
+            kept += 1
+            d0 = H[0] - h_ring[j, 0]
+            d1 = H[1] - h_ring[j, 1]
+            if d0 * d0 + d1 * d1 > WIND_CM_TURN_MAX * WIND_CM_TURN_MAX:
+                return True
+    return kept < CM_BUCKETS + 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -379,6 +404,7 @@ def run_wind_steps(
                 evb,
                 scratch,
                 False,
+                _window_turned(tk, H, h_ring),
             )
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
