@@ -158,6 +158,14 @@ WIND_CM_TURN_MAX = 0.5
 
 
 @njit(cache=True, error_model="numpy")
+def _moved(H, kept, limit):
+    """Whether ``H`` (shape (2,)) is more than ``limit`` from a kept value ``kept[:2]``."""
+    d0 = H[0] - kept[0]
+    d1 = H[1] - kept[1]
+    return d0 * d0 + d1 * d1 > limit * limit
+
+
+@njit(cache=True, error_model="numpy")
 def _held_turned(tk, H, h_ring, mon):
     """Flag in the monitor whether the airflow turned since the reference of a dispute of the pitots
     (the one under way, or one that would begin now): ``H`` (d airspeed / d wind, shape (2,)) against
@@ -182,9 +190,7 @@ def _held_turned(tk, H, h_ring, mon):
         ref[0] = h_ring[j, 0]
         ref[1] = h_ring[j, 1]
         ref[2] = start if ongoing else np.nan
-    d0 = H[0] - ref[0]
-    d1 = H[1] - ref[1]
-    held_v[0, HV_TURNED] = 1.0 if d0 * d0 + d1 * d1 > HELD_TURN_MAX * HELD_TURN_MAX else 0.0
+    held_v[0, HV_TURNED] = 1.0 if _moved(H, ref, HELD_TURN_MAX) else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -198,9 +204,7 @@ def _window_turned(tk, H, h_ring):
     for j in range(H_RING):
         if now - CM_BUCKETS <= h_ring[j, 2] <= now:
             kept += 1
-            d0 = H[0] - h_ring[j, 0]
-            d1 = H[1] - h_ring[j, 1]
-            if d0 * d0 + d1 * d1 > WIND_CM_TURN_MAX * WIND_CM_TURN_MAX:
+            if _moved(H, h_ring[j], WIND_CM_TURN_MAX):
                 return True
     return kept < CM_BUCKETS + 1
 
@@ -208,7 +212,8 @@ def _window_turned(tk, H, h_ring):
 @njit(cache=True, error_model="numpy")
 def _restart_windows(mon, prm, tk, h_ring):
     """The monitor's windows and held readings start again at ``tk`` (s), and so does the history
-    of ``H`` behind their reference (``h_ring``, :func:`_held_turned`)."""
+    of ``H`` behind their reference (``h_ring``, :func:`_held_turned`; the common-mode window,
+    which goes on, then counts as turned: :func:`_window_turned`)."""
     h_ring[:, 2] = np.nan
     restart_windows(mon, prm, tk)
 
@@ -241,9 +246,10 @@ def run_wind_steps(
     ``fprm = [q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s, settle_s]``; ``scal`` holds
     ``[t_prev, initialised, t_last_reject_event, heading, t_heading]`` (the latest heading read, rad,
     and when), ``phase`` the monitored phase, ``h_ring`` the airspeed's wind sensitivity kept for
-    :func:`_held_turned` (``H_RING + 1``, 3); ``heading`` (rad, NaN: none) is read where
-    ``att_fresh``; every probe is an airspeed probe. ``outs`` as the five-state kernel's. Returns
-    the number of steps done (fewer when the event buffers are nearly full).
+    :func:`_held_turned` and :func:`_window_turned` (``H_RING + 1``, 3); ``heading`` (rad, NaN:
+    none) is read where ``att_fresh``; every probe is an airspeed probe. ``outs`` as the
+    five-state kernel's. Returns the number of steps done (fewer when the event buffers are nearly
+    full).
     """
     # Borrowed views (no reference counting, see :mod:`adsmon.core.borrow`): the caller owns these.
     t, att, att_fresh, heading, z, z_fresh, vel, landed = borrowed(
