@@ -624,6 +624,10 @@ class RerunSink:
             self.rec.flush()
             self.rec.disconnect()
         self._join_background()
+        if self.blocked_threads():
+            # Rerun's flush can return at once to a viewer that accepted the connection and never
+            # answers: the call still waiting for it is what tells.
+            self._say("it did not answer by the end of the run; what it was sent may not have arrived")
         self._stop_server()
 
     def abort(self) -> None:
