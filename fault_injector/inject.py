@@ -6,6 +6,8 @@ after another (the emulator keeps its state).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from adsmon.core.config import MONITORED
@@ -45,14 +47,7 @@ class BatchInjector:
                 f[fresh] = present[p]
                 columns.append(c)
                 fresh_cols.append(f)
-        return StepBatch(
-            batch.t,
-            batch.imu,
-            batch.attitude,
-            batch.attitude_fresh,
-            np.stack(columns, axis=1),
-            np.stack(fresh_cols, axis=1),
-            batch.gravity,
-            batch.velocity,
-            heading=batch.heading,
+        # Everything but the probes as it was (the landed state, the heading, the GPS velocity).
+        return dataclasses.replace(
+            batch, probes=np.stack(columns, axis=1), probes_fresh=np.stack(fresh_cols, axis=1)
         )

@@ -23,6 +23,9 @@ from fault_injector.faults import (
 from fault_injector.scenarios import BUILTIN, ScenarioError, builtin, load_scenario
 from fault_injector.triplex import TriplexConfig, TriplexEmulator
 
+from .conftest import SHARED_LOGS
+from .conftest import read_log_cached as read_log
+
 T = np.arange(0, 20, 0.01)
 ALPHA = 0.05 + 0.02 * np.sin(T)  # a moving clean signal, rad
 SPAN = RANGE["alpha"][1] - RANGE["alpha"][0]
@@ -192,3 +195,24 @@ def test_triplex_probes_have_independent_noise_bias_and_lag():
     assert abs(np.corrcoef(resid[0], resid[1])[0, 1]) < 0.1  # independent
     i = np.searchsorted(t, 30.5)
     assert values[2, i] == pytest.approx(110 - 10 * math.exp(-1), abs=0.4)  # lag of 0.5 s
+
+
+def test_the_injector_keeps_the_landed_state_heading_and_gps_velocity_of_a_real_log():
+    # ArduPilot's SITL log says when the plane is on the ground (STAT): the emulated pitots replace
+    # the logged one, and the ground phase the engine reads from the log stays as it was.
+    from adsmon.core.assemble import assemble
+    from adsmon.core.config import EngineConfig
+    from fault_injector.inject import BatchInjector
+
+    assembly = assemble(read_log(SHARED_LOGS / "ardupilot_plane_sitl_flight_simtruth.bin"), EngineConfig())
+    batch = assembly.batch
+    assert batch.landed is not None and batch.landed.any() and not batch.landed.all()
+    onset = float(np.median(batch.t))
+    injector = BatchInjector(assembly.layout, [Bias("tas", 2, onset, None, 0.03)], seed=1)
+    out = injector(batch)
+    assert out.probes.shape == (len(batch), 3) and injector.layout.counts == (3, 0, 0)
+    for name in ("t", "imu", "attitude", "attitude_fresh", "gravity", "velocity", "landed", "heading"):
+        kept, given = getattr(out, name), getattr(batch, name)
+        assert (kept is None) == (given is None), name
+        if given is not None:
+            np.testing.assert_array_equal(kept, given, err_msg=name)
