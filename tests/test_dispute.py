@@ -138,6 +138,21 @@ def test_a_verdict_counts_once_it_has_held_as_long_as_the_model_asks():
     assert monitor._confirmed(0, 3.0, 0, mon) == 0 and monitor._confirmed(0, 3.1, 0b001, mon) == 0
 
 
+def test_a_verdict_begun_before_a_pause_in_judging_holds_again_after_it_before_it_counts():
+    """Judging pauses (the phase ending, then not) without new windows: what the verdict held before
+    says nothing of after, so it must hold ``WIND_HELD_CONFIRM_S`` again once judged again."""
+    mon = WindEkf(LAYOUT)._monitor.arrays
+    assert [monitor._confirmed(0, tk, 0b001, mon) for tk in (0.0, 0.4, 0.8)] == [0, 0, 0]
+    resumed = 0.8 + monitor.VERDICT_PAUSE_S + 0.4
+    assert monitor._confirmed(0, resumed, 0b001, mon) == 0
+    t = resumed + np.arange(0.4, 2.0, 0.4)
+    got = [monitor._confirmed(0, tk, 0b001, mon) for tk in t]
+    assert t[np.array(got) != 0][0] == pytest.approx(resumed + wind.WIND_HELD_CONFIRM_S, abs=0.4)
+    # Readings 1 s apart (a 1 Hz pitot) are no pause.
+    mon = WindEkf(LAYOUT)._monitor.arrays
+    assert [monitor._confirmed(0, tk, 0b001, mon) for tk in (0.0, 1.0, 2.0)] == [0, 0b001, 0b001]
+
+
 def test_held_readings_are_the_readings_less_the_imu_prediction_and_restart_with_the_windows():
     state = monitor.MonitorState(3, 50)
     mon = state.arrays

@@ -285,9 +285,14 @@ H_N = HELD_BUCKETS + 4
 # corrections (the five-state model's airspeed, the wind model's), 1.0 while every probe is in a
 # dispute, and when that dispute began (s); 1.0 while the model says its held prediction is not
 # to be trusted (the wind model: the airflow turned since the dispute's reference); the verdict
-# under way and since when (s), and how long a verdict must hold before it counts (the model's, s).
+# under way and since when (s), how long a verdict must hold before it counts (the model's, s),
+# and when a verdict was last judged (s).
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
-HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S = 7, 8, 9
+HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN = 7, 8, 9, 10
+#: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
+#: while the phase was ending, say) starts its ``HV_CONFIRM_S`` again, for what it held before the
+#: pause says nothing of after. Above the interval of a 1 Hz pitot's readings.
+VERDICT_PAUSE_S = 2.0
 #: Where every vane is in a dispute in moving air (a pair oscillating or running away in phase
 #: against the third: the model followed the pair and the healthy vane's MSE rose first), alpha
 #: coasts on the IMU and the lift relation, which no vane feeds, for at most COAST_S (s) from the
@@ -1066,9 +1071,12 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
 @njit(cache=True, error_model="numpy")
 def _confirmed(v, tk, verdict, mon):
     """Variable v's held verdict (bits, 0: none) once the same one has held for the model's
-    ``HV_CONFIRM_S`` (0 unless the model sets it; time ``tk``, s), else 0."""
+    ``HV_CONFIRM_S`` (0 unless the model sets it; time ``tk``, s) without a pause in judging
+    longer than ``VERDICT_PAUSE_S``, else 0."""
     held_v = mon[37]
-    if verdict == 0 or verdict != held_v[v, HV_VERDICT]:
+    paused = not tk - held_v[v, HV_VERDICT_SEEN] <= VERDICT_PAUSE_S  # never judged: NaN
+    held_v[v, HV_VERDICT_SEEN] = tk
+    if verdict == 0 or verdict != held_v[v, HV_VERDICT] or paused:
         held_v[v, HV_VERDICT] = verdict
         held_v[v, HV_VERDICT_SINCE] = tk
     return verdict if verdict != 0 and tk - held_v[v, HV_VERDICT_SINCE] >= held_v[v, HV_CONFIRM_S] else 0
@@ -1863,7 +1871,7 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 10; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
+    variable (3, 11; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
     """
 
     def __init__(self, n_probes: int, window_max: int, held_confirm_s: float = 0.0) -> None:
@@ -1907,7 +1915,7 @@ class MonitorState:
             np.zeros((2, n, n)),
             _witness_state(),
             _held_state(n),
-            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s]] * 3),
+            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s, np.nan]] * 3),
         )
         self.buffers = event_buffers()
 
