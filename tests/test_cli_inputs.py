@@ -138,7 +138,8 @@ def test_a_scenario_the_log_cannot_carry_is_refused(tmp_path, fault, words):
     one_line_exit_2(result, *words)
 
 
-def test_a_fault_onset_outside_the_log_is_refused():
+def test_a_fault_onset_outside_the_log_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a refusal that regressed writes x.tlog here, not in the checkout
     negative = CliRunner().invoke(
         adsmon, ["analyze", str(SAMPLE), "--inject", "perpignan", "--fault-at", "-50"]
     )
@@ -192,7 +193,8 @@ def test_config_values_of_the_wrong_type_or_range_name_their_key(tmp_path, table
     one_line_exit_2(CliRunner().invoke(adsmon, ["analyze", str(SAMPLE), "--config", str(path)]), str(path))
 
 
-def test_simulate_lengths_and_rates_are_checked_by_option():
+def test_simulate_lengths_and_rates_are_checked_by_option(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a refusal that regressed writes x.tlog here, not in the checkout
     one_line_exit_2(
         CliRunner().invoke(fault_injector, ["simulate", "--seconds", "-5", "--out", "x.tlog"]), "--seconds"
     )

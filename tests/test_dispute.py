@@ -147,10 +147,11 @@ def test_a_verdict_begun_before_a_pause_in_judging_holds_again_after_it_before_i
     assert monitor._confirmed(0, resumed, 0b001, mon) == 0
     t = resumed + np.arange(0.4, 2.0, 0.4)
     got = [monitor._confirmed(0, tk, 0b001, mon) for tk in t]
+    assert any(got), got
     assert t[np.array(got) != 0][0] == pytest.approx(resumed + wind.WIND_HELD_CONFIRM_S, abs=0.4)
-    # Readings 1 s apart (a 1 Hz pitot) are no pause.
+    # Readings 1 s apart (a 1 Hz pitot), one of them lost, are no pause.
     mon = WindEkf(LAYOUT)._monitor.arrays
-    assert [monitor._confirmed(0, tk, 0b001, mon) for tk in (0.0, 1.0, 2.0)] == [0, 0b001, 0b001]
+    assert [monitor._confirmed(0, tk, 0b001, mon) for tk in (0.0, 1.0, 3.05)] == [0, 0b001, 0b001]
 
 
 def test_held_readings_are_the_readings_less_the_imu_prediction_and_restart_with_the_windows():

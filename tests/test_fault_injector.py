@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -211,7 +212,9 @@ def test_the_injector_keeps_the_landed_state_heading_and_gps_velocity_of_a_real_
     injector = BatchInjector(assembly.layout, [Bias("tas", 2, onset, None, 0.03)], seed=1)
     out = injector(batch)
     assert out.probes.shape == (len(batch), 3) and injector.layout.counts == (3, 0, 0)
-    for name in ("t", "imu", "attitude", "attitude_fresh", "gravity", "velocity", "landed", "heading"):
+    kept_fields = [f.name for f in dataclasses.fields(batch) if f.name not in ("probes", "probes_fresh")]
+    assert {"landed", "heading", "velocity"} <= set(kept_fields)
+    for name in kept_fields:
         kept, given = getattr(out, name), getattr(batch, name)
         assert (kept is None) == (given is None), name
         if given is not None:

@@ -107,6 +107,8 @@ def test_without_the_shared_logs_their_tests_skip_with_the_reason(tmp_path):
             sys.executable,
             "-m",
             "pytest",
+            "-n",
+            "0",  # one process: this test already runs on a worker of the suite
             "-q",
             "-rs",
             "-p",
@@ -123,7 +125,17 @@ def test_without_the_shared_logs_their_tests_skip_with_the_reason(tmp_path):
     assert run.stdout.count("SKIPPED") >= 5 and "needs the real flight logs" in run.stdout
     env["CI"] = "1"  # in CI they must be there: an error, not a skip
     ci = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_sources_real_logs.py"],
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-n",
+            "0",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "tests/test_sources_real_logs.py",
+        ],
         cwd=ROOT,
         env=env,
         capture_output=True,

@@ -291,8 +291,8 @@ HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1,
 HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN = 7, 8, 9, 10
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
 #: while the phase was ending, say) starts its ``HV_CONFIRM_S`` again, for what it held before the
-#: pause says nothing of after. Above the interval of a 1 Hz pitot's readings.
-VERDICT_PAUSE_S = 2.0
+#: pause says nothing of after. Above two intervals of a 1 Hz pitot's readings, with jitter.
+VERDICT_PAUSE_S = 2.5
 #: Where every vane is in a dispute in moving air (a pair oscillating or running away in phase
 #: against the third: the model followed the pair and the healthy vane's MSE rose first), alpha
 #: coasts on the IMU and the lift relation, which no vane feeds, for at most COAST_S (s) from the
@@ -1074,7 +1074,7 @@ def _confirmed(v, tk, verdict, mon):
     ``HV_CONFIRM_S`` (0 unless the model sets it; time ``tk``, s) without a pause in judging
     longer than ``VERDICT_PAUSE_S``, else 0."""
     held_v = mon[37]
-    paused = not tk - held_v[v, HV_VERDICT_SEEN] <= VERDICT_PAUSE_S  # never judged: NaN
+    paused = not 0.0 <= tk - held_v[v, HV_VERDICT_SEEN] <= VERDICT_PAUSE_S  # never judged: NaN
     held_v[v, HV_VERDICT_SEEN] = tk
     if verdict == 0 or verdict != held_v[v, HV_VERDICT] or paused:
         held_v[v, HV_VERDICT] = verdict

@@ -399,12 +399,12 @@ class RerunSink:
         self._lost_flag = reason
         self._say(reason)
 
-    def _say(self, reason: str) -> None:
+    def _say(self, reason: str, then: str = "the run goes on without it") -> None:
         with self._say_once:
             if self.viewer_lost is not None:
                 return
             self.viewer_lost = reason
-        self.on_notice(f"Rerun viewer unavailable: {reason}; the run goes on without it")
+        self.on_notice(f"Rerun viewer unavailable: {reason}; {then}")
 
     def _static_styles(self) -> None:
         lay = self.info.layout
@@ -627,7 +627,9 @@ class RerunSink:
         if self.blocked_threads():
             # Rerun's flush can return at once to a viewer that accepted the connection and never
             # answers: the call still waiting for it is what tells.
-            self._say("it did not answer by the end of the run; what it was sent may not have arrived")
+            self._say(
+                "it had not taken everything by the end of the run", "what it was sent may not have arrived"
+            )
         self._stop_server()
 
     def abort(self) -> None:
