@@ -67,7 +67,7 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def world_flights(tmp_path_factory) -> str:
     """One JSBSim flight cache for the modules that fly world seeds: a flight is simulated once a
-    session (keyed by its spec), whichever module asks first."""
+    session (keyed by its spec), whichever module asks first; each xdist worker has its own."""
     return str(tmp_path_factory.mktemp("world-flights"))
 
 
@@ -93,7 +93,7 @@ _RECORDINGS: dict = {}
 
 
 def read_log_cached(path, progress=None, on_part=None):
-    """``adsmon.sources.read_log``, parsed once per (path, content) in a session."""
+    """``adsmon.sources.read_log``, parsed once per (path, content) in a session (per xdist worker)."""
     if progress is not None:
         return _READ_LOG(path, progress)
     try:
