@@ -197,6 +197,10 @@ CM_WIND_SUM_BUCKETS = 9
 #: counted as 9: four flights, each judged in a turn of 41-98 deg, isolated their three pitots at
 #: 16-22 m/s; as 12, two). 16 is the count of every window before session 18.
 CM_WIND_TURN_SUM_BUCKETS = 16
+#: ... and this many where it asks whether the air is calm enough to learn its usual rate from: the
+#: count of every window before session 18, kept so that the rate learns in the air it did (a
+#: stricter calm than the one it judges by).
+CM_WIND_RATE_SUM_BUCKETS = 16
 #: In bumpy air the wind model judges once this many buckets have left its window, not
 #: CM_BASE_MIN: it learns its usual rate in calm air only, so the wait learns nothing, and it was
 #: 52 s of a 60 s flight (a runaway begun at 15 s, summed to 24 m/s by 35 s against a limit of 18,
@@ -705,9 +709,7 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
             # while as its wind settles, or as a runaway gets under way, and a rate learnt from
             # that was later taken off as if usual (c172p:pitot light turbulence seed 40 isolated
             # its three healthy pitots so).
-            # Calm for the wind model's rate as before session 18: its window counted as
-            # CM_WIND_TURN_SUM_BUCKETS (a stricter calm than the one it judges by).
-            if imu_driven or not _bumpy(_turbulence_limit(v, cm, imu_driven, True), limit):
+            if imu_driven or not _bumpy(_spread_sum(v, cm, CM_WIND_RATE_SUM_BUCKETS), limit):
                 n_rate = int(cm[v, 7])
                 base[v, CM_BASE_BUCKETS + n_rate % CM_BASE_BUCKETS] = buckets[v, i]
                 cm[v, 7] = n_rate + 1
@@ -840,9 +842,14 @@ def _turbulence_limit(v, cm, imu_driven, turned=False):
     ``imu_driven``, whose corrections a gust takes back; ``CM_WIND_TURN_SUM_BUCKETS`` where its
     airflow ``turned`` in the window)."""
     if imu_driven:
-        n_sum = CM_BUCKETS
-    else:
-        n_sum = CM_WIND_TURN_SUM_BUCKETS if turned else CM_WIND_SUM_BUCKETS
+        return _spread_sum(v, cm, CM_BUCKETS)
+    return _spread_sum(v, cm, CM_WIND_TURN_SUM_BUCKETS if turned else CM_WIND_SUM_BUCKETS)
+
+
+@njit(cache=True, error_model="numpy")
+def _spread_sum(v, cm, n_sum):
+    """``CM_TURBULENCE_SIGMAS`` times what ``n_sum`` independent buckets of variable v's window
+    spread would sum to (SI)."""
     return CM_TURBULENCE_SIGMAS * math.sqrt(cm[v, 6] * n_sum)
 
 
