@@ -318,7 +318,7 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
     until 20 s have been kept again. A flagged window's sums count as CM_WIND_TURN_SUM_BUCKETS
     independent buckets, a straight one's as CM_WIND_SUM_BUCKETS."""
 
-    def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None):
+    def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None, window_s=monitor.CM_BUCKETS):
         ring = np.full((wind.H_RING + 1, 3), np.nan)
         mon = monitor.MonitorState(3, 50).arrays
         H = np.zeros(2)
@@ -329,11 +329,15 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
             track = np.radians(turn_deg) if tk >= turn_at_s else 0.0
             H[:] = -np.cos(track), -np.sin(track)
             wind._held_turned(tk, H, ring, mon)
-        return wind._window_turned(now_s, H, ring)
+        return wind._window_turned(now_s, H, ring, window_s)
 
     assert turned(40.0, 120.0)
     assert not turned(20.0, 120.0)
     assert not turned(40.0, 105.0)  # 25 s ago: the window has only the new course
+    long_s = monitor.CM_WIND_LONG_BUCKETS  # ... but the long window (40 s) has both
+    assert turned(40.0, 105.0, now_s=140.0, window_s=long_s)
+    assert not turned(40.0, 105.0, now_s=150.0, window_s=long_s)
+    assert turned(0.0, 120.0, now_s=150.0, gap_at_s=115.0, window_s=long_s)
     assert turned(0.0, 120.0, gap_at_s=120.0)
     assert not turned(0.0, 120.0, gap_at_s=109.0)
     cm = monitor.MonitorState(1, 2).arrays[32]
@@ -345,6 +349,35 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
     np.testing.assert_allclose(in_turn, sigma * np.sqrt(monitor.CM_WIND_TURN_SUM_BUCKETS))
     assert straight < in_turn
     assert monitor._turbulence_limit(0, cm, True, True) == monitor._turbulence_limit(0, cm, True)
+
+
+def test_in_bumpy_air_flying_straight_the_wind_model_finds_a_slow_runaway_over_40_s():
+    """Bumpy air as the wind model sees it: its corrections are the changes of a wind that comes
+    back (a gust of 2 m/s every 4 s: 1-s buckets spread 2 m/s, any window's sum within 4 m/s), so
+    its sums spread no more over 40 s than over 20. Every pitot running away from 10 s at
+    0.88 m/s a second sums to 17.6 m/s in 20 s, inside the window's limit (24 m/s), and to
+    35 m/s in 40 s, beyond the long window's (27 m/s): found once 40 buckets have closed where
+    the airflow kept its direction over them; not over a turned long window, and no alarm
+    without the runaway."""
+
+    def first_alarm(long_straight, rate=0.88):
+        arrays = monitor.MonitorState(1, 2).arrays
+        buckets, cm, base, wit = arrays[31], arrays[32], arrays[33], arrays[35]
+        gust = 0.0
+        for k in range(700):
+            t = 0.1 * k
+            before, gust = gust, 2.0 * np.sin(2.0 * np.pi * t / 4.0 + 0.3)
+            correction = gust - before + (0.1 * rate if t >= 10.0 else 0.0)
+            if monitor._common_mode(
+                0, t, correction, buckets, cm, base, 10.0, False, np.nan, np.nan, wit, False, long_straight
+            ):
+                return t
+        return None
+
+    found = first_alarm(True)
+    assert found is not None and monitor.CM_WIND_LONG_BUCKETS <= found < 50.0
+    assert first_alarm(False) is None
+    assert first_alarm(True, rate=0.0) is None
 
 
 def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():

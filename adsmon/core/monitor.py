@@ -209,6 +209,19 @@ CM_WIND_RATE_SUM_BUCKETS = 16
 #: after its start leave the window (moderate turbulence, Table 1-3 seed 16: 15.1 m/s, an alarm,
 #: when judged at once).
 CM_WIND_BASE_MIN = 10
+#: In bumpy air the wind model also sums its last this many buckets (the window and the latest
+#: of those that left it) where its airflow kept its direction all that time, and judges that sum
+#: as ``CM_WIND_LONG_SUM_BUCKETS`` independent buckets: a gust's wind comes back, so a longer sum
+#: spreads little more than the window's, while a runaway's grows with it. Fault-free c172p:pitot
+#: flights, light and moderate turbulence, seeds 0-49: such a straight 40 s sum reached at most
+#: 10 times the buckets' spread (the 20 s sum 9). A triple-pitot runaway in moderate turbulence,
+#: flights right: seeds 0-49 47 -> 49 of 50, 50-99 45 -> 47, 100-149 47 -> 47; no alarm on 650
+#: fault-free turbulent flights (light and moderate seeds 0-249, severe 0-149). Over a window that
+#: turned, a heading swept through the wind settles the wind estimate one way for tens of seconds
+#: (a 75 deg turn over 40 s): judged there too (as 16), 5 and 3 of 100 fault-free moderate and light
+#: flights (seeds 50-149) raised an alarm.
+CM_WIND_LONG_BUCKETS = 40
+CM_WIND_LONG_SUM_BUCKETS = 11
 #: Buckets that left the window spread beyond this (m/s; for the angles the wind across the
 #: airflow) are severe air, where the test does not judge: a wind swinging one way for tens of
 #: seconds sums like a runaway (campaign, 1 s buckets: moderate 1.4-2.7, severe 3.3-6.8, both
@@ -660,7 +673,21 @@ def _sample_variance(values, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit, turned=False):
+def _common_mode(
+    v,
+    tk,
+    correction,
+    buckets,
+    cm,
+    base,
+    limit,
+    imu_driven,
+    witness,
+    value,
+    wit,
+    turned=False,
+    long_straight=False,
+):
     """Add a correction of variable v's model (SI); True when the corrections of the last
     ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
 
@@ -672,7 +699,9 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     the rate learns in calm air only, the window's buckets count as ``CM_WIND_SUM_BUCKETS``
     independent ones (the corrections are the wind's changes, which a gust takes back), and the
     wait is ``CM_WIND_BASE_MIN`` buckets; ``turned`` (its airflow turned within the window):
-    ``CM_WIND_TURN_SUM_BUCKETS`` instead. In severe air (the buckets that left the window spread
+    ``CM_WIND_TURN_SUM_BUCKETS`` instead; ``long_straight`` (its airflow kept its direction over
+    the last ``CM_WIND_LONG_BUCKETS`` s): in bumpy air that many buckets' sum is judged too
+    (``CM_WIND_LONG_SUM_BUCKETS``). In severe air (the buckets that left the window spread
     beyond ``CM_SEVERE_SPREAD``; for the wind model, the window's own until ``CM_BASE_MIN`` have
     left it) it does not judge, until calmer buckets have replaced them (up to
     ``CM_BASE_BUCKETS`` of them).
@@ -757,7 +786,14 @@ def _common_mode(v, tk, correction, buckets, cm, base, limit, imu_driven, witnes
     if cm[v, 3] < (CM_BASE_MIN if imu_driven else CM_WIND_BASE_MIN) and _bumpy(turbulence, limit):
         return False  # judge once that many buckets have left the window (the air's spread)
     total = _window_total(v, buckets, cm, cm[v, 4], (tk - cm[v, 0]) / CM_BUCKET_S)
-    return _beyond(total, limit, turbulence)
+    if _beyond(total, limit, turbulence):
+        return True
+    # Bumpy air, the wind model flying straight: over a longer window a runaway sums more, a gust
+    # no more. (Closed since the window last started: the buckets that left it are this flight's.)
+    if long_straight and _bumpy(turbulence, limit) and cm[v, 1] >= CM_WIND_LONG_BUCKETS:
+        long_total = _long_window_total(v, base, cm, total, CM_WIND_LONG_BUCKETS)
+        return _beyond(long_total, limit, _spread_sum(v, cm, CM_WIND_LONG_SUM_BUCKETS))
+    return False
 
 
 @njit(cache=True, error_model="numpy")
@@ -863,6 +899,19 @@ def _window_total(v, buckets, cm, open_sum, open_buckets):
     total = open_sum - rate * (CM_BUCKETS + open_buckets)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
+    return total
+
+
+@njit(cache=True, error_model="numpy")
+def _long_window_total(v, base, cm, window_total, n_long):
+    """Variable v's ``window_total`` (:func:`_window_total`) plus the latest ``n_long -
+    CM_BUCKETS`` buckets that left the window, each less the usual rate: the sum of the last
+    ``n_long`` buckets (SI). The caller checks that that many closed since the window started."""
+    rate = cm[v, 2] if cm[v, 7] >= CM_BASE_MIN else 0.0
+    n_base = int(cm[v, 3])
+    total = window_total
+    for i in range(1, n_long - CM_BUCKETS + 1):
+        total += base[v, (n_base - i) % CM_BASE_BUCKETS] - rate
     return total
 
 
@@ -1662,6 +1711,7 @@ def common_mode(
     scratch,
     imu_driven=True,
     turned=False,
+    long_straight=False,
 ):
     """The common-mode test of every variable after the model's update at step ``k``, time ``tk``.
 
@@ -1681,7 +1731,8 @@ def common_mode(
     window is beyond its limit; False for the wind model (a prediction from the ground velocity),
     which learns its usual rate in calm air only and whose window sums spread less (see
     :func:`_common_mode`). ``turned``: the wind model's airflow turned within the window
-    (:func:`adsmon.core.wind._window_turned`), whose sums then spread more.
+    (:func:`adsmon.core.wind._window_turned`), whose sums then spread more; ``long_straight``: it
+    kept its direction over the last ``CM_WIND_LONG_BUCKETS`` s, whose sum is then judged too.
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]
     held_off, held = mon[17], mon[18]
@@ -1718,7 +1769,19 @@ def common_mode(
         if not math.isfinite(correction):
             continue
         code = _common_mode(
-            v, tk, correction, buckets, cm, base, limit, imu_driven, witness, value, wit, turned
+            v,
+            tk,
+            correction,
+            buckets,
+            cm,
+            base,
+            limit,
+            imu_driven,
+            witness,
+            value,
+            wit,
+            turned,
+            long_straight,
         )
         if not code:
             continue

@@ -43,6 +43,7 @@ from .monitor import (
     C_NOT_MONITORED,
     C_UNINITIALISED,
     CM_BUCKETS,
+    CM_WIND_LONG_BUCKETS,
     D_GROUND_SLOW,
     D_LANDED,
     EV_DATA_GAP,
@@ -148,8 +149,8 @@ HELD_TURN_MAX = 0.3
 #: of 200 with 1 s).
 WIND_HELD_CONFIRM_S = 1.0
 #: Seconds of ``H`` kept (one sample a second): for the held reference HELD_BUCKETS seconds back,
-#: and for the common-mode window (:func:`_window_turned`).
-H_RING = CM_BUCKETS + 1
+#: and for the common-mode windows, the long one's too (:func:`_window_turned`).
+H_RING = CM_WIND_LONG_BUCKETS + 1
 #: The common-mode test counts a window in which ``H`` moved by more than this (29 deg of turn)
 #: as one whose sums spread more (``CM_WIND_TURN_SUM_BUCKETS``). Not judging such windows at all
 #: kept the alarms away too, but missed the runaways of every pitot found in turns of 35-100 deg
@@ -194,19 +195,19 @@ def _held_turned(tk, H, h_ring, mon):
 
 
 @njit(cache=True, error_model="numpy")
-def _window_turned(tk, H, h_ring):
+def _window_turned(tk, H, h_ring, n_s=CM_BUCKETS):
     """Whether ``H`` (shape (2,)) moved by more than ``WIND_CM_TURN_MAX`` from any of its values of
-    the last ``CM_BUCKETS`` s kept in ``h_ring`` (:func:`_held_turned` keeps them); also when a
-    second of them is not kept (after a data gap, which clears the ring but not the common-mode
-    window): a turn there is not known not to have happened."""
+    the last ``n_s`` s (at most ``H_RING - 1``) kept in ``h_ring`` (:func:`_held_turned` keeps
+    them); also when a second of them is not kept (after a data gap, which clears the ring but not
+    the common-mode window): a turn there is not known not to have happened."""
     now = math.floor(tk)
     kept = 0
     for j in range(H_RING):
-        if now - CM_BUCKETS <= h_ring[j, 2] <= now:
+        if now - n_s <= h_ring[j, 2] <= now:
             kept += 1
             if _moved(H, h_ring[j], WIND_CM_TURN_MAX):
                 return True
-    return kept < CM_BUCKETS + 1
+    return kept < n_s + 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -411,6 +412,7 @@ def run_wind_steps(
                 scratch,
                 False,
                 _window_turned(tk, H, h_ring),
+                not _window_turned(tk, H, h_ring, CM_WIND_LONG_BUCKETS),
             )
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
