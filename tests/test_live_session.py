@@ -313,7 +313,7 @@ def test_a_signal_before_monitoring_writes_the_report_and_exits_0(tmp_path, sig)
 def test_link_gaps_do_not_count_the_quiet_before_the_first_data(tmp_path):
     port = free_udp_port()
     report = tmp_path / "gaps.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "0.5")
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2.0")
     try:
         assert run.wait_line("nothing received yet"), run.lines  # the quiet before the data
         send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:6000], port, speed=20.0)

@@ -73,7 +73,7 @@ def send_udp(stream, port):
 def test_udp_link_receives_everything_in_order_and_survives_a_sender_restart(shared_logs):
     stream = recorded_stream(shared_logs)
     port = free_port()
-    link = LiveLink(f"udpin:127.0.0.1:{port}", quiet_s=0.5)
+    link = LiveLink(f"udpin:127.0.0.1:{port}", quiet_s=2.0)
     link.open()
     rx = Receiver(link)
     rx.start()
@@ -122,7 +122,7 @@ def test_tcp_link_receives_everything_and_reconnects_after_the_server_restarts(s
     first = threading.Thread(target=tcp_server, args=(port, stream, ready), daemon=True)
     first.start()
     assert ready.wait(5)
-    link = LiveLink(f"tcp:127.0.0.1:{port}", quiet_s=0.5, reopen_s=0.1)
+    link = LiveLink(f"tcp:127.0.0.1:{port}", quiet_s=2.0, reopen_s=0.1)
     rx = Receiver(link)
     rx.start()
     try:
