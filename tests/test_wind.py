@@ -318,7 +318,7 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
     until 20 s have been kept again. A flagged window's sums count as CM_WIND_TURN_SUM_BUCKETS
     independent buckets, a straight one's as CM_WIND_SUM_BUCKETS."""
 
-    def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None, window_s=monitor.CM_BUCKETS):
+    def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None, long=False):
         ring = np.full((wind.H_RING + 1, 3), np.nan)
         mon = monitor.MonitorState(3, 50).arrays
         H = np.zeros(2)
@@ -329,15 +329,17 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
             track = np.radians(turn_deg) if tk >= turn_at_s else 0.0
             H[:] = -np.cos(track), -np.sin(track)
             wind._held_turned(tk, H, ring, mon)
-        return wind._window_turned(now_s, H, ring, window_s)
+        return wind._windows_turned(now_s, H, ring)[int(long)]
 
     assert turned(40.0, 120.0)
     assert not turned(20.0, 120.0)
     assert not turned(40.0, 105.0)  # 25 s ago: the window has only the new course
-    long_s = monitor.CM_WIND_LONG_BUCKETS  # ... but the long window (40 s) has both
-    assert turned(40.0, 105.0, now_s=140.0, window_s=long_s)
-    assert not turned(40.0, 105.0, now_s=150.0, window_s=long_s)
-    assert turned(0.0, 120.0, now_s=150.0, gap_at_s=115.0, window_s=long_s)
+    assert turned(40.0, 105.0, now_s=140.0, long=True)  # ... but the long window (40 s) has both
+    assert not turned(0.0, 105.0, now_s=140.0, long=True)
+    assert not turned(40.0, 105.0, now_s=150.0, long=True)
+    assert turned(40.0, 120.0, long=True)
+    assert turned(0.0, 120.0, now_s=150.0, gap_at_s=115.0, long=True)
+    assert not turned(0.0, 120.0, now_s=150.0, gap_at_s=115.0)  # 35 s kept since: the window's 20
     assert turned(0.0, 120.0, gap_at_s=120.0)
     assert not turned(0.0, 120.0, gap_at_s=109.0)
     cm = monitor.MonitorState(1, 2).arrays[32]
@@ -353,19 +355,22 @@ def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread()
 
 def test_in_bumpy_air_flying_straight_the_wind_model_finds_a_slow_runaway_over_40_s():
     """Bumpy air as the wind model sees it: its corrections are the changes of a wind that comes
-    back (a gust of 2 m/s every 4 s: 1-s buckets spread 2 m/s, any window's sum within 4 m/s), so
-    its sums spread no more over 40 s than over 20. Every pitot running away from 10 s at
-    0.88 m/s a second sums to 17.6 m/s in 20 s, inside the window's limit (24 m/s), and to
-    35 m/s in 40 s, beyond the long window's (27 m/s): found once 40 buckets have closed where
-    the airflow kept its direction over them; not over a turned long window, and no alarm
-    without the runaway."""
+    back (a gust of 2 m/s every 4 s: 1-s buckets spread about 2.1 m/s, any window's sum within
+    4 m/s), so its sums spread no more over 40 s than over 20. Every pitot running away from 10 s
+    at 0.88 m/s a second sums to 17.6 m/s in 20 s, inside the window's limit (about 25 m/s), and
+    beyond the long window's (about 28 m/s) as soon as 40 buckets have closed, where the airflow
+    kept its direction over them: not over a turned long window, not from buckets of before the
+    window last started again (it starts again at 20 s: not before 60 s), and no alarm without
+    the runaway."""
 
-    def first_alarm(long_straight, rate=0.88):
+    def first_alarm(long_straight, rate=0.88, restart_at_s=None):
         arrays = monitor.MonitorState(1, 2).arrays
         buckets, cm, base, wit = arrays[31], arrays[32], arrays[33], arrays[35]
         gust = 0.0
         for k in range(700):
             t = 0.1 * k
+            if restart_at_s is not None and abs(t - restart_at_s) < 0.05:
+                cm[0, 0] = np.nan  # what an isolation does to the window (cm[v, 3] goes on)
             before, gust = gust, 2.0 * np.sin(2.0 * np.pi * t / 4.0 + 0.3)
             correction = gust - before + (0.1 * rate if t >= 10.0 else 0.0)
             if monitor._common_mode(
@@ -378,6 +383,8 @@ def test_in_bumpy_air_flying_straight_the_wind_model_finds_a_slow_runaway_over_4
     assert found is not None and monitor.CM_WIND_LONG_BUCKETS <= found < 50.0
     assert first_alarm(False) is None
     assert first_alarm(True, rate=0.0) is None
+    again = first_alarm(True, restart_at_s=20.0)
+    assert again is not None and 20.0 + monitor.CM_WIND_LONG_BUCKETS <= again < 70.0
 
 
 def test_a_new_monitored_phase_forgets_the_air_it_judged_severe():
@@ -445,13 +452,18 @@ def test_the_wind_starts_from_the_heading_where_there_is_one():
     np.testing.assert_allclose(P, np.diag([p0, p0]))
 
 
+#: Seconds of the flight of :func:`_turn_flags`: its dispute outlasts what the ring keeps.
+TURN_FLIGHT_S = 8 + wind.H_RING + 10
+
+
 def _turn_flags(turn_deg):
-    """``_held_turned`` over 21 s of flight: a dispute begins at 8 s and lasts to the end (longer
-    than the ring keeps), the airflow turns ``turn_deg`` from 16 to 19 s. The flags, one a step."""
+    """``_held_turned`` over TURN_FLIGHT_S of flight: a dispute begins at 8 s and lasts to the end
+    (longer than the ring keeps), the airflow turns ``turn_deg`` from 16 to 19 s. The flags, one a
+    step."""
     mon = monitor.MonitorState(3, 50).arrays
     ring = np.full((wind.H_RING + 1, 3), np.nan)
     flags = []
-    for k in range(211):
+    for k in range(10 * TURN_FLIGHT_S + 1):
         tk = 100.0 + 0.1 * k
         track = np.radians(turn_deg) * min(max(tk - 116.0, 0.0) / 3.0, 1.0)
         if tk >= 108.0 and mon[37][0, monitor.HV_DISPUTE] == 0.0:
@@ -467,9 +479,9 @@ def test_a_dispute_is_not_settled_by_the_held_wind_once_the_airflow_turned():
     that, a 10 deg one does not; without 6 s of history there is no reference."""
     straight, small, turned = _turn_flags(0.0), _turn_flags(10.0), _turn_flags(30.0)
     assert straight[:60] == [1.0] * 60  # the first 6 s: no reference yet
-    assert straight[61:] == [0.0] * 150  # 13 s of dispute: the ring has turned over
-    assert small[160:] == [0.0] * 51
-    assert turned[160:170] == [0.0] * 10 and turned[-1] == 1.0
+    assert set(straight[61:]) == {0.0}  # the reference kept while the ring turned over
+    assert set(small[160:]) == {0.0}
+    assert turned[160:170] == [0.0] * 10 and set(turned[200:]) == {1.0}  # the reference was kept
 
 
 def test_the_wind_model_decides_the_same_on_a_flight_run_in_pieces(world_cache):

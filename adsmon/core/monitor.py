@@ -689,7 +689,8 @@ def _common_mode(
     long_straight=False,
 ):
     """Add a correction of variable v's model (SI); True when the corrections of the last
-    ``CM_BUCKETS`` buckets, beyond their usual rate, sum beyond ``limit``.
+    ``CM_BUCKETS`` buckets (or, see ``long_straight``, ``CM_WIND_LONG_BUCKETS``), beyond their
+    usual rate, sum beyond ``limit``.
 
     The usual rate (an IMU bias the filter has not learnt, a model error) is the median of the
     last ``CM_BASE_BUCKETS`` buckets that left the window, so a new common error cannot teach it
@@ -789,7 +790,8 @@ def _common_mode(
     if _beyond(total, limit, turbulence):
         return True
     # Bumpy air, the wind model flying straight: over a longer window a runaway sums more, a gust
-    # no more. (Closed since the window last started: the buckets that left it are this flight's.)
+    # no more. (That many closed since the window last started: the buckets that left it then
+    # follow on from it.)
     if long_straight and _bumpy(turbulence, limit) and cm[v, 1] >= CM_WIND_LONG_BUCKETS:
         long_total = _long_window_total(v, base, cm, total, CM_WIND_LONG_BUCKETS)
         return _beyond(long_total, limit, _spread_sum(v, cm, CM_WIND_LONG_SUM_BUCKETS))
@@ -1731,7 +1733,7 @@ def common_mode(
     window is beyond its limit; False for the wind model (a prediction from the ground velocity),
     which learns its usual rate in calm air only and whose window sums spread less (see
     :func:`_common_mode`). ``turned``: the wind model's airflow turned within the window
-    (:func:`adsmon.core.wind._window_turned`), whose sums then spread more; ``long_straight``: it
+    (:func:`adsmon.core.wind._windows_turned`), whose sums then spread more; ``long_straight``: it
     kept its direction over the last ``CM_WIND_LONG_BUCKETS`` s, whose sum is then judged too.
     """
     isolated, below_since, q_gain, lost, mism = mon[5], mon[6], mon[21], mon[15], mon[16]

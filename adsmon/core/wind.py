@@ -149,7 +149,7 @@ HELD_TURN_MAX = 0.3
 #: of 200 with 1 s).
 WIND_HELD_CONFIRM_S = 1.0
 #: Seconds of ``H`` kept (one sample a second): for the held reference HELD_BUCKETS seconds back,
-#: and for the common-mode windows, the long one's too (:func:`_window_turned`).
+#: and for the common-mode windows, the long one's too (:func:`_windows_turned`).
 H_RING = CM_WIND_LONG_BUCKETS + 1
 #: The common-mode test counts a window in which ``H`` moved by more than this (29 deg of turn)
 #: as one whose sums spread more (``CM_WIND_TURN_SUM_BUCKETS``). Not judging such windows at all
@@ -195,26 +195,39 @@ def _held_turned(tk, H, h_ring, mon):
 
 
 @njit(cache=True, error_model="numpy")
-def _window_turned(tk, H, h_ring, n_s=CM_BUCKETS):
-    """Whether ``H`` (shape (2,)) moved by more than ``WIND_CM_TURN_MAX`` from any of its values of
-    the last ``n_s`` s (at most ``H_RING - 1``) kept in ``h_ring`` (:func:`_held_turned` keeps
-    them); also when a second of them is not kept (after a data gap, which clears the ring but not
-    the common-mode window): a turn there is not known not to have happened."""
+def _windows_turned(tk, H, h_ring):
+    """Whether ``H`` (shape (2,)) moved by more than ``WIND_CM_TURN_MAX`` from any of its values
+    kept in ``h_ring`` (:func:`_held_turned` keeps one a second) over the common-mode window's last
+    ``CM_BUCKETS`` s, and over the long window's ``CM_WIND_LONG_BUCKETS`` s: two flags, in one
+    pass. Each is also raised where a second of its window is not kept (after a data gap, which
+    clears the ring but not the common-mode window): a turn there is not known not to have
+    happened."""
     now = math.floor(tk)
-    kept = 0
+    kept, kept_long = 0, 0
+    turned, turned_long = False, False
+    limit2 = WIND_CM_TURN_MAX * WIND_CM_TURN_MAX
     for j in range(H_RING):
-        if now - n_s <= h_ring[j, 2] <= now:
-            kept += 1
-            if _moved(H, h_ring[j], WIND_CM_TURN_MAX):
-                return True
-    return kept < n_s + 1
+        second = h_ring[j, 2]
+        if not now - CM_WIND_LONG_BUCKETS <= second <= now:
+            continue
+        kept_long += 1
+        recent = second >= now - CM_BUCKETS
+        kept += recent
+        if turned or (turned_long and not recent):
+            continue
+        d0 = H[0] - h_ring[j, 0]  # (_moved, without a view of the row: this runs every step)
+        d1 = H[1] - h_ring[j, 1]
+        if d0 * d0 + d1 * d1 > limit2:
+            turned_long = True
+            turned = recent
+    return turned or kept < CM_BUCKETS + 1, turned_long or kept_long < CM_WIND_LONG_BUCKETS + 1
 
 
 @njit(cache=True, error_model="numpy")
 def _restart_windows(mon, prm, tk, h_ring):
     """The monitor's windows and held readings start again at ``tk`` (s), and so does the history
     of ``H`` behind their reference (``h_ring``, :func:`_held_turned`; the common-mode window,
-    which goes on, then counts as turned: :func:`_window_turned`)."""
+    which goes on, then counts as turned: :func:`_windows_turned`)."""
     h_ring[:, 2] = np.nan
     restart_windows(mon, prm, tk)
 
@@ -247,7 +260,7 @@ def run_wind_steps(
     ``fprm = [q_wind, r_vel, p0_wind, min_airspeed, gap_s, phase_hold_s, settle_s]``; ``scal`` holds
     ``[t_prev, initialised, t_last_reject_event, heading, t_heading]`` (the latest heading read, rad,
     and when), ``phase`` the monitored phase, ``h_ring`` the airspeed's wind sensitivity kept for
-    :func:`_held_turned` and :func:`_window_turned` (``H_RING + 1``, 3); ``heading`` (rad, NaN:
+    :func:`_held_turned` and :func:`_windows_turned` (``H_RING + 1``, 3); ``heading`` (rad, NaN:
     none) is read where ``att_fresh``; every probe is an airspeed probe. ``outs`` as the
     five-state kernel's. Returns the number of steps done (fewer when the event buffers are nearly
     full).
@@ -396,6 +409,7 @@ def run_wind_steps(
             corr[0] = airspeed(x, v) - h
             note_corrections(mon, corr)
         if adaptive and decide:
+            turned, turned_long = _windows_turned(tk, H, h_ring)
             common_mode(
                 k,
                 tk,
@@ -411,8 +425,8 @@ def run_wind_steps(
                 evb,
                 scratch,
                 False,
-                _window_turned(tk, H, h_ring),
-                not _window_turned(tk, H, h_ring, CM_WIND_LONG_BUCKETS),
+                turned,
+                not turned_long,
             )
         o_state[k, 0] = airspeed(x, v)
         for j in range(n_probes):
