@@ -89,7 +89,7 @@ def run_and_send(packets, tmp_path, *extra, speed=40.0, sender=None, name="live"
     """Start adsmon on a UDP port, send, wait for the quiet after the data, stop; the report."""
     port = free_udp_port()
     report = tmp_path / f"{name}.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra)
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2", *extra)
     try:
         assert run.wait_line("listening on"), run.lines
         (sender or send_udp)(packets, port, speed=speed)
@@ -265,7 +265,7 @@ def test_udpout_sends_a_gcs_heartbeat_and_monitors_the_peer_that_answers(tmp_pat
     peer.settimeout(START_S)
     port = peer.getsockname()[1]
     report = tmp_path / "out.json"
-    run = Adsmon(f"udpout:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1")
+    run = Adsmon(f"udpout:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2")
     try:
         data, address = peer.recvfrom(512)
         msg = mavlink2.MAVLink(None).parse_char(data)
@@ -402,7 +402,7 @@ def test_spawn_without_a_display_or_the_venv_on_path_does_not_stop_the_run(tmp_p
         "--report",
         str(report),
         "--quiet-after",
-        "1",
+        "2",
         env=env,
     )
     try:
@@ -448,7 +448,7 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
         "--report",
         str(report),
         "--quiet-after",
-        "1",
+        "2",
     )
     try:
         assert run.wait_line("listening on"), run.lines

@@ -206,7 +206,7 @@ def start_run(port, tmp_path, *extra):
     from .test_live_session import Adsmon
 
     report = tmp_path / "live.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "1", *extra)
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2", *extra)
     assert run.wait_line("listening on"), run.lines
     return run, report
 
@@ -335,7 +335,7 @@ def test_serve_web_binds_to_loopback_only(tmp_path):
     from .test_live_session import Adsmon, web_viewer_ports
 
     port = free_udp_port()
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--quiet-after", "1")
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--quiet-after", "2")
     seen = set()
     try:
         assert run.wait_line("listening on"), run.lines
