@@ -315,8 +315,9 @@ def test_in_severe_air_the_common_mode_test_does_not_judge(seed):
 def test_a_window_in_which_the_airflow_turned_is_judged_against_a_wider_spread():
     """``H`` kept once a second: a turn of 40 deg within the last 20 s flags the window, one of 20
     deg or one that left the window does not; a data gap (which clears what was kept) flags it
-    until 20 s have been kept again. A flagged window's sums count as CM_WIND_TURN_SUM_BUCKETS
-    independent buckets, a straight one's as CM_WIND_SUM_BUCKETS."""
+    until 20 s have been kept again. The long window's flag (40 s) the same over its own seconds.
+    A flagged window's sums count as CM_WIND_TURN_SUM_BUCKETS independent buckets, a straight
+    one's as CM_WIND_SUM_BUCKETS."""
 
     def turned(turn_deg, turn_at_s, now_s=130.0, gap_at_s=None, long=False):
         ring = np.full((wind.H_RING + 1, 3), np.nan)

@@ -214,12 +214,13 @@ CM_WIND_BASE_MIN = 10
 #: as ``CM_WIND_LONG_SUM_BUCKETS`` independent buckets: a gust's wind comes back, so a longer sum
 #: spreads little more than the window's, while a runaway's grows with it. Fault-free c172p:pitot
 #: flights, light and moderate turbulence, seeds 0-49: such a straight 40 s sum reached at most
-#: 10 times the buckets' spread (the 20 s sum 9). A triple-pitot runaway in moderate turbulence,
-#: flights right: seeds 0-49 47 -> 49 of 50, 50-99 45 -> 47, 100-149 47 -> 47; no alarm on 650
-#: fault-free turbulent flights (light and moderate seeds 0-249, severe 0-149). Over a window that
-#: turned, a heading swept through the wind settles the wind estimate one way for tens of seconds
-#: (a 75 deg turn over 40 s): judged there too (as 16), 5 and 3 of 100 fault-free moderate and light
-#: flights (seeds 50-149) raised an alarm.
+#: 10 times the buckets' spread as the test takes it, a straight 20 s one 9 (against a flight's
+#: spread over the whole flight, as above, 20 s sums reach 10.4). A triple-pitot runaway in
+#: moderate turbulence, flights right: seeds 0-49 47 -> 49 of 50, 50-99 45 -> 47, 100-149 47 ->
+#: 47; no alarm on 650 fault-free turbulent flights (light and moderate seeds 0-249, severe
+#: 0-149). Over a window that turned, a heading swept through the wind settles the wind estimate
+#: one way for tens of seconds (a 75 deg turn over 40 s): judged there too (as 16), 5 and 3 of 100
+#: fault-free moderate and light flights (seeds 50-149) raised an alarm.
 CM_WIND_LONG_BUCKETS = 40
 CM_WIND_LONG_SUM_BUCKETS = 11
 #: Buckets that left the window spread beyond this (m/s; for the angles the wind across the

@@ -212,7 +212,8 @@ def _windows_turned(tk, H, h_ring):
             continue
         kept_long += 1
         recent = second >= now - CM_BUCKETS
-        kept += recent
+        if recent:
+            kept += 1
         if turned or (turned_long and not recent):
             continue
         d0 = H[0] - h_ring[j, 0]  # (_moved, without a view of the row: this runs every step)
