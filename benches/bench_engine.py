@@ -4,7 +4,8 @@
 case). Prints ``engine_step_us``, ``reference_step_us`` and their ratio, measured in this run, and
 ``wind_step_us``: the pitot-only wind model on the same steps' three airspeed probes with a ground
 velocity every step.
-Usage: ``python benches/bench_engine.py [--steps N] [--repeats R]``.
+Usage: ``python benches/bench_engine.py [--steps N] [--repeats R] [--wind-only]``
+(``--wind-only``: the wind model's figure alone, a few seconds a run, for comparing in turn).
 """
 
 from __future__ import annotations
@@ -37,17 +38,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--wind-only", action="store_true", help="the wind model's figure alone")
     args = parser.parse_args()
     layout = ProbeLayout((3, 3, 3))
     batch, _ = flight_batch(pitch_manoeuvre(), args.steps / 100.0, layout=layout, seed=1)
-    FdiEngine(layout).run(batch.slice(0, 100))  # compile (or load the cache) outside the timing
-    fast = per_step_us(lambda: FdiEngine(layout), batch, args.repeats)
-    ref_batch = batch.slice(0, min(len(batch), 5_000))
-    slow = per_step_us(lambda: ReferenceEngine(layout), ref_batch, 3)
-    print(f"steps: {len(batch)} (reference: {len(ref_batch)})")
-    print(f"engine_step_us: {fast:.2f}")
-    print(f"reference_step_us: {slow:.1f}")
-    print(f"speedup_over_reference: {slow / fast:.0f}")
+    if not args.wind_only:
+        FdiEngine(layout).run(batch.slice(0, 100))  # compile (or load the cache) outside the timing
+        fast = per_step_us(lambda: FdiEngine(layout), batch, args.repeats)
+        ref_batch = batch.slice(0, min(len(batch), 5_000))
+        slow = per_step_us(lambda: ReferenceEngine(layout), ref_batch, 3)
+        print(f"steps: {len(batch)} (reference: {len(ref_batch)})")
+        print(f"engine_step_us: {fast:.2f}")
+        print(f"reference_step_us: {slow:.1f}")
+        print(f"speedup_over_reference: {slow / fast:.0f}")
     pitot = ProbeLayout((3, 0, 0))
     # Ground velocity: the true airspeed along north, no wind (the model's own world).
     velocity = np.zeros((len(batch), 3))
