@@ -893,12 +893,18 @@ def _spread_sum(v, cm, n_sum):
 
 
 @njit(cache=True, error_model="numpy")
+def _usual_rate(v, cm):
+    """Variable v's usual rate per bucket (SI), none until it has learnt from ``CM_BASE_MIN``
+    buckets (for the wind model, which learns it in calm air only, that can be long after
+    ``CM_BASE_MIN`` buckets have left the window)."""
+    return cm[v, 2] if cm[v, 7] >= CM_BASE_MIN else 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def _window_total(v, buckets, cm, open_sum, open_buckets):
     """Variable v's closed buckets plus ``open_sum`` (the open bucket's, ``open_buckets`` of a
-    bucket long), less the usual rate over them (none until it has learnt from ``CM_BASE_MIN``
-    buckets: for the wind model, which learns it in calm air only, that can be long after
-    ``CM_BASE_MIN`` buckets have left the window)."""
-    rate = cm[v, 2] if cm[v, 7] >= CM_BASE_MIN else 0.0
+    bucket long), less the usual rate over them (:func:`_usual_rate`)."""
+    rate = _usual_rate(v, cm)
     total = open_sum - rate * (CM_BUCKETS + open_buckets)
     for b in range(CM_BUCKETS):
         total += buckets[v, b]
@@ -910,7 +916,7 @@ def _long_window_total(v, base, cm, window_total, n_long):
     """Variable v's ``window_total`` (:func:`_window_total`) plus the latest ``n_long -
     CM_BUCKETS`` buckets that left the window, each less the usual rate: the sum of the last
     ``n_long`` buckets (SI). The caller checks that that many closed since the window started."""
-    rate = cm[v, 2] if cm[v, 7] >= CM_BASE_MIN else 0.0
+    rate = _usual_rate(v, cm)
     n_base = int(cm[v, 3])
     total = window_total
     for i in range(1, n_long - CM_BUCKETS + 1):

@@ -159,10 +159,11 @@ WIND_CM_TURN_MAX = 0.5
 
 
 @njit(cache=True, error_model="numpy")
-def _moved(H, kept, limit):
-    """Whether ``H`` (shape (2,)) is more than ``limit`` from a kept value ``kept[:2]``."""
-    d0 = H[0] - kept[0]
-    d1 = H[1] - kept[1]
+def _moved(H, kept_0, kept_1, limit):
+    """Whether ``H`` (shape (2,)) is more than ``limit`` from a kept value (``kept_0``,
+    ``kept_1``; scalars, not a view of the ring's row: the common-mode flags ask every step)."""
+    d0 = H[0] - kept_0
+    d1 = H[1] - kept_1
     return d0 * d0 + d1 * d1 > limit * limit
 
 
@@ -191,7 +192,7 @@ def _held_turned(tk, H, h_ring, mon):
         ref[0] = h_ring[j, 0]
         ref[1] = h_ring[j, 1]
         ref[2] = start if ongoing else np.nan
-    held_v[0, HV_TURNED] = 1.0 if _moved(H, ref, HELD_TURN_MAX) else 0.0
+    held_v[0, HV_TURNED] = 1.0 if _moved(H, ref[0], ref[1], HELD_TURN_MAX) else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -205,7 +206,6 @@ def _windows_turned(tk, H, h_ring):
     now = math.floor(tk)
     kept, kept_long = 0, 0
     turned, turned_long = False, False
-    limit2 = WIND_CM_TURN_MAX * WIND_CM_TURN_MAX
     for j in range(H_RING):
         second = h_ring[j, 2]
         if not now - CM_WIND_LONG_BUCKETS <= second <= now:
@@ -216,9 +216,7 @@ def _windows_turned(tk, H, h_ring):
             kept += 1
         if turned or (turned_long and not recent):
             continue
-        d0 = H[0] - h_ring[j, 0]  # (_moved, without a view of the row: this runs every step)
-        d1 = H[1] - h_ring[j, 1]
-        if d0 * d0 + d1 * d1 > limit2:
+        if _moved(H, h_ring[j, 0], h_ring[j, 1], WIND_CM_TURN_MAX):
             turned_long = True
             turned = recent
     return turned or kept < CM_BUCKETS + 1, turned_long or kept_long < CM_WIND_LONG_BUCKETS + 1
