@@ -538,3 +538,18 @@ def test_on_a_real_flight_a_turn_keeps_the_held_wind_from_blaming_the_healthy_pi
     out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
     isolated = {e.probe for e in out.events if e.kind == "isolated" and e.detail != "common_mode"}
     assert isolated == faulty
+
+
+@pytest.mark.parametrize("seed", [2, 8])
+def test_on_the_sitl_flight_a_turn_waits_and_the_drifting_pitot_alone_is_isolated(seed):
+    """ArduPilot's SITL flight, one pitot emulated drifting 3 % over 20 s from 21-23 s. As the
+    airflow turns (29.5 s) every pitot goes off the wind model while the drifting one parts slowly
+    from the others: their MSEs then blamed a healthy pitot (both healthy ones on seed 8). The
+    dispute waits (``LONE_WAIT_MAX_S``), and the drifting pitot alone is isolated after it."""
+    campaign = Campaign()
+    run = real_run(campaign, str(SHARED_LOGS / "ardupilot_plane_sitl_flight_simtruth.bin"), "drift", seed)
+    faulty = {f["probe"] for f in run.manifest["faults"]}
+    out = _engine("adaptive-ekf", run, campaign.config).run(run.batch)
+    isolated = {e.probe for e in out.events if e.kind == "isolated"}
+    assert len(faulty) == 1
+    assert isolated == faulty

@@ -33,7 +33,9 @@ needs beyond them):
   dispute (two drifting together against the third), the model has followed the majority; each
   probe's reading less the IMU's own prediction (the model's less the corrections the probes made)
   says which probes held their course, and in calm air those alone are fused and kept
-  (``HELD_BUCKETS``).
+  (``HELD_BUCKETS``). Where that prediction cannot judge (the wind model's airflow turned) and one
+  probe parted slowly from the others, the dispute waits a while: no probe of it goes on its MSE
+  (``LONE_WAIT_MAX_S``).
 - **Stuck.** A reading that has not changed for ``stuck_after_s`` while another probe of the
   variable moves is isolated with ``detail: stuck`` (a frozen vane, even in steady flight), and comes
   back once it moves.
@@ -304,9 +306,22 @@ H_N = HELD_BUCKETS + 4
 # dispute, and when that dispute began (s); 1.0 while the model says its held prediction is not
 # to be trusted (the wind model: the airflow turned since the dispute's reference); the verdict
 # under way and since when (s), how long a verdict must hold before it counts (the model's, s),
-# and when a verdict was last judged (s).
+# when a verdict was last judged (s), and when the dispute began to wait (s; NaN: it has not, see
+# LONE_WAIT_MAX_S).
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
-HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN = 7, 8, 9, 10
+HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAITS_SINCE = 7, 8, 9, 10, 11
+#: A dispute waits, a while, in a turn (session 21). Where the held prediction settles nothing
+#: because the model says it is not to be trusted (the wind model: the airflow turned since the
+#: dispute's reference, ``HV_TURNED``), and one probe is alone against two or more that agree
+#: with each other, parted from them slowly (by more than HELD_MOVE_SIGMAS of its noise in a
+#: movement over the last HELD_BUCKETS s, less than LONE_JUMP_SHARE of that in the last 2), no probe
+#: of the dispute is isolated on its MSE, for at most LONE_WAIT_MAX_S (s) a dispute. The wind
+#: estimate follows a slow change and a turn moves every pitot off it for a while: their MSEs then
+#: say little of who is wrong (the ArduPilot SITL flight isolated a healthy pitot as its airflow
+#: turned, on 6 of 30 injected single drifts). A jump (a bias) is not the wind's doing: the MSEs
+#: judge it at once. Waits of 5, 10 and 15 s gave the same rows; 20 s made more SITL drifts wrong.
+LONE_JUMP_SHARE = 0.7
+LONE_WAIT_MAX_S = 5.0
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
 #: while the phase was ending, say) starts its ``HV_CONFIRM_S`` again, for what it held before the
 #: pause says nothing of after. Above two intervals of a 1 Hz pitot's readings, with jitter.
@@ -966,6 +981,7 @@ def restart_held(mon):
         held_v[v, HV_CLOSED] = 0.0
         held_v[v, HV_DISPUTE] = 0.0
         held_v[v, HV_VERDICT] = 0.0
+        held_v[v, HV_WAITS_SINCE] = np.nan
     for j in range(mon[36].shape[0]):
         _clear_held_probe(mon[36], j)
 
@@ -1071,6 +1087,77 @@ def _pair_disagrees(i, j, pair_n, pair_dis, window):
     ``DISAGREE``."""
     lo, hi = (i, j) if i < j else (j, i)
     return pair_n[lo, hi] >= window[j] and pair_dis[lo, hi] > DISAGREE
+
+
+@njit(cache=True, error_model="numpy")
+def _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+    """Probe j disagrees with each of two or more other healthy probes read this step, which agree
+    with each other (``_pair_disagrees``)."""
+    others = 0
+    for q in range(n_v):
+        i = cols[q]
+        if i == j or isolated[i] or not valid[i]:
+            continue
+        if not _pair_disagrees(i, j, pair_n, pair_dis, window):
+            return False
+        for r in range(q):
+            h = cols[r]
+            if h != j and not isolated[h] and valid[h] and _pair_disagrees(i, h, pair_n, pair_dis, window):
+                return False
+        others += 1
+    return others >= 2
+
+
+@njit(cache=True, error_model="numpy")
+def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon):
+    """Probe j's held reading less the mean of the other healthy probes' (free of the model's error,
+    which every probe shares) moved by more than HELD_MOVE_SIGMAS of its noise in a movement since
+    the oldest of the ``HELD_BUCKETS`` buckets kept, less than LONE_JUMP_SHARE of that since the
+    second newest (1.5-2.5 s ago). False without that history."""
+    held_p, held_v = mon[36], mon[37]
+    closed = int(held_v[v, HV_CLOSED])
+    if closed < HELD_BUCKETS:
+        return False
+    oldest, second = closed % HELD_BUCKETS, (closed - 2) % HELD_BUCKETS
+    others_oldest, others_second, others_now, n = 0.0, 0.0, 0.0, 0
+    for q in range(n_v):
+        i = cols[q]
+        if i == j or isolated[i] or not valid[i]:
+            continue
+        others_oldest += held_p[i, oldest]
+        others_second += held_p[i, second]
+        others_now += held_p[i, H_NOW]
+        n += 1
+    if n == 0:
+        return False
+    apart_now = held_p[j, H_NOW] - others_now / n
+    parted = apart_now - (held_p[j, oldest] - others_oldest / n)
+    lately = apart_now - (held_p[j, second] - others_second / n)
+    if not (math.isfinite(parted) and math.isfinite(lately)):
+        return False
+    noise = HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1]))
+    return abs(parted) > noise and abs(lately) < LONE_JUMP_SHARE * abs(parted)
+
+
+@njit(cache=True, error_model="numpy")
+def _dispute_waits(v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon):
+    """Whether variable v's dispute of every probe stays undecided at time ``tk`` (s): no probe of it
+    isolated on its MSE (see LONE_WAIT_MAX_S). The wait's start is kept (``HV_WAITS_SINCE``) until
+    the dispute ends: one wait a dispute. Arguments as :func:`_held_verdict`'s."""
+    held_v = mon[37]
+    if held_v[v, HV_TURNED] != 1.0:
+        return False  # (no held verdict either then)
+    lone = False
+    for p in range(n_v):
+        j = cols[p]
+        if not isolated[j] and valid[j] and _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+            lone = _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon)
+            break  # at most one probe is alone against others that agree
+    if not lone:
+        return False
+    if held_v[v, HV_WAITS_SINCE] != held_v[v, HV_WAITS_SINCE]:
+        held_v[v, HV_WAITS_SINCE] = tk
+    return tk - held_v[v, HV_WAITS_SINCE] <= LONE_WAIT_MAX_S
 
 
 @njit(cache=True, error_model="numpy")
@@ -1532,6 +1619,7 @@ def monitor_variables(
             elif all_read:
                 mon[37][v, HV_DISPUTE] = 0.0  # over (a step that read only some probes says nothing)
                 mon[37][v, HV_VERDICT] = 0.0
+                mon[37][v, HV_WAITS_SINCE] = np.nan
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
@@ -1563,6 +1651,10 @@ def monitor_variables(
                                     pair_agrees = True
                 if not (n_v >= 2 and n_healthy >= 2 and n_off == n_healthy and pair_agrees) or stayed != 0:
                     keep = -1  # (where the IMU settled the dispute, its verdict alone spares probes)
+                # A lone probe that parted slowly, in a turn: the dispute waits (LONE_WAIT_MAX_S).
+                waiting = all_disputed and _dispute_waits(
+                    v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon
+                )
                 for p in range(n_v):
                     j = cols[p]
                     if valid[j]:
@@ -1576,6 +1668,8 @@ def monitor_variables(
                             continue
                         if stayed & (1 << p):
                             continue  # held its course while the others went off it
+                        if waiting:
+                            continue  # the dispute is undecided for now
                         iso, bs, ev = next_health(
                             isolated[j],
                             below_since[j],
@@ -1950,7 +2044,7 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 11; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
+    variable (3, 12; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
     """
 
     def __init__(self, n_probes: int, window_max: int, held_confirm_s: float = 0.0) -> None:
@@ -1994,7 +2088,9 @@ class MonitorState:
             np.zeros((2, n, n)),
             _witness_state(),
             _held_state(n),
-            np.array([[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s, np.nan]] * 3),
+            np.array(
+                [[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s, np.nan, np.nan]] * 3
+            ),
         )
         self.buffers = event_buffers()
 
