@@ -232,25 +232,28 @@ def test_alpha_coasts_only_early_in_a_dispute_of_three_vanes_in_moving_air_with_
     assert not monitor._coasts(*args)
 
 
-def lone_state(lone_buckets, lone_now, others_buckets=(0.0,) * 6, others_now=0.0, noise_sigma=0.1):
+def lone_state(lone_buckets, lone_now, others_buckets=(0.0,) * 6, others_now=0.0, noise_sigma=0.1, closed=6):
     """Three pitots in a dispute of all (probe 1 against the agreeing pair 2, 3), each with
     HELD_BUCKETS closed buckets of held readings (oldest first) and its smoothed one now, read at
-    2.5 Hz; returns the arguments of ``_dispute_waits`` less the time."""
+    2.5 Hz, ``closed`` buckets closed so far (the ring turned over as ``_held_track`` turns it);
+    returns the arguments of ``_dispute_waits`` less the time and ``all_read``."""
     args = held_state([0.0, 0.0, 0.0], noise_sigma=noise_sigma, interval_s=0.4)
     mon = args[-1]
     assert len(lone_buckets) == len(others_buckets) == monitor.HELD_BUCKETS
-    mon[37][0, monitor.HV_CLOSED] = monitor.HELD_BUCKETS  # the ring's slots 0-5 oldest to newest
-    mon[36][0, : monitor.HELD_BUCKETS] = lone_buckets
-    mon[36][1:, : monitor.HELD_BUCKETS] = others_buckets
+    mon[37][0, monitor.HV_CLOSED] = closed  # the oldest bucket in slot closed % HELD_BUCKETS
+    mon[36][0, : monitor.HELD_BUCKETS] = np.roll(lone_buckets, closed)
+    mon[36][1:, : monitor.HELD_BUCKETS] = np.roll(others_buckets, closed)
     mon[36][0, monitor.H_NOW] = lone_now
     mon[36][1:, monitor.H_NOW] = others_now
     mon[37][0, monitor.HV_TURNED] = 1.0
     return [args[0], args[1], args[2], args[4], args[3], args[5], args[6], args[7], args[8], mon]
 
 
-def waits(state, tk=100.0):
+def waits(state, tk=100.0, all_read=True):
     v, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon = state
-    return monitor._dispute_waits(v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon)
+    return monitor._dispute_waits(
+        v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon
+    )
 
 
 RAMP = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)  # m/s: 0.1 m/s a second, the pair's held readings still
@@ -260,7 +263,9 @@ def test_a_lone_pitot_that_parted_slowly_in_a_turn_is_told_apart_from_a_jump_and
     """Its held reading less the others' (free of the wind's error, which they share) moved 0.6 m/s
     over 6 s, beyond 3 sigma of its noise in a movement (0.31 m/s at 0.1 m/s and 2.5 Hz), 0.2 of
     it in the last 2 s: it parted slowly. The same 0.6 m/s within the last bucket is a jump (a
-    bias); 0.2 m/s in all is within the noise; every probe moving alike is the model's error."""
+    bias); 0.2 m/s in all is within the noise; every probe moving alike is the model's error. A
+    jump already 1.5-2.5 s old reads as parted slowly: the MSEs find a bias at once, before it
+    is (a 1 % bias in noise they find later may wait)."""
     v, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon = lone_state(RAMP, 0.6)
     slowly = monitor._parted_slowly
     assert v == 0 and noise_var[0] > 0.0 and mon[37][0, monitor.HV_TURNED] == 1.0
@@ -269,10 +274,13 @@ def test_a_lone_pitot_that_parted_slowly_in_a_turn_is_told_apart_from_a_jump_and
         return slowly(state[0], 0, state[1], state[2], state[3], state[4], state[8], state[9])
 
     assert parted(lone_state(RAMP, 0.6))
+    assert parted(lone_state(RAMP, 0.6, closed=9))  # the ring turned over
+    assert not parted(lone_state(RAMP[::-1], 0.6, closed=9))  # the same buckets, out of order
     assert not parted(lone_state((0.0,) * 5 + (0.6,), 0.6))  # a jump
+    assert not parted(lone_state((0.0,) * 5 + (0.6,), 0.6, closed=11))
+    assert parted(lone_state((0.0,) * 4 + (0.6,) * 2, 0.6))  # a jump 1.5-2.5 s old
     assert not parted(lone_state(tuple(b / 3 for b in RAMP), 0.2))  # within the noise
     assert not parted(lone_state(RAMP, 0.6, others_buckets=RAMP, others_now=0.6))  # all alike
-    assert parted(lone_state(RAMP, 0.6, noise_sigma=0.1))
     assert not parted(lone_state(RAMP, 0.6, noise_sigma=0.3))  # 0.6 m/s is in a noisier pitot's
     state = lone_state(RAMP, 0.6)
     state[-1][37][0, monitor.HV_CLOSED] = monitor.HELD_BUCKETS - 1
@@ -288,16 +296,19 @@ def test_a_lone_pitot_that_parted_slowly_in_a_turn_is_told_apart_from_a_jump_and
 def test_a_dispute_waits_in_a_turn_for_at_most_lone_wait_max_s():
     """Where the held wind cannot judge (the airflow turned) and a lone pitot parted slowly, no
     pitot of the dispute goes on its MSE, from the first step of the wait for LONE_WAIT_MAX_S; a
-    new wait only once the dispute has ended. Not in straight flight (the held verdict judges
+    new wait only once the dispute has ended (which clears the wait's start). A step that reads
+    only some pitots goes on with a wait under way. Not in straight flight (the held verdict judges
     there), nor for a jump."""
     state = lone_state(RAMP, 0.6)
     assert waits(state, 100.0) and waits(state, 100.0 + monitor.LONE_WAIT_MAX_S)
     assert not waits(state, 100.1 + monitor.LONE_WAIT_MAX_S)
     assert not waits(state, 200.0)  # the same dispute: it has waited
-    state[-1][37][0, monitor.HV_WAITS_SINCE] = np.nan  # (what the dispute's end does)
+    state[-1][37][0, monitor.HV_WAIT_START] = np.nan  # (what the dispute's end does)
     assert waits(state, 200.0)
+    state[-1][36][0, monitor.H_NOW] = np.nan  # the lone pitot not read this step: no history now
+    assert waits(state, 201.0, all_read=False)
+    assert not waits(state, 201.0)
     straight = lone_state(RAMP, 0.6)
     straight[-1][37][0, monitor.HV_TURNED] = 0.0
     assert not waits(straight)
     assert not waits(lone_state((0.0,) * 5 + (0.6,), 0.6))
-    assert 0.0 < monitor.LONE_WAIT_MAX_S <= 10.0

@@ -309,17 +309,19 @@ H_N = HELD_BUCKETS + 4
 # when a verdict was last judged (s), and when the dispute began to wait (s; NaN: it has not, see
 # LONE_WAIT_MAX_S).
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
-HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAITS_SINCE = 7, 8, 9, 10, 11
+HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START = 7, 8, 9, 10, 11
 #: A dispute waits, a while, in a turn (session 21). Where the held prediction settles nothing
 #: because the model says it is not to be trusted (the wind model: the airflow turned since the
-#: dispute's reference, ``HV_TURNED``), and one probe is alone against two or more that agree
-#: with each other, parted from them slowly (by more than HELD_MOVE_SIGMAS of its noise in a
-#: movement over the last HELD_BUCKETS s, less than LONE_JUMP_SHARE of that in the last 2), no probe
-#: of the dispute is isolated on its MSE, for at most LONE_WAIT_MAX_S (s) a dispute. The wind
-#: estimate follows a slow change and a turn moves every pitot off it for a while: their MSEs then
-#: say little of who is wrong (the ArduPilot SITL flight isolated a healthy pitot as its airflow
-#: turned, on 6 of 30 injected single drifts). A jump (a bias) is not the wind's doing: the MSEs
-#: judge it at once. Waits of 5, 10 and 15 s gave the same rows; 20 s made more SITL drifts wrong.
+#: dispute's reference, ``HV_TURNED``), and one probe is alone against two or more that do not
+#: disagree with each other, parted from them slowly (by more than HELD_MOVE_SIGMAS of its noise
+#: in a movement since the oldest of the HELD_BUCKETS buckets kept, 5.5-6.5 s ago, less than
+#: LONE_JUMP_SHARE of that since the second newest, 1.5-2.5 s ago), no probe of the dispute is
+#: isolated on its MSE, for at most LONE_WAIT_MAX_S (s) a dispute. The wind estimate follows a slow
+#: change and a turn moves every pitot off it for a while: their MSEs then say little of who is
+#: wrong (the ArduPilot SITL flight isolated a healthy pitot as its airflow turned, on 6 of 30
+#: injected single drifts). A jump (a bias) is not the wind's doing: the MSEs judge it at once
+#: while it is within the last 2 s; one they take longer to find (a 1 % bias in noise) may wait.
+#: Waits of 5, 10 and 15 s gave the same rows.
 LONE_JUMP_SHARE = 0.7
 LONE_WAIT_MAX_S = 5.0
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
@@ -981,7 +983,7 @@ def restart_held(mon):
         held_v[v, HV_CLOSED] = 0.0
         held_v[v, HV_DISPUTE] = 0.0
         held_v[v, HV_VERDICT] = 0.0
-        held_v[v, HV_WAITS_SINCE] = np.nan
+        held_v[v, HV_WAIT_START] = np.nan
     for j in range(mon[36].shape[0]):
         _clear_held_probe(mon[36], j)
 
@@ -1004,6 +1006,7 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
         held_v[v, HV_CLOSED] = 0.0
         held_v[v, HV_DISPUTE] = 0.0
         held_v[v, HV_VERDICT] = 0.0
+        held_v[v, HV_WAIT_START] = np.nan
         for p in range(n_v):
             _clear_held_probe(held_p, cols[p])
     while tk - held_v[v, HV_START] >= CM_BUCKET_S:
@@ -1091,8 +1094,9 @@ def _pair_disagrees(i, j, pair_n, pair_dis, window):
 
 @njit(cache=True, error_model="numpy")
 def _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
-    """Probe j disagrees with each of two or more other healthy probes read this step, which agree
-    with each other (``_pair_disagrees``)."""
+    """Probe j disagrees with each of two or more other healthy probes read this step, and none of
+    those disagrees with another (``_pair_disagrees``: a pair not yet compared over a full window
+    does not)."""
     others = 0
     for q in range(n_v):
         i = cols[q]
@@ -1135,16 +1139,39 @@ def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon):
     lately = apart_now - (held_p[j, second] - others_second / n)
     if not (math.isfinite(parted) and math.isfinite(lately)):
         return False
+    # The lone probe's own noise, as the held verdict's movement: the others' mean adds no more
+    # than half of it again (two of them as noisy).
     noise = HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1]))
     return abs(parted) > noise and abs(lately) < LONE_JUMP_SHARE * abs(parted)
 
 
 @njit(cache=True, error_model="numpy")
-def _dispute_waits(v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon):
-    """Whether variable v's dispute of every probe stays undecided at time ``tk`` (s): no probe of it
-    isolated on its MSE (see LONE_WAIT_MAX_S). The wait's start is kept (``HV_WAITS_SINCE``) until
-    the dispute ends: one wait a dispute. Arguments as :func:`_held_verdict`'s."""
+def _dispute_waits(v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon):
+    """Whether variable v's dispute of every probe waits at time ``tk`` (s): no probe of it is then
+    isolated on its MSE (see LONE_WAIT_MAX_S). Starts the wait's clock (``HV_WAIT_START``) at its
+    first step, kept until the dispute ends: one wait a dispute. A step that reads only some
+    probes goes on with a wait under way (pitots at different rates).
+
+    Parameters
+    ----------
+    cols : ndarray of int, shape (>= n_v,)
+        The variable's probe columns.
+    isolated, valid : ndarray of bool, shape (n_probes,)
+        Isolated; read this step.
+    all_read : bool
+        Every healthy probe of the variable read this step.
+    pair_n, pair_dis : ndarray, shape (n_probes, n_probes)
+        Each pair's samples and windowed disagreement (upper triangle).
+    window : ndarray of int, shape (n_probes,)
+    noise_var : ndarray, shape (n_probes,)
+        Each probe's noise variance (SI^2).
+    mon : tuple
+        The monitor's arrays (:class:`MonitorState`).
+    """
     held_v = mon[37]
+    start = held_v[v, HV_WAIT_START]
+    if not all_read and start == start:
+        return tk - start <= LONE_WAIT_MAX_S
     if held_v[v, HV_TURNED] != 1.0:
         return False  # (no held verdict either then)
     lone = False
@@ -1155,9 +1182,9 @@ def _dispute_waits(v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, 
             break  # at most one probe is alone against others that agree
     if not lone:
         return False
-    if held_v[v, HV_WAITS_SINCE] != held_v[v, HV_WAITS_SINCE]:
-        held_v[v, HV_WAITS_SINCE] = tk
-    return tk - held_v[v, HV_WAITS_SINCE] <= LONE_WAIT_MAX_S
+    if start != start:
+        held_v[v, HV_WAIT_START] = tk
+    return tk - held_v[v, HV_WAIT_START] <= LONE_WAIT_MAX_S
 
 
 @njit(cache=True, error_model="numpy")
@@ -1619,7 +1646,7 @@ def monitor_variables(
             elif all_read:
                 mon[37][v, HV_DISPUTE] = 0.0  # over (a step that read only some probes says nothing)
                 mon[37][v, HV_VERDICT] = 0.0
-                mon[37][v, HV_WAITS_SINCE] = np.nan
+                mon[37][v, HV_WAIT_START] = np.nan
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
@@ -1653,7 +1680,7 @@ def monitor_variables(
                     keep = -1  # (where the IMU settled the dispute, its verdict alone spares probes)
                 # A lone probe that parted slowly, in a turn: the dispute waits (LONE_WAIT_MAX_S).
                 waiting = all_disputed and _dispute_waits(
-                    v, tk, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon
+                    v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon
                 )
                 for p in range(n_v):
                     j = cols[p]
@@ -1668,7 +1695,7 @@ def monitor_variables(
                             continue
                         if stayed & (1 << p):
                             continue  # held its course while the others went off it
-                        if waiting:
+                        if waiting and not isolated[j]:
                             continue  # the dispute is undecided for now
                         iso, bs, ev = next_health(
                             isolated[j],
