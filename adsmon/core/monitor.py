@@ -1173,7 +1173,7 @@ def _dispute_waits(v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis
     if not all_read and start == start:
         return tk - start <= LONE_WAIT_MAX_S
     if held_v[v, HV_TURNED] != 1.0:
-        return False  # (no held verdict either then)
+        return False  # the airflow kept its direction: the held verdict judges
     lone = False
     for p in range(n_v):
         j = cols[p]
