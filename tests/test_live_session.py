@@ -35,6 +35,9 @@ LOGS = ROOT / "logs"
 ADSMON = [sys.executable, "-m", "adsmon"]
 RERUN = str(Path(sys.executable).with_name("rerun"))
 START_S = 120.0  # imports and the compiled kernel, on a machine that is fully busy
+#: --quiet-after (s) of the runs that wait for the quiet after the data: above a busy machine's
+#: stall of the sender, which a shorter one took for the end of the data or a link gap.
+QUIET_S = "2"
 
 
 class Adsmon:
@@ -89,7 +92,7 @@ def run_and_send(packets, tmp_path, *extra, speed=40.0, sender=None, name="live"
     """Start adsmon on a UDP port, send, wait for the quiet after the data, stop; the report."""
     port = free_udp_port()
     report = tmp_path / f"{name}.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2", *extra)
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", QUIET_S, *extra)
     try:
         assert run.wait_line("listening on"), run.lines
         (sender or send_udp)(packets, port, speed=speed)
@@ -265,7 +268,7 @@ def test_udpout_sends_a_gcs_heartbeat_and_monitors_the_peer_that_answers(tmp_pat
     peer.settimeout(START_S)
     port = peer.getsockname()[1]
     report = tmp_path / "out.json"
-    run = Adsmon(f"udpout:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2")
+    run = Adsmon(f"udpout:127.0.0.1:{port}", "--report", str(report), "--quiet-after", QUIET_S)
     try:
         data, address = peer.recvfrom(512)
         msg = mavlink2.MAVLink(None).parse_char(data)
@@ -313,7 +316,7 @@ def test_a_signal_before_monitoring_writes_the_report_and_exits_0(tmp_path, sig)
 def test_link_gaps_do_not_count_the_quiet_before_the_first_data(tmp_path):
     port = free_udp_port()
     report = tmp_path / "gaps.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2.0")
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", QUIET_S)
     try:
         assert run.wait_line("nothing received yet"), run.lines  # the quiet before the data
         send_udp(tlog_packets(LOGS / "b747_table1-2.tlog")[:6000], port, speed=20.0)
@@ -402,7 +405,7 @@ def test_spawn_without_a_display_or_the_venv_on_path_does_not_stop_the_run(tmp_p
         "--report",
         str(report),
         "--quiet-after",
-        "2",
+        QUIET_S,
         env=env,
     )
     try:
@@ -448,7 +451,7 @@ def test_a_viewer_dying_under_connect_does_not_stop_the_run(tmp_path):
         "--report",
         str(report),
         "--quiet-after",
-        "2",
+        QUIET_S,
     )
     try:
         assert run.wait_line("listening on"), run.lines

@@ -203,10 +203,10 @@ def test_inspect_says_what_is_missing(shared_logs):
 
 def start_run(port, tmp_path, *extra):
     """``adsmon run`` on a UDP port, once it listens (the compiled kernel loaded)."""
-    from .test_live_session import Adsmon
+    from .test_live_session import QUIET_S, Adsmon
 
     report = tmp_path / "live.json"
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", "2", *extra)
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--report", str(report), "--quiet-after", QUIET_S, *extra)
     assert run.wait_line("listening on"), run.lines
     return run, report
 
@@ -332,10 +332,10 @@ def listening_addresses(port: int) -> set[str]:
 
 
 def test_serve_web_binds_to_loopback_only(tmp_path):
-    from .test_live_session import Adsmon, web_viewer_ports
+    from .test_live_session import QUIET_S, Adsmon, web_viewer_ports
 
     port = free_udp_port()
-    run = Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--quiet-after", "2")
+    run = Adsmon(f"udpin:127.0.0.1:{port}", "--serve-web", "--quiet-after", QUIET_S)
     seen = set()
     try:
         assert run.wait_line("listening on"), run.lines

@@ -973,6 +973,14 @@ def _clear_held_probe(held_p, j):
 
 
 @njit(cache=True, error_model="numpy")
+def _end_dispute(held_v, v):
+    """Variable v's dispute of every probe is over: its verdict and its wait with it."""
+    held_v[v, HV_DISPUTE] = 0.0
+    held_v[v, HV_VERDICT] = 0.0
+    held_v[v, HV_WAIT_START] = np.nan
+
+
+@njit(cache=True, error_model="numpy")
 def restart_held(mon):
     """Every held reading starts again (new windows, a filter reset: the model's prediction jumped
     by what no correction carried, or its IMU biases were reset)."""
@@ -981,9 +989,7 @@ def restart_held(mon):
         held_v[v, HV_CHAIN] = 0.0
         held_v[v, HV_START] = np.nan
         held_v[v, HV_CLOSED] = 0.0
-        held_v[v, HV_DISPUTE] = 0.0
-        held_v[v, HV_VERDICT] = 0.0
-        held_v[v, HV_WAIT_START] = np.nan
+        _end_dispute(held_v, v)
     for j in range(mon[36].shape[0]):
         _clear_held_probe(mon[36], j)
 
@@ -1004,9 +1010,7 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
     if start != start or tk < start or tk - start > 2.0 * HELD_BUCKETS * CM_BUCKET_S:
         held_v[v, HV_START] = tk
         held_v[v, HV_CLOSED] = 0.0
-        held_v[v, HV_DISPUTE] = 0.0
-        held_v[v, HV_VERDICT] = 0.0
-        held_v[v, HV_WAIT_START] = np.nan
+        _end_dispute(held_v, v)
         for p in range(n_v):
             _clear_held_probe(held_p, cols[p])
     while tk - held_v[v, HV_START] >= CM_BUCKET_S:
@@ -1058,6 +1062,13 @@ def _held_noise_share(interval):
         return 2.0
     gain = min(interval / HELD_TAU_S, 1.0)
     return gain / (2.0 - gain) + min(interval / CM_BUCKET_S, 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _movement_noise(j, noise_var, mon):
+    """HELD_MOVE_SIGMAS standard deviations of probe j's noise in a movement of its held reading
+    (SI; ``noise_var``, shape (n_probes,), each probe's noise variance)."""
+    return HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -1141,8 +1152,7 @@ def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon):
         return False
     # The lone probe's own noise, as the held verdict's movement: the others' mean adds no more
     # than half of it again (two of them as noisy).
-    noise = HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1]))
-    return abs(parted) > noise and abs(lately) < LONE_JUMP_SHARE * abs(parted)
+    return abs(parted) > _movement_noise(j, noise_var, mon) and abs(lately) < LONE_JUMP_SHARE * abs(parted)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1240,7 +1250,7 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
                 if stayed & (1 << q) and _pair_disagrees(cols[q], j, pair_n, pair_dis, window):
                     return 0
             stayed |= 1 << p
-        elif moved > HELD_MOVE_SIGMAS * math.sqrt(max(noise_var[j], 0.0) * _held_noise_share(mon[8][j, 1])):
+        elif moved > _movement_noise(j, noise_var, mon):
             n_moved += 1
         else:
             return 0
@@ -1644,9 +1654,7 @@ def monitor_variables(
                     mon,
                 )
             elif all_read:
-                mon[37][v, HV_DISPUTE] = 0.0  # over (a step that read only some probes says nothing)
-                mon[37][v, HV_VERDICT] = 0.0
-                mon[37][v, HV_WAIT_START] = np.nan
+                _end_dispute(mon[37], v)  # over (a step that read only some probes says nothing)
             if n_v >= 2 and n_exceed > 0 and n_exceed == n_healthy and n_full == n_healthy and all_agree:
                 # A repeated mismatch is not evidence of a fault by itself (a gust front, turbulence):
                 # the common-mode test below judges what persists.
