@@ -27,11 +27,14 @@ def faulty_and_isolated(cache, aircraft, scenario, seed, variable):
     return faulty, {e.probe for e in events if e.kind == "isolated" and e.variable == variable}
 
 
-@pytest.mark.parametrize(("aircraft", "seed"), [("c172p", 1), ("B747", 9)])
+@pytest.mark.parametrize(("aircraft", "seed"), [("c172p", 1), ("B747", 9), ("c172p", 28), ("B747", 45)])
 def test_two_pitots_drifting_slowly_together_are_isolated_not_the_healthy_third(cache, aircraft, seed):
     """Real JSBSim flights with every world mismatch (IMU biases and noise, each probe its own noise),
     calm air, two pitots drifting together at 0.05-0.3 m/s per second: the model followed the pair
-    and the healthy third was isolated 2-5 s after the onset (both seeds did so before the rule)."""
+    and the healthy third was isolated 2-5 s after the onset (seeds 1 and 9 did so before the held
+    verdict). Seeds 28 and 45 did so until the verdict judged a dispute of some probes and waited
+    for the IMU (session 22): on 45 the noisier drifting pitot was in no dispute and steered the
+    model alone; on 28 the healthy one's MSE crossed before the verdict had named anyone."""
     faulty, isolated = faulty_and_isolated(cache, aircraft, "world-drift-pair-slow", seed, "tas")
     assert len(faulty) == 2
     assert isolated == faulty
@@ -236,7 +239,7 @@ def lone_state(lone_buckets, lone_now, others_buckets=(0.0,) * 6, others_now=0.0
     """Three pitots in a dispute of all (probe 1 against the agreeing pair 2, 3), each with
     HELD_BUCKETS closed buckets of held readings (oldest first) and its smoothed one now, read at
     2.5 Hz, ``closed`` buckets closed so far (the ring turned over as ``_held_track`` turns it);
-    returns the arguments of ``_dispute_waits`` less the time and ``all_read``."""
+    returns the arguments of ``_dispute_waits`` less the time, ``all_read`` and ``undecided``."""
     args = held_state([0.0, 0.0, 0.0], noise_sigma=noise_sigma, interval_s=0.4)
     mon = args[-1]
     assert len(lone_buckets) == len(others_buckets) == monitor.HELD_BUCKETS
@@ -249,10 +252,10 @@ def lone_state(lone_buckets, lone_now, others_buckets=(0.0,) * 6, others_now=0.0
     return [args[0], args[1], args[2], args[4], args[3], args[5], args[6], args[7], args[8], mon]
 
 
-def waits(state, tk=100.0, all_read=True):
+def waits(state, tk=100.0, all_read=True, undecided=False):
     v, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon = state
     return monitor._dispute_waits(
-        v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon
+        v, tk, cols, n_v, isolated, valid, all_read, undecided, pair_n, pair_dis, window, noise_var, mon
     )
 
 
@@ -312,3 +315,72 @@ def test_a_dispute_waits_in_a_turn_for_at_most_lone_wait_max_s():
     straight[-1][37][0, monitor.HV_TURNED] = 0.0
     assert not waits(straight)
     assert not waits(lone_state((0.0,) * 5 + (0.6,), 0.6))
+
+
+def test_in_calm_air_a_dispute_waits_for_the_imu_verdict_at_any_pace():
+    """Where the held prediction judges (straight, calm) but has named nobody yet, a probe odd one
+    out of others that agree with each other, parted from them beyond its noise, waits for the
+    verdict: a jump as well (the verdict judges one at once), at most LONE_WAIT_MAX_S. Odd one
+    out: it disagrees with one of two others or more, and those do not disagree with each other
+    (a quiet pair apart, a noisier third between them: each of the pair is). No wait where it
+    parted within its noise (0.3 m/s at 0.1 m/s and 2.5 Hz) or the others disagree."""
+
+    def calm(lone_buckets, lone_now):
+        state = lone_state(lone_buckets, lone_now)
+        state[-1][37][0, monitor.HV_TURNED] = 0.0
+        return state
+
+    jump = calm((0.0,) * 6, 0.6)
+    assert not waits(jump)  # the verdict not asked for: it judges, or nothing does
+    assert waits(jump, 100.0, undecided=True) and not waits(
+        jump, 100.1 + monitor.LONE_WAIT_MAX_S, undecided=True
+    )
+    assert waits(calm(RAMP, 0.6), undecided=True)
+    assert not waits(calm((0.0,) * 6, 0.2), undecided=True)
+
+    odd, alone = monitor._odd_one_out, monitor._alone
+    between = calm((0.0,) * 6, 0.6)  # probe 1 apart from probe 2 only, probe 3 agrees with both
+    v, cols, n_v, isolated, valid, pair_n, pair_dis, window, noise_var, mon = between
+    pair_dis[0, 2] = 0.0
+    assert odd(0, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+    assert not alone(0, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+    assert odd(1, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+    assert not odd(2, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+    assert waits(between, undecided=True)
+    quarrel = calm((0.0,) * 6, 0.6)
+    quarrel[6][1, 2] = 5.0  # the others disagree with each other: nobody is odd one out
+    assert not waits(quarrel, undecided=True)
+    assert not any(odd(j, cols, n_v, isolated, valid, pair_n, quarrel[6], window) for j in range(3))
+    isolated[2] = True  # one other left: no majority to be odd against
+    assert not odd(0, cols, n_v, isolated, valid, pair_n, pair_dis, window)
+
+    # In a turn the wind's rule as before: a probe alone against every other, parted slowly.
+    in_turn = lone_state((0.0,) * 6, 0.6)
+    in_turn[6][0, 2] = 0.0
+    assert not waits(in_turn, undecided=True)  # odd one out, but not alone
+    assert not waits(lone_state((0.0,) * 5 + (0.6,), 0.6), undecided=True)  # a jump
+    assert waits(lone_state(RAMP, 0.6), undecided=True)
+
+
+def test_an_undecided_wait_needs_every_probe_read_to_have_its_reference():
+    """Within HELD_BUCKETS s of a restart a dispute has no reference and no verdict can come: it does
+    not wait for one."""
+    state = lone_state((0.0,) * 6, 0.6)
+    mon = state[-1]
+    mon[37][0, monitor.HV_TURNED] = 0.0
+    mon[36][2, monitor.H_REF] = np.nan
+    assert not waits(state, undecided=True)
+    mon[36][2, monitor.H_REF] = 0.0
+    assert waits(state, undecided=True)
+
+
+def test_the_five_state_model_asks_its_airspeed_judged_in_a_dispute_of_some_probes_the_wind_model_not():
+    """The models' monitors: the five-state model's airspeed, whose held prediction is the IMU's own,
+    judged in a dispute of some probes too (HV_SOME); the held wind, which a turn or a GPS lag
+    moves, only in one of all. (That the five-state flights of seeds 28 and 45 are right because
+    of it: the drift-pair test above.)"""
+    from adsmon.core.engine import FdiEngine
+
+    five = FdiEngine(ProbeLayout((3, 3, 3)))._monitor.arrays[37][:, monitor.HV_SOME]
+    assert list(five) == [1.0, 0.0, 0.0]
+    assert WindEkf(LAYOUT)._monitor.arrays[37][0, monitor.HV_SOME] == 0.0

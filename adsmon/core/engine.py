@@ -162,13 +162,18 @@ def landed_steps(batch: StepBatch) -> np.ndarray:
 class MonitoredModel:
     """What the compiled models' classes share: their monitor's state and counts (the subclass sets
     ``layout`` and ``_probe_params``, and may set ``held_confirm_s``: how long a held verdict must
-    hold before it counts, s; see :class:`~adsmon.core.monitor.MonitorState`)."""
+    hold before it counts, s, and ``held_some``: whether its held prediction judges a dispute of
+    some probes too; see :class:`~adsmon.core.monitor.MonitorState`)."""
 
     held_confirm_s = 0.0
+    held_some = False
 
     def _new_monitor(self) -> None:
         self._monitor = MonitorState(
-            self.layout.n_probes, int(self._probe_params[1].max(initial=2)), self.held_confirm_s
+            self.layout.n_probes,
+            int(self._probe_params[1].max(initial=2)),
+            self.held_confirm_s,
+            self.held_some,
         )
         self.isolated = self._monitor.isolated
 
@@ -189,6 +194,10 @@ class FdiEngine(MonitoredModel):
         are not observed and coast on the kinematics.
     config : EngineConfig
     """
+
+    #: The IMU's own prediction judges a dispute of some of the airspeed's probes, not only of all
+    #: (see the monitor's HV_SOME).
+    held_some = True
 
     name = "adaptive-ekf"
     _mode = kernel.MODE_ADAPTIVE

@@ -285,7 +285,11 @@ W_N = 2 * CM_BUCKETS + 5
 #: (:func:`_bumpy`; the gain does not adapt during a dispute). Air that changes smoothly without
 #: an acceleration (wind shear in a climb) looks like a drift to it. The wind model's own
 #: prediction is the wind held (session 17): it flags when that is not to be trusted
-#: (``HV_TURNED``) and asks a verdict to hold a while before it counts (``HV_CONFIRM_S``).
+#: (``HV_TURNED``) and asks a verdict to hold a while before it counts (``HV_CONFIRM_S``). The
+#: five-state model's airspeed is judged so in a dispute of some probes as well (``HV_SOME``,
+#: session 22): of two pitots drifting together the noisier can be in no dispute while the quieter
+#: is, and it then steered the model alone, away from the healthy third (B747 seed 45); the
+#: verdict, where it names the probes that held, settles it before a probe in no dispute does.
 HELD_BUCKETS = 6
 HELD_TAU_S = 0.5
 HELD_STAY_SHARE = 0.5
@@ -303,13 +307,16 @@ H_N = HELD_BUCKETS + 4
 # Per variable (mon[37]): the corrections summed since the held readings started (new windows, a
 # filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its
 # corrections (the five-state model's airspeed, the wind model's), 1.0 while every probe is in a
-# dispute, and when that dispute began (s); 1.0 while the model says its held prediction is not
-# to be trusted (the wind model: the airflow turned since the dispute's reference); the verdict
+# dispute (two or more where ``HV_SOME``), and when that dispute began (s); 1.0 while the model
+# says its held prediction is not to be trusted (the wind model: the airflow turned since the
+# dispute's reference); the verdict
 # under way and since when (s), how long a verdict must hold before it counts (the model's, s),
-# when a verdict was last judged (s), and when the dispute began to wait (s; NaN: it has not, see
-# LONE_WAIT_MAX_S).
+# when a verdict was last judged (s), when the dispute began to wait (s; NaN: it has not, see
+# LONE_WAIT_MAX_S), and 1.0 where the model's held prediction is the IMU's own (the five-state
+# model's airspeed): it judges a dispute of some probes as well, not only of all, and a dispute
+# waits for its verdict in calm air (session 22).
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
-HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START = 7, 8, 9, 10, 11
+HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START, HV_SOME = 7, 8, 9, 10, 11, 12
 #: A dispute waits, a while, in a turn (session 21). Where the held prediction settles nothing
 #: because the model says it is not to be trusted (the wind model: the airflow turned since the
 #: dispute's reference, ``HV_TURNED``), and one probe is alone against two or more that do not
@@ -322,6 +329,15 @@ HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START = 7, 
 #: injected single drifts). A jump (a bias) is not the wind's doing: the MSEs judge it at once
 #: while it is within the last 2 s; one they take longer to find (a 1 % bias in noise) may wait.
 #: Waits of 5, 10 and 15 s gave the same rows.
+#: On the five-state model's airspeed (``HV_SOME``) a dispute waits as well where the IMU's verdict
+#: judges (straight or not, calm air) but has named nobody yet, for a probe odd one out of others
+#: that agree (it disagrees with one of them or more: a quiet pair apart, a noisier third between
+#: them), parted from them at any pace (the verdict judges a jump at once). Two pitots drifting
+#: together: the IMU's prediction errs by 0.02-0.04 m/s^2 in the world rows (the bias estimate and
+#: the scale errors), so the healthy pitot's held movement was at first as large as the pair's,
+#: while the model, which followed the pair, raised its MSE first (c172p seed 28: -0.23 against
+#: +0.25 m/s when it was isolated). The wind's verdict needs 1 s to count (``HV_CONFIRM_S``):
+#: waiting for it delayed every bias by 1 s and changed no count, so the wind model does not.
 LONE_JUMP_SHARE = 0.7
 LONE_WAIT_MAX_S = 5.0
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
@@ -974,7 +990,8 @@ def _clear_held_probe(held_p, j):
 
 @njit(cache=True, error_model="numpy")
 def _end_dispute(held_v, v):
-    """Variable v's dispute of every probe is over: its verdict and its wait with it."""
+    """Variable v's dispute (of every probe; of some where ``HV_SOME``) is over: its verdict and its
+    wait with it."""
     held_v[v, HV_DISPUTE] = 0.0
     held_v[v, HV_VERDICT] = 0.0
     held_v[v, HV_WAIT_START] = np.nan
@@ -1039,7 +1056,8 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
 
 @njit(cache=True, error_model="numpy")
 def _held_dispute(v, tk, cols, n_v, mon):
-    """Every probe of variable v is in a dispute: at its start (time ``tk``, s), each probe's
+    """Every probe of variable v is in a dispute (two or more where ``HV_SOME``): at its start (time
+    ``tk``, s), each probe's
     reference becomes the oldest of its ``HELD_BUCKETS`` closed buckets (its mean 5.5-6.5 s before;
     NaN without that history, as within ``HELD_BUCKETS`` s of a restart: no verdict then)."""
     held_p, held_v = mon[36], mon[37]
@@ -1124,11 +1142,30 @@ def _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
 
 
 @njit(cache=True, error_model="numpy")
-def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon):
+def _odd_one_out(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+    """Probe j disagrees with one or more of two or more other healthy probes read this step, and
+    none of those disagrees with another."""
+    others, against = 0, 0
+    for q in range(n_v):
+        i = cols[q]
+        if i == j or isolated[i] or not valid[i]:
+            continue
+        if _pair_disagrees(i, j, pair_n, pair_dis, window):
+            against += 1
+        for r in range(q):
+            h = cols[r]
+            if h != j and not isolated[h] and valid[h] and _pair_disagrees(i, h, pair_n, pair_dis, window):
+                return False
+        others += 1
+    return others >= 2 and against >= 1
+
+
+@njit(cache=True, error_model="numpy")
+def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon, any_pace=False):
     """Probe j's held reading less the mean of the other healthy probes' (free of the model's error,
     which every probe shares) moved by more than HELD_MOVE_SIGMAS of its noise in a movement since
     the oldest of the ``HELD_BUCKETS`` buckets kept, less than LONE_JUMP_SHARE of that since the
-    second newest (1.5-2.5 s ago). False without that history."""
+    second newest (1.5-2.5 s ago; at any pace with ``any_pace``). False without that history."""
     held_p, held_v = mon[36], mon[37]
     closed = int(held_v[v, HV_CLOSED])
     if closed < HELD_BUCKETS:
@@ -1152,15 +1189,29 @@ def _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon):
         return False
     # The lone probe's own noise, as the held verdict's movement: the others' mean adds no more
     # than half of it again (two of them as noisy).
-    return abs(parted) > _movement_noise(j, noise_var, mon) and abs(lately) < LONE_JUMP_SHARE * abs(parted)
+    slowly = any_pace or abs(lately) < LONE_JUMP_SHARE * abs(parted)
+    return abs(parted) > _movement_noise(j, noise_var, mon) and slowly
 
 
 @njit(cache=True, error_model="numpy")
-def _dispute_waits(v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon):
-    """Whether variable v's dispute of every probe waits at time ``tk`` (s): no probe of it is then
-    isolated on its MSE (see LONE_WAIT_MAX_S). Starts the wait's clock (``HV_WAIT_START``) at its
-    first step, kept until the dispute ends: one wait a dispute. A step that reads only some
-    probes goes on with a wait under way (pitots at different rates).
+def _referenced(cols, n_v, isolated, valid, mon):
+    """Every healthy probe read this step has the reference of the dispute under way (none within
+    HELD_BUCKETS s of a restart: no verdict can come)."""
+    for p in range(n_v):
+        j = cols[p]
+        if not isolated[j] and valid[j] and not math.isfinite(mon[36][j, H_REF]):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _dispute_waits(
+    v, tk, cols, n_v, isolated, valid, all_read, undecided, pair_n, pair_dis, window, noise_var, mon
+):
+    """Whether variable v's dispute waits at time ``tk`` (s): no probe of it is then isolated on its
+    MSE (see LONE_WAIT_MAX_S). Starts the wait's clock (``HV_WAIT_START``) at its first step, kept
+    until the dispute ends: one wait a dispute. A step that reads only some probes goes on with a
+    wait under way (pitots at different rates).
 
     Parameters
     ----------
@@ -1170,6 +1221,9 @@ def _dispute_waits(v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis
         Isolated; read this step.
     all_read : bool
         Every healthy probe of the variable read this step.
+    undecided : bool
+        The held prediction judges (:func:`_held_judges`) but has named nobody yet, and the model
+        asks to wait for it (``HV_SOME``).
     pair_n, pair_dis : ndarray, shape (n_probes, n_probes)
         Each pair's samples and windowed disagreement (upper triangle).
     window : ndarray of int, shape (n_probes,)
@@ -1182,19 +1236,42 @@ def _dispute_waits(v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis
     start = held_v[v, HV_WAIT_START]
     if not all_read and start == start:
         return tk - start <= LONE_WAIT_MAX_S
-    if held_v[v, HV_TURNED] != 1.0:
-        return False  # the airflow kept its direction: the held verdict judges
+    if held_v[v, HV_TURNED] != 1.0 and not undecided:
+        return False  # the held verdict judges, or nothing does (moving air)
+    turned = held_v[v, HV_TURNED] == 1.0
     lone = False
     for p in range(n_v):
         j = cols[p]
-        if not isolated[j] and valid[j] and _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
-            lone = _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon)
-            break  # at most one probe is alone against others that agree
+        if lone or isolated[j] or not valid[j]:
+            continue
+        if turned:
+            if _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+                lone = _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon)
+                break  # at most one probe is alone against others that agree
+        elif _odd_one_out(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+            # Two quiet probes apart with a third between them are each odd one out; a verdict
+            # can come only where every probe read has its reference.
+            lone = _parted_slowly(v, j, cols, n_v, isolated, valid, noise_var, mon, True) and _referenced(
+                cols, n_v, isolated, valid, mon
+            )
     if not lone:
         return False
     if start != start:
         held_v[v, HV_WAIT_START] = tk
     return tk - held_v[v, HV_WAIT_START] <= LONE_WAIT_MAX_S
+
+
+@njit(cache=True, error_model="numpy")
+def _held_judges(v, q_gain, limit, mon):
+    """Variable v's held prediction can judge a dispute: the model notes its corrections, says the
+    prediction is to be trusted (``HV_TURNED``), and the air is calm (the process-noise gain
+    ``q_gain[v]`` at most CALM_Q_GAIN, the corrections' buckets not bumpy for the common-mode
+    ``limit``, SI)."""
+    held_v = mon[37]
+    if held_v[v, HV_NOTED] != 1.0 or held_v[v, HV_TURNED] == 1.0 or not q_gain[v] <= CALM_Q_GAIN:
+        return False
+    # The corrections' buckets spread: the air moves (q_gain is frozen in a dispute).
+    return not _bumpy(_turbulence_limit(v, mon[32], True), limit)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1225,11 +1302,9 @@ def _held_verdict(v, cols, n_v, valid, isolated, pair_n, pair_dis, window, noise
         reference, nobody moved, nobody stayed, one in between, or those that stayed disagree
         with each other).
     """
-    held_p, held_v = mon[36], mon[37]
-    if held_v[v, HV_NOTED] != 1.0 or held_v[v, HV_TURNED] == 1.0 or not q_gain[v] <= CALM_Q_GAIN:
+    held_p = mon[36]
+    if not _held_judges(v, q_gain, limit, mon):
         return 0
-    if _bumpy(_turbulence_limit(v, mon[32], True), limit):
-        return 0  # the corrections' buckets spread: the air moves (q_gain is frozen in a dispute)
     most = 0.0
     for p in range(n_v):
         j = cols[p]
@@ -1571,7 +1646,8 @@ def monitor_variables(
         if adaptive:
             _held_track(v, tk, cols, n_v, z_k, valid, pred, mon)
         reinit = False
-        stayed = 0  # the probes the IMU says held their course in a dispute of all (bits by position)
+        stayed = 0  # the probes the IMU says held their course in a dispute (bits by position)
+        some = mon[37][v, HV_SOME] == 1.0  # it judges a dispute of some probes too
         if adaptive and decide:
             if stuck_s > 0.0 and n_v >= 2:
                 # A reading frozen for stuck_s while another healthy probe's reading moves: a stuck sensor
@@ -1605,6 +1681,7 @@ def monitor_variables(
             # The last healthy probe of several (the others isolated) is in the same place: off the
             # model alone is no proof against it (turbulence after two vanes froze), what persists is.
             all_agree = n_healthy >= 1 and n_v >= 2
+            n_disputed = 0
             for p in range(n_v):
                 j = cols[p]
                 flag[j] = False
@@ -1617,11 +1694,13 @@ def monitor_variables(
                         partners += 1
                 disputed = _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 flag[j] = partners == 0 or disputed
+                n_disputed += disputed and valid[j]
                 if disputed or (partners == 0 and n_healthy >= 2):
                     all_agree = False
             # Every healthy probe read in a dispute (one against the others, two drifting together
             # against the third): a majority is no proof, and the model has followed it. The IMU's
-            # own prediction says who held its course.
+            # own prediction says who held its course (on the five-state model's airspeed, of a
+            # dispute of some probes too: HV_SOME).
             all_disputed, any_read, all_read = n_v >= 2 and prm[8][cols[0]] > 0.0, False, True
             for p in range(n_v):
                 j = cols[p]
@@ -1632,7 +1711,11 @@ def monitor_variables(
                         any_read = True
                         if not flag[j]:
                             all_disputed = False
-            if all_disputed and any_read:
+            # The five-state model's airspeed is judged in a dispute of some probes as well (two quiet
+            # probes apart, a noisier third between them that follows the model: a quiet one of a
+            # drifting pair, or the healthy third).
+            some_disputed = all_disputed or (some and n_disputed >= 2 and prm[8][cols[0]] > 0.0)
+            if some_disputed and any_read:
                 _held_dispute(v, tk, cols, n_v, mon)
                 stayed = _confirmed(
                     v,
@@ -1686,9 +1769,27 @@ def monitor_variables(
                                     pair_agrees = True
                 if not (n_v >= 2 and n_healthy >= 2 and n_off == n_healthy and pair_agrees) or stayed != 0:
                     keep = -1  # (where the IMU settled the dispute, its verdict alone spares probes)
-                # A lone probe that parted slowly, in a turn: the dispute waits (LONE_WAIT_MAX_S).
-                waiting = all_disputed and _dispute_waits(
-                    v, tk, cols, n_v, isolated, valid, all_read, pair_n, pair_dis, window, noise_var, mon
+                # A lone probe that parted slowly, in a turn, or on the five-state model's airspeed
+                # in calm air a probe odd one out while the verdict names nobody: the dispute waits
+                # (LONE_WAIT_MAX_S).
+                waiting = (
+                    some_disputed
+                    and (stayed == 0 or not some)
+                    and _dispute_waits(
+                        v,
+                        tk,
+                        cols,
+                        n_v,
+                        isolated,
+                        valid,
+                        all_read,
+                        some and _held_judges(v, q_gain, prm[8][cols[0]], mon),
+                        pair_n,
+                        pair_dis,
+                        window,
+                        noise_var,
+                        mon,
+                    )
                 )
                 for p in range(n_v):
                     j = cols[p]
@@ -1751,9 +1852,9 @@ def monitor_variables(
                 flag[j] = read_healthy and _disputed(j, cols, n_v, isolated, valid, pair_n, pair_dis, window)
                 if read_healthy and not flag[j]:
                     arbitrate = True
-            if not arbitrate and stayed != 0:
-                # Everyone in a dispute, and the IMU says who held its course: they settle it (read
-                # this step, and not isolated above: the decisions spare them).
+            if stayed != 0 and (not arbitrate or some):
+                # A dispute, and the IMU says who held its course: they settle it, before a probe
+                # in no dispute (read this step, and not isolated above: the decisions spare them).
                 arbitrate = True
                 for p in range(n_v):
                     flag[cols[p]] = (stayed & (1 << p)) == 0
@@ -2079,10 +2180,13 @@ class MonitorState:
     squared deviation and mean deviation (2, n, n), whose larger reading is ``pair_dis``; 35 the
     common-mode test's witness and value per bucket, and when it was last read (3, ``W_N``, see
     :func:`_common_mode`); 36 each probe's held readings (n, ``H_N``) and 37 their sums per
-    variable (3, 12; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``).
+    variable (3, 13; see :func:`_held_track`; ``held_confirm_s`` its ``HV_CONFIRM_S``,
+    ``held_some`` its ``HV_SOME`` for the variables of ``HELD_VARIABLES``).
     """
 
-    def __init__(self, n_probes: int, window_max: int, held_confirm_s: float = 0.0) -> None:
+    def __init__(
+        self, n_probes: int, window_max: int, held_confirm_s: float = 0.0, held_some: bool = False
+    ) -> None:
         n = n_probes
         self.counts = np.zeros(N_COUNTS, dtype=np.int64)
         self.arrays = (
@@ -2124,7 +2228,11 @@ class MonitorState:
             _witness_state(),
             _held_state(n),
             np.array(
-                [[0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s, np.nan, np.nan]] * 3
+                [
+                    [0.0, np.nan, 0.0, 0.0, 0.0, np.nan, 0.0, 0.0, np.nan, held_confirm_s, np.nan, np.nan]
+                    + [float(held_some and (HELD_VARIABLES >> v) & 1)]
+                    for v in range(3)
+                ]
             ),
         )
         self.buffers = event_buffers()

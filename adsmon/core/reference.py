@@ -15,7 +15,7 @@ from scipy.linalg import expm
 
 from . import kernel, lift, monitor
 from .config import EngineConfig
-from .engine import drain_events, filter_parameters, landed_steps, output_views, probe_parameters
+from .engine import FdiEngine, drain_events, filter_parameters, landed_steps, output_views, probe_parameters
 from .kinematics import input_matrix, state_derivative, state_jacobian, wrap_angle
 from .monitor import MonitorState
 from .types import Event, ProbeLayout, StepBatch, StepOutputs, empty_outputs
@@ -157,7 +157,7 @@ class ReferenceEngine:
         self.use_lift = use_lift != 0.0 and not plain
         self.lift = lift.new_state()
         n = layout.n_probes
-        self.mon = MonitorState(n, int(self.prm[1].max(initial=2)))
+        self.mon = MonitorState(n, int(self.prm[1].max(initial=2)), held_some=FdiEngine.held_some)
         self.x = np.zeros(11)
         self.P = np.diag(self.p0)
         self.scal = np.array([np.nan, 0.0, -np.inf])
