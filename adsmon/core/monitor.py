@@ -305,16 +305,15 @@ HELD_VARIABLES = 0b001
 H_SUM, H_COUNT, H_NOW, H_REF = HELD_BUCKETS, HELD_BUCKETS + 1, HELD_BUCKETS + 2, HELD_BUCKETS + 3
 H_N = HELD_BUCKETS + 4
 # Per variable (mon[37]): the corrections summed since the held readings started (new windows, a
-# filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its
-# corrections (the five-state model's airspeed, the wind model's), 1.0 while every probe is in a
-# dispute (two or more where ``HV_SOME``), and when that dispute began (s); 1.0 while the model
-# says its held prediction is not to be trusted (the wind model: the airflow turned since the
-# dispute's reference); the verdict
-# under way and since when (s), how long a verdict must hold before it counts (the model's, s),
-# when a verdict was last judged (s), when the dispute began to wait (s; NaN: it has not, see
-# LONE_WAIT_MAX_S), and 1.0 where the model's held prediction is the IMU's own (the five-state
-# model's airspeed): it judges a dispute of some probes as well, not only of all, and a dispute
-# waits for its verdict in calm air (session 22).
+# filter reset), the open bucket's start, buckets closed, 1.0 once the model notes its corrections
+# (the five-state model's airspeed, the wind model's), 1.0 while every probe is in a dispute (two
+# or more where ``HV_SOME``), and when that dispute began (s); 1.0 while the model says its held
+# prediction is not to be trusted (the wind model: the airflow turned since the dispute's
+# reference); the verdict under way and since when (s), how long a verdict must hold before it
+# counts (the model's, s), when a verdict was last judged (s), when the dispute began to wait (s;
+# NaN: it has not, see LONE_WAIT_MAX_S), and 1.0 where the model's held prediction is the IMU's own
+# (the five-state model's airspeed): it judges a dispute of some probes as well, not only of all,
+# and a dispute waits for its verdict in calm air (session 22).
 HV_CHAIN, HV_START, HV_CLOSED, HV_NOTED, HV_DISPUTE, HV_SINCE, HV_TURNED = 0, 1, 2, 3, 4, 5, 6
 HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START, HV_SOME = 7, 8, 9, 10, 11, 12
 #: A dispute waits, a while, in a turn (session 21). Where the held prediction settles nothing
@@ -330,14 +329,15 @@ HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START, HV_S
 #: while it is within the last 2 s; one they take longer to find (a 1 % bias in noise) may wait.
 #: Waits of 5, 10 and 15 s gave the same rows.
 #: On the five-state model's airspeed (``HV_SOME``) a dispute waits as well where the IMU's verdict
-#: judges (straight or not, calm air) but has named nobody yet, for a probe odd one out of others
-#: that agree (it disagrees with one of them or more: a quiet pair apart, a noisier third between
-#: them), parted from them at any pace (the verdict judges a jump at once). Two pitots drifting
-#: together: the IMU's prediction errs by 0.02-0.04 m/s^2 in the world rows (the bias estimate and
-#: the scale errors), so the healthy pitot's held movement was at first as large as the pair's,
-#: while the model, which followed the pair, raised its MSE first (c172p seed 28: -0.23 against
-#: +0.25 m/s when it was isolated). The wind's verdict needs 1 s to count (``HV_CONFIRM_S``):
-#: waiting for it delayed every bias by 1 s and changed no count, so the wind model does not.
+#: judges (in calm air) but has named nobody yet, and every probe read has its reference, for a
+#: probe odd one out of others that agree (it disagrees with one of them or more: a quiet pair
+#: apart, a noisier third between them), parted from them at any pace (the verdict judges a jump at
+#: once). Two pitots drifting together: the IMU's prediction errs by 0.02-0.04 m/s^2 in the world
+#: rows (the bias estimate and the scale errors), so the healthy pitot's held movement was at first
+#: as large as the pair's, while the model, which followed the pair, raised its MSE first (c172p
+#: seed 28: -0.23 against +0.25 m/s when it was isolated). The wind's verdict needs 1 s to count
+#: (``HV_CONFIRM_S``): waiting for it delayed every bias by 1 s and changed no count, so the wind
+#: model does not.
 LONE_JUMP_SHARE = 0.7
 LONE_WAIT_MAX_S = 5.0
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
@@ -1057,9 +1057,9 @@ def _held_track(v, tk, cols, n_v, z_k, valid, pred, mon):
 @njit(cache=True, error_model="numpy")
 def _held_dispute(v, tk, cols, n_v, mon):
     """Every probe of variable v is in a dispute (two or more where ``HV_SOME``): at its start (time
-    ``tk``, s), each probe's
-    reference becomes the oldest of its ``HELD_BUCKETS`` closed buckets (its mean 5.5-6.5 s before;
-    NaN without that history, as within ``HELD_BUCKETS`` s of a restart: no verdict then)."""
+    ``tk``, s), each probe's reference becomes the oldest of its ``HELD_BUCKETS`` closed buckets
+    (its mean 5.5-6.5 s before; NaN without that history, as within ``HELD_BUCKETS`` s of a
+    restart: no verdict then)."""
     held_p, held_v = mon[36], mon[37]
     if held_v[v, HV_DISPUTE] == 1.0:
         return
