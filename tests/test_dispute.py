@@ -317,6 +317,13 @@ def test_a_dispute_waits_in_a_turn_for_at_most_lone_wait_max_s():
     assert not waits(lone_state((0.0,) * 5 + (0.6,), 0.6))
 
 
+def calm_state(lone_buckets, lone_now):
+    """:func:`lone_state` in straight flight: the held prediction to be trusted."""
+    state = lone_state(lone_buckets, lone_now)
+    state[-1][37][0, monitor.HV_TURNED] = 0.0
+    return state
+
+
 def test_in_calm_air_a_dispute_waits_for_the_imu_verdict_at_any_pace():
     """Where the held prediction judges (straight, calm) but has named nobody yet, a probe odd one
     out of others that agree with each other, parted from them beyond its noise, waits for the
@@ -324,12 +331,7 @@ def test_in_calm_air_a_dispute_waits_for_the_imu_verdict_at_any_pace():
     out: it disagrees with one of two others or more, and those do not disagree with each other
     (a quiet pair apart, a noisier third between them: each of the pair is). No wait where it
     parted within its noise (0.3 m/s at 0.1 m/s and 2.5 Hz) or the others disagree."""
-
-    def calm(lone_buckets, lone_now):
-        state = lone_state(lone_buckets, lone_now)
-        state[-1][37][0, monitor.HV_TURNED] = 0.0
-        return state
-
+    calm = calm_state
     jump = calm((0.0,) * 6, 0.6)
     assert not waits(jump)  # the verdict not asked for: it judges, or nothing does
     assert waits(jump, 100.0, undecided=True) and not waits(
@@ -365,9 +367,8 @@ def test_in_calm_air_a_dispute_waits_for_the_imu_verdict_at_any_pace():
 def test_an_undecided_wait_needs_every_probe_read_to_have_its_reference():
     """Within HELD_BUCKETS s of a restart a dispute has no reference and no verdict can come: it does
     not wait for one."""
-    state = lone_state((0.0,) * 6, 0.6)
+    state = calm_state((0.0,) * 6, 0.6)
     mon = state[-1]
-    mon[37][0, monitor.HV_TURNED] = 0.0
     mon[36][2, monitor.H_REF] = np.nan
     assert not waits(state, undecided=True)
     mon[36][2, monitor.H_REF] = 0.0

@@ -332,12 +332,12 @@ HV_VERDICT, HV_VERDICT_SINCE, HV_CONFIRM_S, HV_VERDICT_SEEN, HV_WAIT_START, HV_S
 #: judges (in calm air) but has named nobody yet, and every probe read has its reference, for a
 #: probe odd one out of others that agree (it disagrees with one of them or more: a quiet pair
 #: apart, a noisier third between them), parted from them at any pace (the verdict judges a jump at
-#: once). Two pitots drifting together: the IMU's prediction errs by 0.02-0.04 m/s^2 in the world
-#: rows (the bias estimate and the scale errors), so the healthy pitot's held movement was at first
-#: as large as the pair's, while the model, which followed the pair, raised its MSE first (c172p
-#: seed 28: -0.23 against +0.25 m/s when it was isolated). The wind's verdict needs 1 s to count
-#: (``HV_CONFIRM_S``): waiting for it delayed every bias by 1 s and changed no count, so the wind
-#: model does not.
+#: once). Two pitots drifting together: the IMU's prediction erred by 0.02-0.05 m/s^2 on B747 world
+#: seeds 21, 25 and 41 (the bias estimate and the scale errors), so the healthy pitot's held
+#: movement was at first as large as the pair's, while the model, which followed the pair, raised
+#: its MSE first (c172p seed 28: -0.23 against +0.25 m/s when it was isolated). The wind's verdict
+#: needs 1 s to count (``HV_CONFIRM_S``): waiting for it delayed every bias by 1 s and changed no
+#: count, so the wind model does not.
 LONE_JUMP_SHARE = 0.7
 LONE_WAIT_MAX_S = 5.0
 #: A verdict holds only while it is judged: one not judged for longer than this (s; judging paused
@@ -1122,42 +1122,32 @@ def _pair_disagrees(i, j, pair_n, pair_dis, window):
 
 
 @njit(cache=True, error_model="numpy")
-def _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
-    """Probe j disagrees with each of two or more other healthy probes read this step, and none of
-    those disagrees with another (``_pair_disagrees``: a pair not yet compared over a full window
-    does not)."""
-    others = 0
-    for q in range(n_v):
-        i = cols[q]
-        if i == j or isolated[i] or not valid[i]:
-            continue
-        if not _pair_disagrees(i, j, pair_n, pair_dis, window):
-            return False
-        for r in range(q):
-            h = cols[r]
-            if h != j and not isolated[h] and valid[h] and _pair_disagrees(i, h, pair_n, pair_dis, window):
-                return False
-        others += 1
-    return others >= 2
-
-
-@njit(cache=True, error_model="numpy")
-def _odd_one_out(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
-    """Probe j disagrees with one or more of two or more other healthy probes read this step, and
-    none of those disagrees with another."""
+def _odd_one_out(j, cols, n_v, isolated, valid, pair_n, pair_dis, window, against_each=False):
+    """Probe j disagrees with one or more (``against_each``: each) of two or more other healthy
+    probes read this step, and none of those disagrees with another (``_pair_disagrees``: a pair
+    not yet compared over a full window does not)."""
     others, against = 0, 0
     for q in range(n_v):
         i = cols[q]
         if i == j or isolated[i] or not valid[i]:
             continue
-        if _pair_disagrees(i, j, pair_n, pair_dis, window):
-            against += 1
+        disagrees = _pair_disagrees(i, j, pair_n, pair_dis, window)
+        if against_each and not disagrees:
+            return False
+        against += disagrees
         for r in range(q):
             h = cols[r]
             if h != j and not isolated[h] and valid[h] and _pair_disagrees(i, h, pair_n, pair_dis, window):
                 return False
         others += 1
     return others >= 2 and against >= 1
+
+
+@njit(cache=True, error_model="numpy")
+def _alone(j, cols, n_v, isolated, valid, pair_n, pair_dis, window):
+    """Probe j disagrees with each of two or more other healthy probes read this step, which do
+    not disagree with each other (:func:`_odd_one_out` against each)."""
+    return _odd_one_out(j, cols, n_v, isolated, valid, pair_n, pair_dis, window, True)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1236,9 +1226,9 @@ def _dispute_waits(
     start = held_v[v, HV_WAIT_START]
     if not all_read and start == start:
         return tk - start <= LONE_WAIT_MAX_S
-    if held_v[v, HV_TURNED] != 1.0 and not undecided:
-        return False  # the held verdict judges, or nothing does (moving air)
     turned = held_v[v, HV_TURNED] == 1.0
+    if not turned and not undecided:
+        return False  # the held verdict judges, or nothing does (moving air)
     lone = False
     for p in range(n_v):
         j = cols[p]
